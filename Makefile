@@ -1,0 +1,40 @@
+# magbrake: two commands on a fresh machine.
+#   make run   - set everything up (venv in .venv, pinned requirements) and run the emulated rig
+#                on the default configuration
+#   make test  - set everything up the same way and run the whole test suite
+# Both are idempotent: set-up steps are skipped when their inputs have not changed.
+
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+PIP := $(VENV)/bin/pip
+OUT ?= out/default
+PYTEST_ARGS ?=
+
+.PHONY: setup run test bench clean
+
+setup: $(VENV)/.stamp-install
+
+$(VENV)/bin/python:
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install --quiet --upgrade pip
+
+$(VENV)/.stamp-reqs: requirements.txt | $(VENV)/bin/python
+	$(PIP) install --quiet -r requirements.txt
+	touch $@
+
+$(VENV)/.stamp-install: $(VENV)/.stamp-reqs setup.py setup.cfg package.xml
+	$(PIP) install --quiet --no-deps --no-build-isolation -e .
+	touch $@
+
+run: setup
+	$(VENV)/bin/magbrake simulate --out $(OUT)
+
+test: setup
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+bench: setup
+	$(PY) benchmarks/run_all.py
+
+clean:
+	rm -rf $(VENV) out build install log

@@ -1,0 +1,89 @@
+"""``magbrake bag {record,play,info,import-csv,recover}`` and ``magbrake validate``.
+
+Registered by ``magbrake_sim.cli`` through :func:`register`. rclpy is imported only by the
+subcommands that start a node, so ``info``, ``import-csv`` and ``validate`` work without ROS.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from .errors import CsvImportError
+
+__all__ = ["register"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    bag = subparsers.add_parser("bag", help="record, replay, inspect and import rig bags")
+    bag_sub = bag.add_subparsers(dest="bag_command", metavar="BAG_COMMAND")
+    bag.set_defaults(func=lambda args: (bag.print_help(), 2)[1])
+
+    p = bag_sub.add_parser("info", help="topics, types, counts, duration and rates of a bag")
+    p.add_argument("bag", type=Path, help="rosbag2 folder (MCAP or sqlite3 storage)")
+    p.set_defaults(func=_info)
+
+    p = bag_sub.add_parser("recover", help="rebuild a bag from a killed recording or bare MCAP")
+    p.add_argument("source", type=Path, help="<bag>.partial folder, bag folder or .mcap file")
+    p.add_argument("--out", type=Path, default=None, help="new bag (default: name without .partial)")
+    p.set_defaults(func=_recover)
+
+    p = bag_sub.add_parser("import-csv", help="convert a rig acquisition CSV into a bag")
+    p.add_argument("csv", type=Path)
+    p.add_argument("--out", type=Path, required=True, help="bag folder to create (never overwritten)")
+    p.add_argument("--mapping", type=Path, help="mapping YAML (see rig_bridge.csv_import)")
+    p.add_argument("--time-column", help="time column (default: time)")
+    p.add_argument("--time-unit", choices=["s", "ms"])
+    p.add_argument("--time-base", choices=["relative", "absolute"])
+    p.add_argument("--start-ns", type=int, help="bag time [ns] of relative time 0")
+    p.add_argument("--pads", type=int, help="number of pads (default 10)")
+    p.add_argument(
+        "--column", action="append", default=[], metavar="FIELD=COL[,COL...][:UNIT]",
+        help="map a field (ammeter_current_a, supply_voltage_v, load_cell_force_n, "
+             "displacement_m, supply_command_v, actuator_force_n) to columns; repeatable")
+    p.set_defaults(func=_import_csv)
+
+    from . import record_cli, play_cli  # argument definitions only; no rclpy at import
+
+    record_cli.register(bag_sub)
+    play_cli.register(bag_sub)
+
+    from . import validate_cli
+
+    validate_cli.register(subparsers)
+
+
+def _info(args: argparse.Namespace) -> int:
+    from .info import bag_info, format_info
+
+    print(format_info(bag_info(args.bag)))
+    return 0
+
+
+def _recover(args: argparse.Namespace) -> int:
+    from .recover import recover
+
+    r = recover(args.source, args.out)
+    state = "complete" if r.complete else f"truncated after byte {r.bytes_read} of {r.bytes_total}"
+    print(f"recovered {r.messages} messages from {r.source} ({state}) into {r.destination}")
+    return 0
+
+
+def _import_csv(args: argparse.Namespace) -> int:
+    from .csv_import import ColumnMap, CsvMapping, import_csv, load_mapping
+
+    mapping = load_mapping(args.mapping) if args.mapping else CsvMapping()
+    for name in ("time_column", "time_unit", "time_base", "start_ns", "pads"):
+        if getattr(args, name) is not None:
+            setattr(mapping, name, getattr(args, name))
+    for item in args.column:
+        field, sep, rest = item.partition("=")
+        if not sep or not rest:
+            raise CsvImportError(f"{args.csv}: --column {item!r}: expected FIELD=COL[:UNIT].")
+        cols, _, unit = rest.partition(":")
+        from .csv_import import _si_unit
+
+        mapping.fields[field] = ColumnMap([c for c in cols.split(",") if c], unit or _si_unit(field))
+    counts = import_csv(args.csv, args.out, mapping)
+    total = sum(counts.values())
+    print(f"wrote {total} messages to {args.out}: " + ", ".join(f"{k}={v}" for k, v in counts.items()))
+    return 0

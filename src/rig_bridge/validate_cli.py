@@ -1,0 +1,7 @@
+"""Placeholder: being written."""
+from __future__ import annotations
+import argparse
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    pass

@@ -1,0 +1,74 @@
+"""The bag writer: round trip, never overwrite, never leave a corrupt bag, bounded loss."""
+from __future__ import annotations
+
+import shutil
+import time
+
+import pytest
+
+from conftest import READINGS, READINGS_TYPE, readings, write_readings_bag
+from rig_bridge.errors import BagExistsError, BagTypeError
+from rig_bridge.reader import open_bag
+from rig_bridge.recover import recover
+from rig_bridge.writer import BagWriter
+
+
+def test_round_trip_keeps_every_message_and_custom_data(tmp_path, store) -> None:
+    path = write_readings_bag(tmp_path / "bag", store, 500, custom_data={"synthetic": "true"})
+    assert not (tmp_path / "bag.partial").exists()
+    with open_bag(path) as bag:
+        assert [(t.name, t.msgtype, t.count) for t in bag.topics()] == [(READINGS, READINGS_TYPE, 500)]
+        assert bag.custom_data == {"synthetic": "true"}
+        seqs = [bag.deserialize(raw, c.msgtype).sequence for c, _, raw in bag.messages()]
+    assert seqs == list(range(500))
+
+
+def test_refuses_to_overwrite_a_bag(tmp_path, store) -> None:
+    path = write_readings_bag(tmp_path / "bag", store, 3)
+    before = sorted(p.stat().st_mtime_ns for p in path.iterdir())
+    with pytest.raises(BagExistsError, match="bag exists already, not overwriting"):
+        BagWriter(path, typestore=store)
+    assert sorted(p.stat().st_mtime_ns for p in path.iterdir()) == before
+
+
+def test_refuses_when_a_partial_recording_exists(tmp_path, store) -> None:
+    (tmp_path / "bag.partial").mkdir()
+    with pytest.raises(BagExistsError, match=r"bag\.partial exists already"):
+        BagWriter(tmp_path / "bag", typestore=store)
+
+
+def test_failure_while_writing_leaves_nothing(tmp_path, store) -> None:
+    with pytest.raises(RuntimeError, match="boom"):
+        with BagWriter(tmp_path / "bag", typestore=store) as bag:
+            bag.add_topic(READINGS, READINGS_TYPE)
+            bag.write_message(READINGS, 0, readings(store, 0, 0))
+            raise RuntimeError("boom")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_unknown_type_is_refused(tmp_path, store) -> None:
+    with BagWriter(tmp_path / "bag", typestore=store) as bag:
+        with pytest.raises(BagTypeError, match="unknown message type 'foo_msgs/msg/Bar'"):
+            bag.add_topic("/foo", "foo_msgs/msg/Bar")
+        bag.add_topic(READINGS, READINGS_TYPE)
+        bag.write_message(READINGS, 0, readings(store, 0, 0))
+
+
+def test_abrupt_stop_loses_at_most_the_open_chunk(tmp_path, store) -> None:
+    """The state a SIGKILL leaves: whatever reached the OS. Every message written before the
+    last chunk close reads back; only the open chunk's messages are lost."""
+    period_ns = 100_000_000
+    bag = BagWriter(tmp_path / "bag", typestore=store, chunk_period_ns=period_ns).open()
+    bag.add_topic(READINGS, READINGS_TYPE)
+    for k in range(300):
+        bag.write_message(READINGS, k * 1_000_000, readings(store, k, k * 1_000_000))
+    assert bag.flush_due(time.monotonic_ns() + period_ns)  # the timer would close it now
+    for k in range(300, 350):  # these sit in the open chunk at the "kill"
+        bag.write_message(READINGS, k * 1_000_000, readings(store, k, k * 1_000_000))
+    shutil.copytree(tmp_path / "bag.partial", tmp_path / "killed.partial")  # OS-level state
+    bag.abort()
+    report = recover(tmp_path / "killed.partial")
+    assert report.destination == tmp_path / "killed"
+    assert report.messages == 300 and not report.complete
+    with open_bag(report.destination) as out:
+        assert out.topics()[0].count == 300

@@ -13,6 +13,8 @@ PACKAGE = "magbrake_sim"
 # Node executables (issue 3) are added here as they land; ``magbrake`` is the CLI.
 CONSOLE_SCRIPTS = [
     "magbrake = magbrake_sim.cli:main",
+    "magbrake_recorder = rig_bridge.recorder:main",
+    "magbrake_player = rig_bridge.player:main",
 ]
 
 setup(

@@ -228,9 +228,9 @@ def import_csv(
                     supply_voltage_v=float(si["supply_command_v"][j]))
                 bag.write_message(SUPPLY_COMMAND.name, t_ns, cmd)
             if "actuator_force_n" in si:
-                force = np.zeros((n, 3))
-                force[:, 1] = np.nan_to_num(si["actuator_force_n"][j])  # +y pulls off the rail
-                act = T[ACTUATOR_COMMAND.type](header=header, force_n=force.reshape(-1))
+                # +y pulls off the rail; a pad without a column is not pulled
+                force = np.nan_to_num(si["actuator_force_n"][j])
+                act = T[ACTUATOR_COMMAND.type](header=header, force_n=force)
                 bag.write_message(ACTUATOR_COMMAND.name, t_ns, act)
         return dict(bag.counts)
 

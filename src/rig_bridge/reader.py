@@ -66,16 +66,8 @@ class BagReader:
         self._reader = reader
         self.connections: list[Connection] = list(reader.connections)
         self.typestore: Typestore = reader.typestore
-
-    @property
-    def start_ns(self) -> int:
-        """Receive time of the first message [ns]."""
-        return int(self._reader.start_time)
-
-    @property
-    def end_ns(self) -> int:
-        """Receive time of the last message [ns] (rosbags reports last + 1 ns)."""
-        return int(self._reader.end_time) - 1
+        self.start_ns = int(reader.start_time)  # receive time of the first message [ns]
+        self.end_ns = int(reader.end_time) - 1  # of the last (rosbags reports last + 1 ns)
 
     @property
     def duration_ns(self) -> int:

@@ -58,7 +58,7 @@ def test_import_maps_columns_units_and_time(tmp_path, base, start_ns, expected_n
     assert last.displacement_m[0] == pytest.approx(2e-4)  # 0.2 mm
     assert last.header.stamp.sec * 10**9 + last.header.stamp.nanosec == t
     act = [m for topic, _, m in got if topic == ACTUATOR_COMMAND.name][-1]
-    assert act.force_n.reshape(10, 3)[0].tolist() == pytest.approx([0.0, 2000.0, 0.0])
+    assert act.force_n.tolist() == pytest.approx([2000.0] + [0.0] * 9)
 
 
 def test_seconds_time_unit_and_mapping_file(tmp_path) -> None:

@@ -1,0 +1,88 @@
+"""QoS between rclpy profiles and the rosbags records a bag stores (``offered_qos_profiles``).
+
+Imports rclpy: only the nodes use it.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+from rclpy.duration import Duration
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+
+__all__ = ["to_bag_qos", "to_rclpy_qos", "subscription_qos", "RECORD_DEPTH"]
+
+RECORD_DEPTH = 10_000  # [messages] subscriber queue: 0.33 s of 30 kHz, absorbs write stalls
+_INFINITE_NS = 0x7FFF_FFFF_FFFF_FFFF  # rmw's RMW_DURATION_INFINITE
+
+
+def _time(d: Duration) -> QosTime:
+    ns = d.nanoseconds
+    if ns >= _INFINITE_NS:
+        return QosTime(2147483647, 4294967295)  # as ros2 bag writes "infinite"
+    return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+
+
+def _by_name(enum: type, value: object, default: object) -> object:
+    name = getattr(value, "name", str(value)).upper()
+    return enum.__members__.get(name, default)
+
+
+def to_bag_qos(profile: QoSProfile) -> Qos:
+    """The record a bag stores for a publisher's offered profile."""
+    return Qos(
+        history=_by_name(QosHistory, profile.history, QosHistory.UNKNOWN),
+        depth=int(profile.depth),
+        reliability=_by_name(QosReliability, profile.reliability, QosReliability.UNKNOWN),
+        durability=_by_name(QosDurability, profile.durability, QosDurability.UNKNOWN),
+        deadline=_time(profile.deadline),
+        lifespan=_time(profile.lifespan),
+        liveliness=_by_name(QosLiveliness, profile.liveliness, QosLiveliness.UNKNOWN),
+        liveliness_lease_duration=_time(profile.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions),
+    )
+
+
+def to_rclpy_qos(recorded: Sequence[Qos], *, default_depth: int = 10) -> QoSProfile:
+    """The profile a player offers for a topic: reliability and durability as recorded (the
+    first recorded publisher's), history keep-last with the recorded depth."""
+    if not recorded:
+        return QoSProfile(depth=default_depth)
+    q = recorded[0]
+    reliability = _by_name(ReliabilityPolicy, q.reliability, ReliabilityPolicy.RELIABLE)
+    durability = _by_name(DurabilityPolicy, q.durability, DurabilityPolicy.VOLATILE)
+    if reliability in (ReliabilityPolicy.UNKNOWN, ReliabilityPolicy.SYSTEM_DEFAULT):
+        reliability = ReliabilityPolicy.RELIABLE
+    if durability in (DurabilityPolicy.UNKNOWN, DurabilityPolicy.SYSTEM_DEFAULT):
+        durability = DurabilityPolicy.VOLATILE
+    depth = q.depth if q.depth > 0 else default_depth
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
+                      durability=durability)
+
+
+def subscription_qos(offered: Sequence[QoSProfile]) -> QoSProfile:
+    """What the recorder requests so that it matches every publisher and loses nothing it can
+    keep: reliable if all publishers are, transient-local if all are, a deep keep-last queue."""
+    reliable = bool(offered) and all(p.reliability == ReliabilityPolicy.RELIABLE for p in offered)
+    latched = bool(offered) and all(
+        p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=RECORD_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+        liveliness=LivelinessPolicy.AUTOMATIC,
+    )

@@ -12,6 +12,7 @@ set(msg_files
   "msg/InstrumentReadings.msg"
   "msg/MagneticState.msg"
   "msg/PadState.msg"
+  "msg/SequenceStatus.msg"
   "msg/SolverStats.msg"
   "msg/StepDone.msg"
   "msg/SupplyCommand.msg"

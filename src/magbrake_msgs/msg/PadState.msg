@@ -7,6 +7,7 @@ std_msgs/Header header            # stamp: simulation time t_n; frame_id: "rail"
 uint64 tick                       # tick index n
 float64[] pose                    # [m, m, m, rad, rad, rad] pose of each pad (length 6n)
 float64[] twist                   # [m/s, m/s, m/s, rad/s, rad/s, rad/s] velocity of each pad (length 6n)
-float64[] gap_m                   # [m] smallest distance pad face - rail head, positive open (length n)
+float64[] gap_m                   # [m] air gap at the face centre (= pose y), positive open (length n)
 float64[] contact_force_n         # [N] total contact force on each pad, rail frame (length 3n)
+float64[] actuator_force_n        # [N] actuator force along +y applied during the tick: what the load cell measures (length n)
 bool[] in_contact                 # true while any contact point of the pad touches the rail (length n)

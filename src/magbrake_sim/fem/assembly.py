@@ -1,0 +1,113 @@
+"""Vectorised assembly over all cells and quadrature points at once; COO -> CSR once.
+
+The sparsity pattern of the gauged system is computed once per mesh (:class:`Pattern`); each
+Newton step only sums element values into it with ``np.bincount``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..materials import MU0
+from .element import CellBasis
+from .geometry import Material
+
+__all__ = ["Pattern", "MaterialLaw", "assemble_tangent", "assemble_vector"]
+
+
+@dataclass
+class Pattern:
+    """Map from element matrices (ne, 12, 12) to the CSR matrix over the free DOFs."""
+
+    free_index: np.ndarray  # (n_edges,) index among free DOFs, -1 for fixed edges
+    n_free: int
+    keep: np.ndarray  # flat mask over (ne, 12, 12) of entries in free rows and columns
+    inverse: np.ndarray  # position of each kept entry in the CSR data array
+    indices: np.ndarray
+    indptr: np.ndarray
+
+    @classmethod
+    def build(cls, dofs: np.ndarray, free: np.ndarray) -> "Pattern":
+        free_index = np.full(free.size, -1, dtype=np.int64)
+        free_index[free] = np.arange(int(free.sum()))
+        n = int(free.sum())
+        loc = free_index[dofs]  # (ne, 12)
+        rows = np.repeat(loc[:, :, None], 12, axis=2).ravel()
+        cols = np.repeat(loc[:, None, :], 12, axis=1).ravel()
+        keep = (rows >= 0) & (cols >= 0)
+        key = rows[keep] * n + cols[keep]
+        uniq, inverse = np.unique(key, return_inverse=True)
+        r, c = uniq // n, uniq % n
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(r, minlength=n))])
+        return cls(free_index, n, keep, inverse, c.astype(np.int32), indptr.astype(np.int32))
+
+    def matrix(self, element_matrices: np.ndarray) -> sp.csr_matrix:
+        data = np.bincount(self.inverse, weights=element_matrices.ravel()[self.keep],
+                           minlength=self.indices.size)
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n_free, self.n_free))
+
+    def vector(self, element_vectors: np.ndarray, dofs: np.ndarray) -> np.ndarray:
+        """Sum (ne, 12) element vectors into the free DOFs."""
+        loc = self.free_index[dofs].ravel()
+        ok = loc >= 0
+        return np.bincount(loc[ok], weights=element_vectors.ravel()[ok], minlength=self.n_free)
+
+
+class MaterialLaw:
+    """H(B), its tangent and the energy density at every quadrature point of every cell."""
+
+    def __init__(self, materials: list[Material], cell_material: np.ndarray, n_points: int):
+        nu = np.array([m.nu_reference if m.kind != "nonlinear" else 0.0 for m in materials])
+        self.nu_const = np.repeat(nu[cell_material][:, None], n_points, axis=1)  # (ne, q)
+        self.nonlinear = [(m.bh, np.nonzero(cell_material == k)[0])
+                          for k, m in enumerate(materials) if m.kind == "nonlinear"]
+        self.nonlinear = [(bh, cells) for bh, cells in self.nonlinear if cells.size]
+        self.is_linear = not self.nonlinear
+
+    def evaluate(self, B: np.ndarray):
+        """Return (nu, dnu_extra, energy): H = nu B, tangent = nu I + extra b̂ b̂ᵀ, w [J/m³].
+
+        ``extra = dH/d|B| - H/|B|`` (zero for linear materials).
+        """
+        b2 = np.einsum("eqi,eqi->eq", B, B)
+        nu = self.nu_const.copy()
+        extra = np.zeros_like(nu)
+        energy = 0.5 * nu * b2
+        for bh, cells in self.nonlinear:
+            bmag = np.sqrt(b2[cells]).ravel()
+            h, dh, w = bh.evaluate(bmag)
+            small = bmag < 1e-12
+            safe = np.where(small, 1.0, bmag)
+            nu_c = np.where(small, bh.slopes[0], h / safe)
+            nu[cells] = nu_c.reshape(-1, nu.shape[1])
+            extra[cells] = np.where(small, 0.0, dh - nu_c).reshape(-1, nu.shape[1])
+            energy[cells] = w.reshape(-1, nu.shape[1])
+        return nu, extra, energy
+
+
+def assemble_tangent(basis: CellBasis, nu: np.ndarray, extra: np.ndarray | None,
+                     B: np.ndarray | None) -> np.ndarray:
+    """Element tangent matrices (ne, 12, 12): ∫ curl N_a · (ν I + extra b̂ b̂ᵀ) curl N_b."""
+    C = basis.curls
+    K = np.einsum("eq,eqai,eqbi->eab", nu * basis.dx, C, C, optimize=True)
+    if extra is not None and B is not None:
+        cells = np.nonzero(np.any(extra != 0.0, axis=1))[0]
+        if cells.size:
+            b = B[cells]
+            bn = np.linalg.norm(b, axis=2, keepdims=True)
+            bhat = b / np.where(bn > 0, bn, 1.0)
+            Cb = np.einsum("eqai,eqi->eqa", C[cells], bhat)
+            K[cells] += np.einsum("eq,eqa,eqb->eab", extra[cells] * basis.dx[cells], Cb, Cb,
+                                  optimize=True)
+    return K
+
+
+def assemble_vector(basis: CellBasis, field_q: np.ndarray) -> np.ndarray:
+    """Element vectors (ne, 12): ∫ field · curl N_a (field at the points, (ne, q, 3))."""
+    return np.einsum("eqi,eqai,eq->ea", field_q, basis.curls, basis.dx, optimize=True)
+
+
+def air_reluctivity() -> float:
+    return 1.0 / MU0

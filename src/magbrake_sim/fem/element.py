@@ -1,0 +1,127 @@
+"""Lowest-order hexahedral edge (Nédélec first kind) element and the trilinear geometry map.
+
+Reference cell [0, 1]^3. Local edges: 0-3 along ξ at (η, ζ) = (b, c) in the order
+(0,0), (1,0), (0,1), (1,1); 4-7 along η at (ξ, ζ) = (a, c); 8-11 along ζ at (ξ, η) = (a, b).
+The degree of freedom is the line integral of A along the edge, oriented along +ξ, +η, +ζ,
+which matches the mesh's global orientation (towards increasing index).
+Physical fields by the covariant Piola map: N = J^-T N̂, curl N = J curl̂ N̂ / det J.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ModelError
+
+__all__ = ["gauss_points", "ref_curls", "jacobians", "CellBasis", "map_points"]
+
+_G = 0.5 - 0.5 / np.sqrt(3.0)  # 2-point Gauss abscissae on [0, 1]: _G and 1 - _G
+
+
+def gauss_points(n_dim: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """2-point Gauss rule per direction on [0, 1]^n_dim: points (q, n_dim), weights (q,)."""
+    g = np.array([_G, 1.0 - _G])
+    grids = np.meshgrid(*([g] * n_dim), indexing="ij")
+    pts = np.stack([m.ravel("F") for m in grids], axis=1)
+    return pts, np.full(len(pts), 0.5 ** n_dim)
+
+
+def _lin(t, s):
+    return t if s else 1.0 - t
+
+
+def _dlin(s):
+    return 1.0 if s else -1.0
+
+
+def ref_curls(points: np.ndarray) -> np.ndarray:
+    """curl̂ N̂ of the 12 edge functions at reference points: (q, 12, 3)."""
+    xi, eta, zeta = points[:, 0], points[:, 1], points[:, 2]
+    out = np.zeros((len(points), 12, 3))
+    for n, (b, c) in enumerate(((0, 0), (1, 0), (0, 1), (1, 1))):
+        # x-edge: N̂ = Lb(η) Lc(ζ) ê_ξ
+        out[:, n, 1] = _lin(eta, b) * _dlin(c)
+        out[:, n, 2] = -_dlin(b) * _lin(zeta, c)
+        # y-edge: N̂ = La(ξ) Lc(ζ) ê_η, with a = b here
+        a = b
+        out[:, 4 + n, 0] = -_lin(xi, a) * _dlin(c)
+        out[:, 4 + n, 2] = _dlin(a) * _lin(zeta, c)
+        # z-edge: N̂ = La(ξ) Lb(η) ê_ζ, with (a, b) = (b, c) of the loop
+        a2, b2 = b, c
+        out[:, 8 + n, 0] = _lin(xi, a2) * _dlin(b2)
+        out[:, 8 + n, 1] = -_dlin(a2) * _lin(eta, b2)
+    return out
+
+
+def ref_values(points: np.ndarray) -> np.ndarray:
+    """N̂ of the 12 edge functions at reference points: (q, 12, 3)."""
+    xi, eta, zeta = points[:, 0], points[:, 1], points[:, 2]
+    out = np.zeros((len(points), 12, 3))
+    for n, (b, c) in enumerate(((0, 0), (1, 0), (0, 1), (1, 1))):
+        out[:, n, 0] = _lin(eta, b) * _lin(zeta, c)
+        out[:, 4 + n, 1] = _lin(xi, b) * _lin(zeta, c)
+        out[:, 8 + n, 2] = _lin(xi, b) * _lin(eta, c)
+    return out
+
+
+def _shape(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Trilinear shape functions (q, 8) and their reference gradients (q, 8, 3)."""
+    xi, eta, zeta = points[:, 0], points[:, 1], points[:, 2]
+    phi = np.zeros((len(points), 8))
+    grad = np.zeros((len(points), 8, 3))
+    for c in (0, 1):
+        for b in (0, 1):
+            for a in (0, 1):
+                n = a + 2 * b + 4 * c
+                la, lb, lc = _lin(xi, a), _lin(eta, b), _lin(zeta, c)
+                phi[:, n] = la * lb * lc
+                grad[:, n, 0] = _dlin(a) * lb * lc
+                grad[:, n, 1] = la * _dlin(b) * lc
+                grad[:, n, 2] = la * lb * _dlin(c)
+    return phi, grad
+
+
+def map_points(corners: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Physical points (ne, q, 3) of reference points (q, 3) in cells with corners (ne, 8, 3)."""
+    phi, _ = _shape(points)
+    return np.einsum("qn,eni->eqi", phi, corners)
+
+
+def jacobians(corners: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """J[e, q, i, j] = ∂x_i/∂ξ_j (ne, q, 3, 3)."""
+    _, grad = _shape(points)
+    return np.einsum("qnj,eni->eqij", grad, corners)
+
+
+def physical_curls(corners: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """curl N (ne, q, 12, 3) and det J (ne, q) at reference points."""
+    J = jacobians(corners, points)
+    det = np.linalg.det(J)
+    if np.any(det <= 0):
+        raise ModelError(f"mesh: {int(np.sum(np.any(det <= 0, axis=1)))} inverted or "
+                         f"degenerate cells (the pose moves the mesh too far; remesh)")
+    rc = ref_curls(points)
+    curls = np.einsum("eqij,qaj->eqai", J, rc) / det[:, :, None, None]
+    return curls, det
+
+
+@dataclass
+class CellBasis:
+    """What every form needs at the 2x2x2 Gauss points of every cell, computed once."""
+
+    curls: np.ndarray  # (ne, q, 12, 3) physical curl of the edge functions [1/m²]
+    dx: np.ndarray  # (ne, q) |det J| w [m³]
+    points: np.ndarray  # (ne, q, 3) physical quadrature points [m]
+    dofs: np.ndarray  # (ne, 12) global edge ids
+
+    @classmethod
+    def from_mesh(cls, mesh) -> "CellBasis":
+        corners = mesh.nodes[mesh.cell_nodes()]
+        pts, w = gauss_points()
+        curls, det = physical_curls(corners, pts)
+        return cls(curls, det * w[None, :], map_points(corners, pts), mesh.cell_edges())
+
+    def curl(self, a: np.ndarray) -> np.ndarray:
+        """B = curl A at the quadrature points (ne, q, 3) for edge values a (n_edges,)."""
+        return np.einsum("eqai,ea->eqi", self.curls, a[self.dofs])

@@ -1,0 +1,257 @@
+"""Structured, graded hexahedral mesh that follows every box and coil face.
+
+The mesh is a tensor product of three graded 1-D grids. Element sizes grow geometrically away
+from the faces of magnetic boxes and coils (``h = min(h_max, h_min + (g - 1) d)`` with d the
+distance to the nearest face, so neighbouring cells differ by about the growth rate g). Nodes
+may later be moved (pose changes) without changing the topology, so elements are general
+trilinear hexahedra.
+
+Numbering: nodes (i, j, k) -> i + (nx+1) (j + (ny+1) k); x-edges first, then y- and z-edges,
+each oriented towards increasing index; cells (i, j, k) -> i + nx (j + ny k).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+from .geometry import AXES, Geometry, SymmetryPlane
+
+__all__ = ["MeshControls", "HexMesh", "grade_axis", "build_mesh", "estimate_memory_bytes"]
+
+_SAMPLES_PER_INTERVAL = 400  # resolution of the numerical ∫ ds / h(s) when placing nodes
+_FACE_TOL_M = 1e-9  # coordinates closer than this are one mesh plane
+
+
+@dataclass(frozen=True)
+class MeshControls:
+    """Element size controls. Defaults are Table 1's (COMSOL free mesh of the pad only); a
+    structured mesh of the surrounding air needs a larger ``max_size_m`` to fit in memory."""
+
+    min_size_m: float = 0.000304
+    max_size_m: float = 0.00169
+    growth_rate: float = 1.3
+    min_cells_per_interval: int = 1
+    memory_fraction: float = 0.5  # share of available memory a mesh may plan to use
+
+    def __post_init__(self) -> None:
+        if not (0 < self.min_size_m <= self.max_size_m):
+            raise ConfigError(f"mesh: expected 0 < min_size_m <= max_size_m, found "
+                              f"{self.min_size_m}, {self.max_size_m}")
+        if not self.growth_rate > 1.0:
+            raise ConfigError(f"mesh: expected growth_rate > 1, found {self.growth_rate}")
+
+    def key(self) -> tuple:
+        return (self.min_size_m, self.max_size_m, self.growth_rate, self.min_cells_per_interval)
+
+
+def _unique_sorted(values, tol: float = _FACE_TOL_M) -> np.ndarray:
+    v = np.sort(np.asarray(values, dtype=float))
+    keep = np.concatenate([[True], np.diff(v) > tol])
+    return v[keep]
+
+
+def grade_axis(lo: float, hi: float, breaks, refine, controls: MeshControls) -> np.ndarray:
+    """Node coordinates on [lo, hi] containing every break, graded from the refine points."""
+    pts = _unique_sorted([lo, hi, *[b for b in breaks if lo < b < hi]])
+    refine = np.asarray([r for r in refine if lo - 1e-12 <= r <= hi + 1e-12] or [lo], float)
+    h_min, h_max, g = controls.min_size_m, controls.max_size_m, controls.growth_rate
+    nodes = [pts[0]]
+    for a, b in zip(pts[:-1], pts[1:]):
+        s = np.linspace(a, b, _SAMPLES_PER_INTERVAL + 1)
+        d = np.min(np.abs(s[:, None] - refine[None, :]), axis=1)
+        h = np.minimum(h_max, h_min + (g - 1.0) * d)
+        # cumulative number of cells along the interval (trapezoid rule of 1/h)
+        inv = 1.0 / h
+        cum = np.concatenate([[0.0], np.cumsum(0.5 * (inv[1:] + inv[:-1]) * np.diff(s))])
+        n = max(controls.min_cells_per_interval, int(np.ceil(cum[-1] - 1e-9)))
+        targets = np.linspace(0.0, cum[-1], n + 1)[1:-1]
+        nodes.extend(np.interp(targets, cum, s))
+        nodes.append(b)
+    return np.asarray(nodes)
+
+
+def estimate_memory_bytes(cells: int) -> int:
+    """Peak memory of assembling and factorising a mesh of ``cells`` bricks.
+
+    Per cell: curl basis at 8 points (2.3 kB), element matrices and COO indices (3.5 kB),
+    B, H, tangents at the points (1 kB). The sparse factor of ~3 edge DOFs per cell grows like
+    n^(4/3) for 3D nested-dissection-like orderings; the constant was measured with SuperLU
+    (benchmarks/results_fem.md).
+    """
+    dofs = 3.0 * cells
+    return int(cells * 7000 + 12.0 * 60.0 * dofs ** (4.0 / 3.0))
+
+
+def available_memory_bytes() -> int:
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 8 * 1024 ** 3
+
+
+@dataclass
+class HexMesh:
+    coords: tuple[np.ndarray, np.ndarray, np.ndarray]  # undeformed node coordinates per axis
+    cell_material: np.ndarray  # (ne,) index into materials
+    materials: list[str]
+    dirichlet_edges: np.ndarray  # bool (n_edges,): n × A = 0 there
+    symmetry: list[SymmetryPlane] = field(default_factory=list)
+    nodes: np.ndarray | None = None  # (n_nodes, 3), possibly deformed
+
+    def __post_init__(self) -> None:
+        if self.nodes is None:
+            X, Y, Z = np.meshgrid(*self.coords, indexing="ij")
+            self.nodes = np.ascontiguousarray(
+                np.stack([X.ravel("F"), Y.ravel("F"), Z.ravel("F")], axis=1))
+
+    # --- sizes ---------------------------------------------------------------------------
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(len(c) - 1 for c in self.coords)  # type: ignore[return-value]
+
+    @property
+    def n_cells(self) -> int:
+        nx, ny, nz = self.shape
+        return nx * ny * nz
+
+    @property
+    def n_edges(self) -> int:
+        nx, ny, nz = self.shape
+        return nx * (ny + 1) * (nz + 1) + (nx + 1) * ny * (nz + 1) + (nx + 1) * (ny + 1) * nz
+
+    # --- numbering -----------------------------------------------------------------------
+    def node_id(self, i, j, k):
+        nx, ny, _ = self.shape
+        return i + (nx + 1) * (j + (ny + 1) * k)
+
+    def edge_id(self, direction: int, i, j, k):
+        nx, ny, nz = self.shape
+        n_x = nx * (ny + 1) * (nz + 1)
+        n_y = (nx + 1) * ny * (nz + 1)
+        if direction == 0:
+            return i + nx * (j + (ny + 1) * k)
+        if direction == 1:
+            return n_x + i + (nx + 1) * (j + ny * k)
+        return n_x + n_y + i + (nx + 1) * (j + (ny + 1) * k)
+
+    def cell_ijk(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        nx, ny, nz = self.shape
+        e = np.arange(self.n_cells)
+        return e % nx, (e // nx) % ny, e // (nx * ny)
+
+    def cell_nodes(self) -> np.ndarray:
+        """(ne, 8) node ids, local node a + 2 b + 4 c at reference corner (a, b, c)."""
+        i, j, k = self.cell_ijk()
+        return np.stack([self.node_id(i + a, j + b, k + c)
+                         for c in (0, 1) for b in (0, 1) for a in (0, 1)], axis=1)
+
+    def cell_edges(self) -> np.ndarray:
+        """(ne, 12) edge ids in the local order of :mod:`element`."""
+        i, j, k = self.cell_ijk()
+        cols = [self.edge_id(0, i, j + b, k + c) for c in (0, 1) for b in (0, 1)]
+        cols += [self.edge_id(1, i + a, j, k + c) for c in (0, 1) for a in (0, 1)]
+        cols += [self.edge_id(2, i + a, j + b, k) for b in (0, 1) for a in (0, 1)]
+        return np.stack(cols, axis=1)
+
+    def edge_nodes(self) -> np.ndarray:
+        """(n_edges, 2) node ids of each edge, from lower to higher index."""
+        nx, ny, nz = self.shape
+        parts = []
+        for d, (mx, my, mz) in enumerate(((nx, ny + 1, nz + 1), (nx + 1, ny, nz + 1),
+                                          (nx + 1, ny + 1, nz))):
+            k, j, i = np.meshgrid(np.arange(mz), np.arange(my), np.arange(mx), indexing="ij")
+            i, j, k = i.ravel(), j.ravel(), k.ravel()
+            step = np.eye(3, dtype=int)[d]
+            parts.append(np.stack([self.node_id(i, j, k),
+                                   self.node_id(i + step[0], j + step[1], k + step[2])], axis=1))
+        return np.concatenate(parts)
+
+    def plane_index(self, axis: int, value: float) -> int:
+        c = self.coords[axis]
+        k = int(np.argmin(np.abs(c - value)))
+        if abs(c[k] - value) > 1e-7:
+            raise ConfigError(f"mesh: no mesh plane at {AXES[axis]} = {value}")
+        return k
+
+    def with_nodes(self, nodes: np.ndarray) -> "HexMesh":
+        """Same topology, moved nodes."""
+        return HexMesh(self.coords, self.cell_material, self.materials, self.dirichlet_edges,
+                       self.symmetry, np.ascontiguousarray(nodes, dtype=float))
+
+    def memory_estimate_bytes(self) -> int:
+        return estimate_memory_bytes(self.n_cells)
+
+
+def _dirichlet_edges(shape, coords, symmetry: list[SymmetryPlane], mesh: HexMesh) -> np.ndarray:
+    """Edges tangential to the far boundary and to flux_tangent symmetry planes."""
+    nx, ny, nz = shape
+    mask = np.zeros(mesh.n_edges, dtype=bool)
+    natural = {(s.axis, 0) for s in symmetry if s.kind == "flux_normal"}
+    for axis in range(3):
+        for side, idx in ((0, 0), (1, shape[axis])):
+            if side == 0 and (axis, 0) in natural:
+                continue
+            for d in range(3):
+                if d == axis:
+                    continue
+                ranges = [np.arange(nx + (d != 0)), np.arange(ny + (d != 1)),
+                          np.arange(nz + (d != 2))]
+                ranges[axis] = np.array([idx])
+                I, J, K = np.meshgrid(*ranges, indexing="ij")
+                mask[mesh.edge_id(d, I.ravel(), J.ravel(), K.ravel())] = True
+    return mask
+
+
+def build_mesh(geometry: Geometry, controls: MeshControls, check_memory: bool = True) -> HexMesh:
+    """Mesh the modelled part of ``geometry`` (the half or quarter for symmetry planes)."""
+    geometry.validate()
+    symmetry = geometry.symmetry_kinds()
+    lo = np.array(geometry.domain[0], float)
+    hi = np.array(geometry.domain[1], float)
+    for s in symmetry:
+        lo[s.axis] = s.value  # model the upper half-space
+    breaks: list[list[float]] = [[], [], []]
+    refine: list[list[float]] = [[], [], []]
+    for b in geometry.boxes:
+        for a in range(3):
+            breaks[a] += [b.lo[a], b.hi[a]]
+            if geometry.materials[b.material].is_magnetic:
+                refine[a] += [b.lo[a], b.hi[a]]
+    for c in geometry.coils:
+        for a, f in enumerate(c.faces()):
+            breaks[a] += f
+            refine[a] += f
+    for body in geometry.bodies:
+        elo, ehi = geometry.enclosure(body)
+        for a in range(3):
+            breaks[a] += [elo[a], ehi[a]]
+    for a in range(3):
+        breaks[a] += list(geometry.refine_faces[a])
+        refine[a] += list(geometry.refine_faces[a])
+    coords = tuple(grade_axis(lo[a], hi[a], breaks[a], refine[a], controls) for a in range(3))
+    cells = int(np.prod([len(c) - 1 for c in coords]))
+    if check_memory:
+        need = estimate_memory_bytes(cells)
+        have = available_memory_bytes() * controls.memory_fraction
+        if need > have:
+            raise ConfigError(
+                f"mesh of {geometry.name}: {cells} cells ({'x'.join(str(len(c) - 1) for c in coords)}"
+                f") would need about {need / 2**30:.1f} GiB, more than the "
+                f"{have / 2**30:.1f} GiB allowed; raise min_size_m/max_size_m or use symmetry")
+    names = list(geometry.materials)
+    centres = [0.5 * (c[1:] + c[:-1]) for c in coords]
+    CX, CY, CZ = np.meshgrid(*centres, indexing="ij")
+    pts = np.stack([CX.ravel("F"), CY.ravel("F"), CZ.ravel("F")], axis=1)
+    mat = np.full(len(pts), names.index("air"), dtype=np.int32)
+    for b in geometry.boxes:
+        inside = np.all((pts > np.array(b.lo)) & (pts < np.array(b.hi)), axis=1)
+        mat[inside] = names.index(b.material)
+    mesh = HexMesh(coords, mat, names, np.zeros(0, bool), symmetry)
+    mesh.dirichlet_edges = _dirichlet_edges(mesh.shape, coords, symmetry, mesh)
+    return mesh

@@ -1,0 +1,58 @@
+"""Geometric nested-dissection ordering of the edge DOFs of a structured mesh.
+
+A fill-reducing ordering for direct solvers that have no good one of their own (scipy's
+SuperLU): split the index box of cells along its longest side, number both halves
+recursively, the separating plane's edges last. On a structured grid this is the classic
+George nested dissection, with O(n^(4/3)) fill in 3D instead of the O(n^(5/3)) of banded
+orderings.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["nested_dissection"]
+
+_LEAF_EDGES = 96  # stop splitting below this many edges
+
+
+def _doubled_coords(shape) -> np.ndarray:
+    """Edge midpoints in doubled node-index coordinates (n_edges, 3), edges in mesh order."""
+    nx, ny, nz = shape
+    parts = []
+    for d, (mx, my, mz) in enumerate(((nx, ny + 1, nz + 1), (nx + 1, ny, nz + 1),
+                                      (nx + 1, ny + 1, nz))):
+        k, j, i = np.meshgrid(np.arange(mz), np.arange(my), np.arange(mx), indexing="ij")
+        c = np.stack([2 * i.ravel(), 2 * j.ravel(), 2 * k.ravel()], axis=1)
+        c[:, d] += 1
+        parts.append(c)
+    return np.concatenate(parts)
+
+
+def nested_dissection(shape, edges: np.ndarray) -> np.ndarray:
+    """Permutation of ``edges`` (global edge ids, e.g. the free ones): positions in order."""
+    coords = _doubled_coords(shape)[edges]
+    out: list[np.ndarray] = []
+    stack = [(np.arange(len(edges)), coords.min(axis=0), coords.max(axis=0), False)]
+    while stack:
+        idx, lo, hi, emit = stack.pop()
+        if emit:
+            out.append(idx)
+            continue
+        if idx.size <= _LEAF_EDGES:
+            out.append(idx)
+            continue
+        a = int(np.argmax(hi - lo))
+        mid = (lo[a] + hi[a]) // 2
+        mid += mid % 2  # a node plane has an even doubled coordinate
+        if mid <= lo[a] or mid >= hi[a]:
+            out.append(idx)
+            continue
+        c = coords[idx, a]
+        left, sep, right = idx[c < mid], idx[c == mid], idx[c > mid]
+        lhi, rlo = hi.copy(), lo.copy()
+        lhi[a], rlo[a] = mid - 1, mid + 1
+        # LIFO: push the separator first so it is emitted after both halves
+        stack.append((sep, lo, hi, True))
+        stack.append((right, rlo, hi, False))
+        stack.append((left, lo, lhi, False))
+    return np.concatenate(out)

@@ -1,0 +1,217 @@
+"""The nonlinear magnetostatic problem on one mesh: curl ν(|B|) curl A = curl (i τ).
+
+Weak form over the cotree edges: ∫ H(curl A) · curl N dV = Σ_coils i ∫ τ · curl N dV, which
+is the stationarity of the convex energy Π(A) = ∫ w(B) dV - Σ i ∫ τ · B dV. Newton uses the
+exact tangent; the line search decreases Π.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .assembly import MaterialLaw, Pattern, assemble_tangent, assemble_vector
+from .element import CellBasis
+from .gauge import free_dofs
+from .geometry import Body, Geometry
+from .mesh import HexMesh, MeshControls, build_mesh
+from .motion import body_weights, moved_nodes
+from .ordering import nested_dissection
+from .solver import DEFAULT_RTOL, Factor, NewtonResult, factorize, newton
+
+__all__ = ["MagnetostaticProblem", "Solution"]
+
+
+@dataclass
+class _Shared:
+    """Topology-dependent data shared by every moved copy of a problem."""
+
+    free: np.ndarray
+    pattern: Pattern
+    law: MaterialLaw
+    perm: np.ndarray  # fill-reducing ordering of the free DOFs
+    weights: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+class MagnetostaticProblem:
+    """Geometry + mesh + basis + sources. ``moved(body, pose)`` gives the same topology with the
+    body displaced; ``solve(currents)`` returns a :class:`Solution`."""
+
+    def __init__(self, geometry: Geometry, controls: MeshControls | None = None, *,
+                 mesh: HexMesh | None = None, backend: str = "superlu",
+                 shared: _Shared | None = None, pose: dict[str, np.ndarray] | None = None,
+                 reference_mesh: HexMesh | None = None) -> None:
+        self.geometry = geometry
+        self.controls = controls or MeshControls()
+        self.mesh = mesh if mesh is not None else build_mesh(geometry, self.controls)
+        self.reference_mesh = reference_mesh if reference_mesh is not None else self.mesh
+        self.backend = backend
+        self.pose = pose or {}
+        self.copies = 2 ** len(self.mesh.symmetry)
+        self.basis = CellBasis.from_mesh(self.mesh)
+        if shared is None:
+            free = free_dofs(self.mesh.edge_nodes(), self.mesh.dirichlet_edges,
+                             len(self.mesh.nodes))
+            materials = [geometry.materials[n] for n in self.mesh.materials]
+            shared = _Shared(free, Pattern.build(self.basis.dofs, free),
+                             MaterialLaw(materials, self.mesh.cell_material,
+                                         self.basis.dx.shape[1]),
+                             nested_dissection(self.mesh.shape, np.nonzero(free)[0]))
+        self.shared = shared
+        self.pattern = shared.pattern
+        self.law = shared.law
+        self._sources()
+
+    @property
+    def dofs(self) -> int:
+        return self.pattern.n_free
+
+    # --- sources ---------------------------------------------------------------------------
+    def _coil_frame(self, coil_body: str | None):
+        """Rotation and reference/physical centres of the body a coil moves with."""
+        if coil_body is None or coil_body not in self.pose:
+            return np.eye(3), np.zeros(3), np.zeros(3)
+        from .motion import rotation_matrix
+        body = self.body(coil_body)
+        c = self.geometry.reference_point(body)
+        p = self.pose[coil_body]
+        return rotation_matrix(*p[3:]), c, c + p[:3]
+
+    def _sources(self) -> None:
+        self.tau: dict[str, np.ndarray] = {}
+        self.source_unit: dict[str, np.ndarray] = {}
+        for coil in self.geometry.coils:
+            R, c_ref, c_now = self._coil_frame(coil.body)
+            # τ moves rigidly with its body: evaluate at the point's reference position
+            ref_pts = (self.basis.points - c_now) @ R + c_ref
+            tau = coil.turn_density(ref_pts) @ R.T
+            self.tau[coil.name] = tau
+            self.source_unit[coil.name] = self.pattern.vector(assemble_vector(self.basis, tau),
+                                                              self.basis.dofs)
+
+    def body(self, name: str) -> Body:
+        for b in self.geometry.bodies:
+            if b.name == name:
+                return b
+        raise KeyError(name)
+
+    # --- motion ----------------------------------------------------------------------------
+    def moved(self, body_name: str, pose) -> "MagnetostaticProblem":
+        """Same topology with ``body_name`` moved by the small pose (dx, dy, dz, α, β, γ)
+        relative to this problem's reference mesh."""
+        body = self.body(body_name)
+        if body_name not in self.shared.weights:
+            self.shared.weights[body_name] = body_weights(self.reference_mesh, self.geometry,
+                                                          body)
+        centre = self.geometry.reference_point(body)
+        nodes = moved_nodes(self.reference_mesh, self.shared.weights[body_name],
+                            np.asarray(pose, float), centre)
+        return MagnetostaticProblem(self.geometry, self.controls,
+                                    mesh=self.reference_mesh.with_nodes(nodes),
+                                    backend=self.backend, shared=self.shared,
+                                    pose={body_name: np.asarray(pose, float)},
+                                    reference_mesh=self.reference_mesh)
+
+    # --- solve -----------------------------------------------------------------------------
+    def _full(self, a_free: np.ndarray) -> np.ndarray:
+        x = np.zeros(self.mesh.n_edges)
+        x[self.shared.free] = a_free
+        return x
+
+    def rhs(self, currents_A: dict[str, float]) -> np.ndarray:
+        f = np.zeros(self.dofs)
+        for coil in self.geometry.coils:
+            f += float(currents_A.get(coil.name, coil.current_A)) * self.source_unit[coil.name]
+        return f
+
+    def solve(self, currents_A: dict[str, float] | None = None, *, a0: np.ndarray | None = None,
+              rtol: float = DEFAULT_RTOL, max_iterations: int = 30, strict: bool = True,
+              reuse: Factor | None = None) -> "Solution":
+        """Solve for the coil currents [A] (default: each coil's ``current_A``).
+
+        ``a0``: warm start (free DOFs of a previous solution on the same topology).
+        """
+        currents = {c.name: float((currents_A or {}).get(c.name, c.current_A))
+                    for c in self.geometry.coils}
+        f = self.rhs(currents)
+
+        def residual(a):
+            B = self.basis.curl(self._full(a))
+            nu, extra, w = self.law.evaluate(B)
+            H = nu[:, :, None] * B
+            R = f - self.pattern.vector(assemble_vector(self.basis, H), self.basis.dofs)
+            energy = float(np.sum(w * self.basis.dx) - f @ a)
+            return R, energy, (B, nu, extra, w)
+
+        def tangent(state):
+            B, nu, extra, _ = state
+            return self.pattern.matrix(assemble_tangent(self.basis, nu, extra, B))
+
+        start = np.zeros(self.dofs) if a0 is None else np.asarray(a0, float)
+        result = newton(residual, tangent, float(np.linalg.norm(f)), start,
+                        linear=self.law.is_linear, rtol=rtol, max_iterations=max_iterations,
+                        backend=self.backend, strict=strict, reuse=reuse,
+                        perm=self.shared.perm)
+        if result.factor is None and self.law.is_linear and reuse is not None:
+            result.factor = reuse
+        return Solution(self, currents, result, result.state)  # type: ignore[attr-defined]
+
+
+class Solution:
+    """Fields and integral quantities of one solve (whole-model values: symmetry copies are
+    accounted for)."""
+
+    def __init__(self, problem: MagnetostaticProblem, currents_A: dict[str, float],
+                 newton_result: NewtonResult, state: Any) -> None:
+        self.problem = problem
+        self.currents_A = currents_A
+        self.newton = newton_result
+        self.a = newton_result.a
+        self.B, self.nu, self.extra, self.w = state
+        self._factor = newton_result.factor
+
+    @property
+    def converged(self) -> bool:
+        return self.newton.converged
+
+    @property
+    def H(self) -> np.ndarray:
+        return self.nu[:, :, None] * self.B
+
+    def edge_values(self) -> np.ndarray:
+        return self.problem._full(self.a)
+
+    def energy_J(self) -> float:
+        """W = ∫ ∫0^B H·dB dV."""
+        return float(np.sum(self.w * self.problem.basis.dx)) * self.problem.copies
+
+    def coenergy_J(self) -> float:
+        """W' = ∫ (H·B - w) dV."""
+        hb = self.nu * np.einsum("eqi,eqi->eq", self.B, self.B)
+        return float(np.sum((hb - self.w) * self.problem.basis.dx)) * self.problem.copies
+
+    def flux_linkage_Wb(self, coil: str) -> float:
+        """ψ = ∫ B · τ dV (= ∫ A · J/i dV)."""
+        tau = self.problem.tau[coil]
+        return float(np.sum(np.einsum("eqi,eqi->eq", self.B, tau) * self.problem.basis.dx)
+                     ) * self.problem.copies
+
+    def tangent_factor(self) -> Factor:
+        """Factor of the exact tangent at this solution (reused when the problem is linear)."""
+        if self._factor is None:
+            K = self.problem.pattern.matrix(assemble_tangent(self.problem.basis, self.nu,
+                                                             self.extra, self.B))
+            self._factor = factorize(K, self.problem.backend, self.problem.shared.perm)
+        return self._factor
+
+    def incremental_inductance_H(self) -> dict[str, dict[str, float]]:
+        """L_jk = ∂ψ_j/∂i_k at constant pose = f_jᵀ K_t⁻¹ f_k."""
+        names = [c.name for c in self.problem.geometry.coils]
+        F = np.stack([self.problem.source_unit[n] for n in names], axis=1)
+        X = self.tangent_factor().solve(F)
+        L = F.T @ X.reshape(F.shape) * self.problem.copies
+        return {a: {b: float(L[i, j]) for j, b in enumerate(names)} for i, a in enumerate(names)}
+
+    def dflux_dcurrent_solution(self, coil: str) -> np.ndarray:
+        return self.tangent_factor().solve(self.problem.source_unit[coil])

@@ -1,0 +1,145 @@
+"""Sparse direct factorisations and Newton's method with exact Jacobian and line search.
+
+The gauged tangent is symmetric positive definite. Backends (chosen by measurement, see
+benchmarks/results_fem.md): ``superlu`` (scipy's SuperLU in symmetric mode, no pivoting, on
+the matrix pre-permuted by the mesh's geometric nested dissection: 6-30x faster than SuperLU's
+own orderings here, on par with PARDISO), ``superlu_mmd`` / ``superlu_colamd`` (SuperLU's own
+orderings, for comparison) and ``pardiso`` (MKL PARDISO through pypardiso, SPD, if installed).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..errors import ModelError, SolverError
+
+__all__ = ["factorize", "Factor", "NewtonResult", "newton", "BACKENDS"]
+
+BACKENDS = ("superlu", "superlu_mmd", "superlu_colamd", "pardiso")
+# Table 1: relative tolerance of the nonlinear solver
+DEFAULT_RTOL = 2.5e-6
+_ARMIJO_C = 1e-4  # sufficient-decrease constant of the energy line search
+_MAX_HALVINGS = 12
+
+
+class Factor:
+    """A factorised SPD matrix: ``solve(b)`` for one or several right-hand sides."""
+
+    def __init__(self, matrix: sp.csr_matrix, backend: str = "superlu",
+                 perm: np.ndarray | None = None) -> None:
+        self.backend = backend
+        self.n = matrix.shape[0]
+        self.perm = perm if backend == "superlu" else None
+        t0 = time.perf_counter()
+        if backend in ("superlu", "superlu_mmd", "superlu_colamd"):
+            if self.perm is not None:
+                matrix = matrix[self.perm][:, self.perm]
+            spec = {"superlu": "NATURAL" if self.perm is not None else "MMD_AT_PLUS_A",
+                    "superlu_mmd": "MMD_AT_PLUS_A", "superlu_colamd": "COLAMD"}[backend]
+            symmetric = backend != "superlu_colamd"
+            self._lu = spla.splu(matrix.tocsc(), permc_spec=spec,
+                                 diag_pivot_thresh=0.0 if symmetric else 1.0,
+                                 options=dict(SymmetricMode=True) if symmetric else {})
+            self.fill = int(self._lu.L.nnz + self._lu.U.nnz)
+        elif backend == "pardiso":
+            try:
+                import pypardiso
+            except ImportError:
+                raise ModelError("fem solver backend 'pardiso' needs the pypardiso package "
+                                 "(pip install pypardiso)") from None
+            self._pardiso = pypardiso.PyPardisoSolver(mtype=2)
+            self._pardiso.set_statistical_info_off()
+            self._upper = sp.triu(matrix, format="csr")
+            self._pardiso.factorize(self._upper)
+            self.fill = -1
+        else:
+            raise ModelError(f"fem solver backend {backend!r} unknown; choose from {BACKENDS}")
+        self.factor_time_s = time.perf_counter() - t0
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if self.backend == "pardiso":
+            return self._pardiso.solve(self._upper, np.ascontiguousarray(b))
+        b = np.asarray(b, dtype=float)
+        if self.perm is None:
+            return self._lu.solve(b)
+        x = np.empty_like(b)
+        x[self.perm] = self._lu.solve(b[self.perm])
+        return x
+
+    def release(self) -> None:
+        if self.backend == "pardiso":
+            self._pardiso.free_memory(everything=True)
+
+
+def factorize(matrix: sp.csr_matrix, backend: str = "superlu",
+              perm: np.ndarray | None = None) -> Factor:
+    return Factor(matrix, backend, perm)
+
+
+@dataclass
+class NewtonResult:
+    a: np.ndarray  # free-DOF solution
+    converged: bool
+    iterations: int  # Newton steps taken (factorisations)
+    residuals: list[float] = field(default_factory=list)  # relative residual at each iterate
+    factor: Factor | None = None  # factor of the tangent at the final iterate, when exact
+    time_s: float = 0.0
+
+
+def newton(residual: Callable[[np.ndarray], tuple[np.ndarray, float, object]],
+           tangent: Callable[[object], sp.csr_matrix],
+           rhs_norm: float, a0: np.ndarray, *, linear: bool, rtol: float = DEFAULT_RTOL,
+           max_iterations: int = 30, backend: str = "superlu", strict: bool = True,
+           reuse: Factor | None = None, perm: np.ndarray | None = None) -> NewtonResult:
+    """Solve R(a) = 0 where R = -∂Π/∂a for a convex energy Π.
+
+    ``residual(a)`` returns (R, Π, state); ``tangent(state)`` the exact Jacobian -∂R/∂a.
+    Backtracking on Π (Armijo) keeps saturating iterations from overshooting. ``reuse`` is a
+    factor from a previous solve on the same mesh, tried first as a chord method while it
+    contracts the residual at least twofold per step. Unconverged: SolverError if ``strict``,
+    else the result with ``converged=False``.
+    """
+    t0 = time.perf_counter()
+    a = a0.copy()
+    R, energy, state = residual(a)
+    scale = max(rhs_norm, 1e-300)
+    history = [float(np.linalg.norm(R) / scale)]
+    factor = None
+    steps = 0
+    chord = reuse
+    if rhs_norm == 0.0:
+        return NewtonResult(np.zeros_like(a), True, 0, [0.0], None, 0.0)
+    while history[-1] > rtol and steps < max_iterations:
+        if chord is not None:
+            d = chord.solve(R)
+        else:
+            factor = factorize(tangent(state), backend, perm)
+            d = factor.solve(R)
+            steps += 1
+        slope = float(R @ d)
+        t = 1.0
+        for _ in range(_MAX_HALVINGS):
+            R_new, e_new, s_new = residual(a + t * d)
+            if e_new <= energy - _ARMIJO_C * t * slope or linear:
+                break
+            t *= 0.5
+        a = a + t * d
+        R, energy, state = R_new, e_new, s_new
+        history.append(float(np.linalg.norm(R) / scale))
+        if chord is not None and (history[-1] > 0.5 * history[-2]
+                                  or len(history) > max_iterations):
+            chord = None  # not contracting (or too slowly): switch to the exact tangent
+    converged = history[-1] <= rtol
+    result = NewtonResult(a, converged, steps, history, factor if (linear and factor) else None,
+                          time.perf_counter() - t0)
+    result.state = state  # type: ignore[attr-defined]
+    if not converged and strict:
+        raise SolverError(f"Newton did not converge in {steps} iterations: relative residual "
+                          f"{history[-1]:.3e} > {rtol:.1e} (history "
+                          f"{', '.join(f'{r:.2e}' for r in history)})")
+    return result

@@ -227,6 +227,7 @@ class Geometry:
     domain: tuple[tuple[float, float, float], tuple[float, float, float]]
     symmetry: list[SymmetryPlane] = field(default_factory=list)
     refine_faces: list[list[float]] = field(default_factory=lambda: [[], [], []])
+    planes: list[list[float]] = field(default_factory=lambda: [[], [], []])  # extra mesh planes
     name: str = "geometry"
 
     def __post_init__(self) -> None:
@@ -288,7 +289,7 @@ class Geometry:
                       for c in self.coils),
                 tuple((b.name, b.boxes, b.enclosure, b.reference_point_m) for b in self.bodies),
                 self.domain, tuple((s.axis, s.value, s.kind) for s in self.symmetry),
-                tuple(tuple(f) for f in self.refine_faces))
+                tuple(tuple(f) for f in self.refine_faces), tuple(tuple(f) for f in self.planes))
 
     # --- validation ----------------------------------------------------------------------
     def validate(self) -> None:

@@ -208,8 +208,17 @@ def _dirichlet_edges(shape, coords, symmetry: list[SymmetryPlane], mesh: HexMesh
     return mask
 
 
-def build_mesh(geometry: Geometry, controls: MeshControls, check_memory: bool = True) -> HexMesh:
-    """Mesh the modelled part of ``geometry`` (the half or quarter for symmetry planes)."""
+def subdivide_axis(coords: np.ndarray, m: int) -> np.ndarray:
+    """Split every interval into ``m`` equal ones (uniform h-refinement for convergence)."""
+    t = np.arange(m) / m
+    inner = coords[:-1, None] + t[None, :] * np.diff(coords)[:, None]
+    return np.concatenate([inner.ravel(), coords[-1:]])
+
+
+def build_mesh(geometry: Geometry, controls: MeshControls, check_memory: bool = True,
+               subdivide: int = 1) -> HexMesh:
+    """Mesh the modelled part of ``geometry`` (the half or quarter for symmetry planes);
+    ``subdivide`` splits every cell into subdivide³ (convergence studies)."""
     geometry.validate()
     symmetry = geometry.symmetry_kinds()
     lo = np.array(geometry.domain[0], float)
@@ -232,9 +241,13 @@ def build_mesh(geometry: Geometry, controls: MeshControls, check_memory: bool = 
         for a in range(3):
             breaks[a] += [elo[a], ehi[a]]
     for a in range(3):
-        breaks[a] += list(geometry.refine_faces[a])
+        breaks[a] += list(geometry.refine_faces[a]) + list(geometry.planes[a])
         refine[a] += list(geometry.refine_faces[a])
+    for s in geometry.symmetry:
+        breaks[s.axis].append(s.value)  # so the full model's mesh contains the half model's
     coords = tuple(grade_axis(lo[a], hi[a], breaks[a], refine[a], controls) for a in range(3))
+    if subdivide > 1:
+        coords = tuple(subdivide_axis(c, subdivide) for c in coords)
     cells = int(np.prod([len(c) - 1 for c in coords]))
     if check_memory:
         need = estimate_memory_bytes(cells)

@@ -1,11 +1,12 @@
 """The rig's pad: a U-shaped electromagnet above a simplified UIC 60 rail head.
 
 Frame: rail head top at y = 0, pad face at y = gap; x along the rail, z lateral, both centred.
-Pad (defaults): two pole shoes 148 mm long (x) × 25 mm wide (z), so each pole face is
-0.0037 m² (Table 2's A_g), separated by a 22 mm slot, so the pad is as wide as the 72 mm rail
-head; 45 mm high, joined by a 25 mm yoke. The 95-turn winding (Table 2) is wound around the
-yoke (axis z): its lower side lies in the slot, its upper side over the yoke, its ends beyond
-the yoke's ends; 12 mm radial build, 2 mm clearance. Pad iron: M-19 (3 % Si) steel; rail:
+Pad (defaults, the same as the rig configuration's magnetic-circuit pad): two pole shoes
+123.3 mm long (x) × 30 mm wide (z), so each pole face is 0.0037 m² (Table 2's A_g),
+separated by a 12 mm slot, so the pad is as wide as the 72 mm rail head; 45 mm high, joined
+by a 25 mm yoke. The 95-turn winding (Table 2) is wound around the yoke (axis z): its lower
+side lies in the slot, its upper side over the yoke, its ends beyond the yoke's ends; 12 mm
+radial build, 1.5 mm clearance. Pad iron: M-19 (3 % Si) steel; rail:
 1018 steel (no published B-H curve of R260 rail steel).
 
 Rail simplification: UIC 60 head as a 72 mm × 51 mm box (the crown radii and the side tapers
@@ -45,14 +46,14 @@ def data_path(name: str) -> Path:
 class PadGeometry:
     """Parameters of one pad and its rail fraction [m]; all defaults documented above."""
 
-    pad_length_m: float = 0.148
-    pole_width_m: float = 0.025
-    slot_width_m: float = 0.022
+    pad_length_m: float = 0.1233
+    pole_width_m: float = 0.030
+    slot_width_m: float = 0.012
     pole_height_m: float = 0.045
     yoke_height_m: float = 0.025
     turns: float = 95.0
     coil_thickness_m: float = 0.012
-    coil_clearance_m: float = 0.002
+    coil_clearance_m: float = 0.0015
     rail_head_width_m: float = 0.072
     rail_head_height_m: float = 0.051
     rail_web_thickness_m: float = 0.0165
@@ -150,5 +151,7 @@ def pad_geometry(p: PadGeometry, gap_m: float, current_A: float = 0.0) -> Geomet
     materials = {"air": Material("air"),
                  "pad_steel": _material("pad_steel", p.pad_bh_csv, p.pad_mu_r),
                  "rail_steel": _material("rail_steel", p.rail_bh_csv, p.rail_mu_r)}
+    # the planes x = 0 and z = 0 are always mesh planes, so half and quarter models are exact
+    # restrictions of the full model's mesh
     return Geometry(materials, boxes, [coil], bodies, (tuple(lo), tuple(hi)), sym[p.symmetry],
-                    name=f"pad@{g * 1e3:.3f}mm")
+                    planes=[[0.0], [], [0.0]], name=f"pad@{g * 1e3:.3f}mm")

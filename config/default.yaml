@@ -1,0 +1,97 @@
+# magbrake default rig: the reference rig of the paper (10 pads in parallel behind an
+# ammeter, 24 V supply) with a self-consistent electromagnetic model.
+#
+# Provenance of the values:
+#   [paper]   Table 2 of the reference paper
+#   [derived] derived here, reason given
+#   [assumed] a plausible value the paper does not give
+# The paper's Table 2 is not self-consistent (see ../shared/notes/physics.md): its 1.2 H pad
+# inductance needs μr ≈ 11 000, and Eq 15 with α > 1 holds nothing at contact. This default
+# therefore uses the magnetic equivalent circuit (model `magnetic_circuit`): saturating M-19
+# pad iron, 1018 steel rail head, a 20 µm residual gap at contact and pole-to-pole leakage.
+# With Table 2's 95 turns and 4.17 A per pad it gives ≈ 1.4 T in the core and ≈ 5.4 kN of
+# holding force per pad, and an inductance of ≈ 0.12 H (secant, at contact) that follows from
+# the geometry instead of being stated. The paper-literal preset is config/paper_table2.yaml.
+name: default
+description: reference rig, 10 pads, self-consistent magnetic-circuit model
+
+pads:
+  count: 10                      # [paper] ten polar expansions
+  defaults:
+    resistance_ohm: 4.5          # [paper] at 20 °C
+    turns: 95                    # [paper]
+    air_gap_area_m2: 0.0037      # [paper] one pole face
+    magnetic_path_length_m: 0.385  # [paper]
+    mass_kg: 30.0                # [assumed] pad with its winding
+    inertia_kg_m2: [0.05, 0.08, 0.05]   # [assumed] principal, about the CoM
+    centre_of_mass_m: [0.0, 0.06, 0.0]  # [assumed] 60 mm above the face centre
+    face_length_m: 0.1233        # [derived] A_g / pole width (30 mm)
+    face_width_m: 0.072          # [paper] the UIC 60 rail head width
+    thermal:
+      enabled: true              # [derived] the paper attributes the current's slow fall to heating
+      heat_capacity_J_per_K: 2000.0      # [assumed] ≈ 5 kg of copper
+      thermal_resistance_K_per_W: 0.5    # [assumed]
+  overrides: []
+
+circuit:
+  topology: parallel             # [paper]
+  ammeter_resistance_ohm: 0.125  # [paper]
+  supply_resistance_ohm: 0.0     # [paper: not given]
+  mutual_inductance_H: 0.0       # [paper: future work]
+
+supply:
+  profile: constant
+  voltage_V: 24.0                # [paper]
+
+electromagnetic:
+  model: magnetic_circuit
+  literature:
+    relative_permeability: 100.0   # [paper]
+  lumped:
+    relative_permeability: 100.0   # [paper]
+    alpha: 3.5                     # [paper] 3.4-3.6
+    dispersed_gap_m: 0.35          # [paper] y2
+  table:
+    file: default_inductance_table.csv   # [derived] L(y) = ψ/i of the magnetic circuit at 4.17 A
+  magnetic_circuit:
+    residual_gap_m: 2.0e-5         # [assumed] roughness and paint at contact
+    pole_length_m: 0.1233          # [derived] pole face = A_g
+    pole_width_m: 0.030            # [assumed] two poles across the 72 mm head
+    pole_offset_m: 0.021           # [assumed]
+    fringing_factor: 1.0           # [assumed] A_eff = (a + k g)(b + k g)
+    core_length_m: 0.385           # [paper] l
+    core_area_m2: 0.0037           # [paper] A_g
+    rail_length_m: 0.06            # [assumed] across the head between the poles
+    rail_area_m2: 0.0037           # [assumed]
+    leakage_permeance_H: 1.5e-6    # [assumed] gives L(0.35 m) ≈ 14 mH
+    core_bh_file: shared:bh_m19_silicon_steel.csv   # 3 % Si steel, as the paper's Fig. 8
+    rail_bh_file: shared:bh_1018_carbon_steel.csv   # stand-in for rail steel
+
+mechanics:
+  gravity_m_s2: [0.0, -9.81, 0.0]
+  contact:
+    stiffness_N_per_m: 2.5e8       # [assumed] per corner: 1e9 N/m per pad, steel on steel
+    damping_N_s_per_m: 8.0e4       # [assumed] ≈ critical for 30 kg on 1e9 N/m
+  friction:                        # [assumed] the shape of the paper's Fig. 10
+    sliding_speed_m_s: [0.0, 0.002, 0.01, 0.1, 1.0, 10.0]
+    coefficient: [0.0, 0.15, 0.25, 0.2, 0.15, 0.1]
+
+sequence:
+  detachments: 2                   # [paper] two consecutive detachments
+  contact_min_s: 0.05
+  contact_max_s: 2.0
+  steady_current_tolerance_per_s: 0.02
+  pull_rate_N_per_s: 40000.0       # [assumed]
+  detachment_gap_m: 5.0e-4
+  after_detachment: lift
+  lift_gap_m: 0.01
+  lift_time_s: 0.25
+  dwell_s: 0.3
+  servo_bandwidth_rad_s: 40.0     # lift and lower moves settle in ≈ 0.15 s
+
+simulation:
+  method: stiff
+  stiff_solver: Radau
+  rtol: 1.0e-5
+  output_interval_s: 5.0e-4
+  fixed_step_s: 5.0e-5

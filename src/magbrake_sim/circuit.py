@@ -1,0 +1,222 @@
+"""Supply circuit: n pads in parallel (or series) behind one ammeter (Eqs 1, 11, 12
+generalised), with supply internal resistance, an optional current limit, winding heating and
+constant mutual inductance between neighbouring pads.
+
+Mesh formulation, valid for both topologies: branch (mesh) currents j, pad currents i = B j,
+supply current I_s = cᵀ j. Parallel: B = I_n, c = 1_n. Series: B = 1_n, c = [1]. Kirchhoff:
+
+    Bᵀ (L_inc + M) B dj/dt = V_s c − (R_s + R_amm) c cᵀ j − Bᵀ (R(T) i + e_motion)
+
+with L_inc = ∂ψ/∂i per pad (diagonal), M the neighbour mutual inductances and
+e_motion = (∂ψ/∂x)·ẋ the motional back-EMF. The current limit is a fold-back: above the limit
+the supply voltage drops by R_fold (I_s − I_lim), a stiff droop that approximates a CV/CC
+supply without a discrete mode switch.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .config import RigConfig
+from .errors import ConfigError
+
+__all__ = ["SupplyProfile", "SupplyCircuit", "CURRENT_LIMIT_FOLDBACK_OHM"]
+
+CURRENT_LIMIT_FOLDBACK_OHM = 100.0  # droop resistance above the current limit
+
+
+class SupplyProfile:
+    """Supply voltage set-point V(t) [V]: constant, steps, ramp or a CSV time series."""
+
+    def __init__(self, function: Callable[[float], float], description: str) -> None:
+        self._function = function
+        self.description = description
+
+    def __call__(self, t_s: float) -> float:
+        return float(self._function(t_s))
+
+    @classmethod
+    def from_config(cls, cfg: RigConfig) -> "SupplyProfile":
+        s = cfg.supply
+        if s.profile == "constant":
+            v = s.voltage_V
+            return cls(lambda t: v, f"constant {v:g} V")
+        if s.profile == "steps":
+            times = np.array([st.t_s for st in s.steps])
+            values = np.array([st.voltage_V for st in s.steps])
+            v0 = s.voltage_V
+
+            def steps(t: float) -> float:
+                k = np.searchsorted(times, t, side="right") - 1
+                return v0 if k < 0 else values[k]
+            return cls(steps, f"{len(times)} steps from {v0:g} V")
+        if s.profile == "ramp":
+            t0, t1, v0, v1 = s.ramp_start_s, s.ramp_end_s, s.voltage_V, s.ramp_end_voltage_V
+            return cls(lambda t: float(np.interp(t, [t0, t1], [v0, v1])),
+                       f"ramp {v0:g} V -> {v1:g} V over [{t0:g}, {t1:g}] s")
+        path = cfg.data_path(s.csv_file or "")
+        t, v = _read_voltage_csv(path)
+        return cls(lambda x: float(np.interp(x, t, v)), f"CSV {path.name} ({t.size} rows)")
+
+
+def _read_voltage_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    try:
+        data = np.genfromtxt(path, delimiter=",", names=True)
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read supply CSV ({exc})") from None
+    names = data.dtype.names or ()
+    if "t_s" not in names or "voltage_V" not in names:
+        raise ConfigError(f"{path}: expected columns t_s, voltage_V; found {list(names)}")
+    t, v = np.atleast_1d(data["t_s"]), np.atleast_1d(data["voltage_V"])
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
+        bad = int(np.nonzero(~(np.isfinite(t) & np.isfinite(v)))[0][0])
+        raise ConfigError(f"{path}: row {bad + 2}: expected finite t_s and voltage_V, found NaN")
+    if np.any(np.diff(t) <= 0):
+        bad = int(np.nonzero(np.diff(t) <= 0)[0][0])
+        raise ConfigError(f"{path}: row {bad + 3}: expected t_s strictly increasing, found "
+                          f"{t[bad + 1]} after {t[bad]}")
+    return t, v
+
+
+@dataclass
+class CircuitParameters:
+    topology: str
+    resistance_20C_ohm: np.ndarray  # (n,)
+    common_resistance_ohm: float  # R_s + R_amm
+    supply_resistance_ohm: float
+    ammeter_resistance_ohm: float
+    mutual_inductance_H: float
+    current_limit_A: float | None
+    thermal_enabled: np.ndarray  # (n,) bool
+    alpha_per_K: np.ndarray
+    heat_capacity_J_per_K: np.ndarray
+    thermal_resistance_K_per_W: np.ndarray
+    ambient_C: np.ndarray
+    initial_C: np.ndarray
+
+
+class SupplyCircuit:
+    """The electrical sub-model: branch currents and winding temperatures."""
+
+    def __init__(self, cfg: RigConfig) -> None:
+        pads = cfg.pad_parameters()
+        n = len(pads)
+        c = cfg.circuit
+        self.pads = n
+        self.topology = c.topology
+        self.profile = SupplyProfile.from_config(cfg)
+        self.params = CircuitParameters(
+            topology=c.topology,
+            resistance_20C_ohm=np.array([p.resistance_ohm for p in pads]),
+            common_resistance_ohm=c.supply_resistance_ohm + c.ammeter_resistance_ohm,
+            supply_resistance_ohm=c.supply_resistance_ohm,
+            ammeter_resistance_ohm=c.ammeter_resistance_ohm,
+            mutual_inductance_H=c.mutual_inductance_H,
+            current_limit_A=c.current_limit_A,
+            thermal_enabled=np.array([p.thermal.enabled for p in pads]),
+            alpha_per_K=np.array([p.thermal.resistance_temperature_coefficient_per_K for p in pads]),
+            heat_capacity_J_per_K=np.array([p.thermal.heat_capacity_J_per_K for p in pads]),
+            thermal_resistance_K_per_W=np.array([p.thermal.thermal_resistance_K_per_W for p in pads]),
+            ambient_C=np.array([p.thermal.ambient_temperature_C for p in pads]),
+            initial_C=np.array([p.thermal.initial_temperature_C for p in pads]),
+        )
+        if c.topology == "parallel":
+            self.branch_matrix = np.eye(n)  # B
+            self.supply_vector = np.ones(n)  # c
+        else:
+            self.branch_matrix = np.ones((n, 1))
+            self.supply_vector = np.ones(1)
+        self.branches = self.branch_matrix.shape[1]
+        mutual = np.zeros((n, n))
+        if c.mutual_inductance_H and n > 1:
+            k = np.arange(n - 1)
+            mutual[k, k + 1] = mutual[k + 1, k] = c.mutual_inductance_H
+        self.mutual_matrix = mutual
+        self._diagonal = c.topology == "parallel" and not np.any(mutual)
+        self._check_mutual(cfg)
+
+    def _check_mutual(self, cfg: RigConfig) -> None:
+        if self.params.mutual_inductance_H < 0:
+            raise ConfigError(f"{cfg.source or '<configuration>'}: circuit.mutual_inductance_H: "
+                              f"expected >= 0, found {self.params.mutual_inductance_H}")
+
+    # -- state helpers -------------------------------------------------------------------
+    def initial_branch_currents(self) -> np.ndarray:
+        return np.zeros(self.branches)
+
+    def pad_currents(self, branch_currents: np.ndarray) -> np.ndarray:
+        return self.branch_matrix @ branch_currents
+
+    def supply_current(self, branch_currents: np.ndarray) -> np.ndarray:
+        return float(self.supply_vector @ branch_currents)
+
+    def resistance_ohm(self, temperature_C: np.ndarray) -> np.ndarray:
+        p = self.params
+        return p.resistance_20C_ohm * (1.0 + p.alpha_per_K * (temperature_C - 20.0))
+
+    def steady_current_A(self, supply_voltage_V: float, temperature_C: np.ndarray | None = None):
+        """Ammeter current at steady state (no motion): V / (R_s + R_amm + R_eq)."""
+        r = self.resistance_ohm(self.params.initial_C if temperature_C is None else temperature_C)
+        r_eq = 1.0 / np.sum(1.0 / r) if self.topology == "parallel" else np.sum(r)
+        return supply_voltage_V / (self.params.common_resistance_ohm + r_eq)
+
+    def effective_supply_voltage(self, set_voltage_V: float, supply_current_A: float) -> float:
+        limit = self.params.current_limit_A
+        if limit is not None and supply_current_A > limit:
+            return set_voltage_V - CURRENT_LIMIT_FOLDBACK_OHM * (supply_current_A - limit)
+        return set_voltage_V
+
+    # -- dynamics ------------------------------------------------------------------------
+    def branch_inductance(self, incremental_inductance_H: np.ndarray) -> np.ndarray:
+        b = self.branch_matrix
+        return b.T @ ((np.diag(incremental_inductance_H) + self.mutual_matrix) @ b)
+
+    def derivatives(self, set_voltage_V: float, branch_currents: np.ndarray,
+                    temperature_C: np.ndarray, incremental_inductance_H: np.ndarray,
+                    motional_emf_V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """dj/dt [A/s] and dT/dt [K/s]."""
+        b, c = self.branch_matrix, self.supply_vector
+        i = b @ branch_currents
+        supply = float(c @ branch_currents)
+        v = self.effective_supply_voltage(set_voltage_V, supply)
+        r = self.resistance_ohm(temperature_C)
+        rhs = v * c - self.params.common_resistance_ohm * c * supply - b.T @ (r * i + motional_emf_V)
+        if self._diagonal:  # parallel pads without mutual coupling: L is diagonal
+            dj = rhs / incremental_inductance_H
+        else:
+            dj = np.linalg.solve(self.branch_inductance(incremental_inductance_H), rhs)
+        return dj, self.temperature_rate(temperature_C, r, i)
+
+    def temperature_rate(self, temperature_C, resistance_ohm, pad_current_A) -> np.ndarray:
+        p = self.params
+        rate = (resistance_ohm * pad_current_A**2
+                - (temperature_C - p.ambient_C) / p.thermal_resistance_K_per_W) / p.heat_capacity_J_per_K
+        return np.where(p.thermal_enabled, rate, 0.0)
+
+    def step(self, dt_s: float, set_voltage_V: float, branch_currents: np.ndarray,
+             temperature_C: np.ndarray, incremental_inductance_H: np.ndarray,
+             motional_emf_V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One backward-Euler step of the (linear in j) circuit, with the flux-linkage
+        sensitivities of the start of the step: returns (j, T) at t + dt."""
+        b, c = self.branch_matrix, self.supply_vector
+        r = self.resistance_ohm(temperature_C)
+        common = self.params.common_resistance_ohm
+        supply = float(c @ branch_currents)
+        v = set_voltage_V
+        limit = self.params.current_limit_A
+        if limit is not None and supply > limit:
+            common = common + CURRENT_LIMIT_FOLDBACK_OHM
+            v = set_voltage_V + CURRENT_LIMIT_FOLDBACK_OHM * limit
+        inductance = self.branch_inductance(incremental_inductance_H)
+        matrix = inductance + dt_s * (common * np.outer(c, c) + b.T @ (r[:, None] * b))
+        rhs = inductance @ branch_currents + dt_s * (v * c - b.T @ motional_emf_V)
+        j = np.linalg.solve(matrix, rhs)
+        i = b @ j
+        temperature = temperature_C + dt_s * self.temperature_rate(temperature_C, r, i)
+        return j, temperature
+
+    def mutual_energy_J(self, pad_current_A: np.ndarray) -> float:
+        return 0.5 * float(pad_current_A @ self.mutual_matrix @ pad_current_A)

@@ -1,0 +1,234 @@
+"""``magnetic_circuit``: a magnetic equivalent circuit of a U-shaped pad on the rail head.
+
+The coil (N turns on the yoke) drives the core flux Φ_c through the pad iron (length l_c,
+section A_c, saturating B-H curve). At the pole tips the flux splits into a leakage path
+(constant permeance P_leak, pole to pole through air) and the useful path: pole A's air gap,
+the rail head iron (l_r, A_r, its own B-H curve) and pole B's air gap, carrying Φ_g.
+
+Each pole face is split into a front and a rear half along the rail (x), in parallel, so
+pitch (γ, about z) and roll (α, about x) change the four sub-gaps differently and produce
+moments. A sub-gap of local gap g has reluctance g / (μ0 A_eff(g)) with a fringing-widened
+area A_eff = (a + k g)(b + k g). Every gap carries a residual gap g_0 (surface roughness,
+paint) so that the reluctance stays finite at contact and the magnet holds the pad there
+with a finite force, limited by saturation, as a real magnet does.
+
+Solving: for a given current, one monotone scalar equation in Φ_g (the MMF balance
+N i = U_core + U_gap + U_rail), by safeguarded Newton. Everything else follows in closed form:
+ψ = N Φ_c; the energy W is the sum of the branch energies (exact integral of the B-H
+interpolant); the generalised force at constant flux linkage is −½ Φ_g² ∂R_gap/∂q (the flux
+split is stationary), which equals ∂W'/∂q at constant current; ∂ψ/∂i and ∂ψ/∂q come from
+implicit differentiation of the MMF balance. Compiled with numba, vectorised over pads.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numba
+import numpy as np
+
+from ..errors import SolverError
+from ..materials import MU0, BHCurve, _bh_scalar
+from .base import ElectromagneticModel, MagneticState
+
+__all__ = ["MagneticCircuitModel"]
+
+_NEWTON_MAX_ITERATIONS = 60
+_NEWTON_TOLERANCE_AT = 1e-9  # MMF residual tolerance [A-turns]
+_MIN_LOCAL_GAP_FRACTION = 0.05  # local gap floor as a fraction of g_0, for deep penetration
+
+
+@numba.njit(cache=True)
+def _gap_reluctance(g, a, b, k):
+    """Reluctance [A/Wb] of one sub-gap and its derivative d/dg."""
+    aa = a + k * g
+    bb = b + k * g
+    area = aa * bb
+    d_area = k * (aa + bb)
+    r = g / (MU0_ * area)
+    dr = (area - g * d_area) / (MU0_ * area * area)
+    return r, dr
+
+
+MU0_ = MU0
+
+
+@numba.njit(cache=True)
+def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width, pole_offset,
+                    fringing, core_length, core_area, rail_length, rail_area, leakage,
+                    core_b, core_h, core_s, core_w, rail_b, rail_h, rail_s, rail_w, out):
+    """Evaluate n pads; writes per pad into ``out`` (n, 20):
+    0 ψ, 1 ∂ψ/∂i, 2:8 ∂ψ/∂pose, 8:14 generalised force, 14 W, 15 W', 16 iterations,
+    17 residual, 18 B_core, 19 B_gap."""
+    n = current.shape[0]
+    for p in range(n):
+        i = current[p]
+        y, alpha, gamma = pose[p, 1], pose[p, 3], pose[p, 5]
+        ca, sa = np.cos(alpha), np.sin(alpha)
+        cg, sg = np.cos(gamma), np.sin(gamma)
+        half_len = 0.5 * pole_length[p]
+        # Sub-gaps: pole A (z = +offset) and B (z = -offset), front/rear halves (x = ±len/4).
+        # Local gap g = g0 + y + x sin γ − z sin α; ∂g/∂y = 1, ∂g/∂α = −z cos α, ∂g/∂γ = x cos γ.
+        inv_pa = 0.0
+        inv_pb = 0.0
+        pa = 0.0
+        pb = 0.0
+        dpa = np.zeros(3)  # ∂P/∂(y, α, γ) for each pole
+        dpb = np.zeros(3)
+        g0 = residual_gap[p]
+        for pole in range(2):
+            z = pole_offset[p] if pole == 0 else -pole_offset[p]
+            for half in range(2):
+                xs = 0.5 * half_len if half == 0 else -0.5 * half_len
+                g = g0 + y + xs * sg - z * sa
+                floor = _MIN_LOCAL_GAP_FRACTION * g0
+                slope_factor = 1.0
+                if g < floor:  # deep penetration: hold the reluctance at its floor value
+                    g = floor
+                    slope_factor = 0.0
+                r, dr = _gap_reluctance(g, half_len, pole_width[p], fringing)
+                perm = 1.0 / r
+                dperm_dg = -dr / (r * r) * slope_factor
+                if pole == 0:
+                    pa += perm
+                    dpa[0] += dperm_dg
+                    dpa[1] += dperm_dg * (-z * ca)
+                    dpa[2] += dperm_dg * (xs * cg)
+                else:
+                    pb += perm
+                    dpb[0] += dperm_dg
+                    dpb[1] += dperm_dg * (-z * ca)
+                    dpb[2] += dperm_dg * (xs * cg)
+        inv_pa = 1.0 / pa
+        inv_pb = 1.0 / pb
+        r_gap = inv_pa + inv_pb
+        dr_gap = np.empty(3)
+        for q in range(3):
+            dr_gap[q] = -dpa[q] * inv_pa * inv_pa - dpb[q] * inv_pb * inv_pb
+
+        mmf = turns[p] * i
+        sign = 1.0
+        if mmf < 0.0:
+            sign = -1.0
+            mmf = -mmf
+        # Newton on Φ_g >= 0 for |MMF|; the residual is monotone increasing in Φ_g.
+        lo = 0.0
+        hi = mmf / r_gap  # with no iron and no leakage drop, Φ_g would be this large
+        phi = 0.5 * hi
+        residual = 0.0
+        derivative = 1.0
+        it = 0
+        h_core = 0.0
+        dh_core = 0.0
+        w_core = 0.0
+        h_rail = 0.0
+        dh_rail = 0.0
+        w_rail = 0.0
+        phi_c = 0.0
+        for it in range(_NEWTON_MAX_ITERATIONS):
+            h_rail, dh_rail, w_rail = _bh_scalar(phi / rail_area[p], rail_b, rail_h, rail_s, rail_w)
+            u_outer = phi * r_gap + h_rail * rail_length[p]
+            phi_c = phi + leakage[p] * u_outer
+            h_core, dh_core, w_core = _bh_scalar(phi_c / core_area[p], core_b, core_h, core_s, core_w)
+            residual = h_core * core_length[p] + u_outer - mmf
+            du_outer = r_gap + dh_rail * rail_length[p] / rail_area[p]
+            dphi_c = 1.0 + leakage[p] * du_outer
+            derivative = dh_core * core_length[p] / core_area[p] * dphi_c + du_outer
+            if abs(residual) < _NEWTON_TOLERANCE_AT * max(1.0, mmf * 1e-6):
+                break
+            if residual > 0.0:
+                hi = phi
+            else:
+                lo = phi
+            trial = phi - residual / derivative
+            if trial <= lo or trial >= hi:
+                trial = 0.5 * (lo + hi)  # bisection keeps the iteration bracketed
+            phi = trial
+        # Sensitivities (per unit of |MMF| sign convention, restored below).
+        du_outer = r_gap + dh_rail * rail_length[p] / rail_area[p]
+        dphi_c_dphi = 1.0 + leakage[p] * du_outer
+        dphi_di = turns[p] / derivative
+        out[p, 0] = sign * turns[p] * phi_c
+        out[p, 1] = turns[p] * dphi_c_dphi * dphi_di
+        for j in range(6):
+            out[p, 2 + j] = 0.0
+            out[p, 8 + j] = 0.0
+        qidx = (1, 3, 5)  # y, α, γ positions in the pose
+        for q in range(3):
+            # ∂r/∂q at fixed Φ_g, then ∂Φ_g/∂q = −(∂r/∂q)/(∂r/∂Φ_g) at constant current.
+            dphi_c_dq_fixed = leakage[p] * phi * dr_gap[q]
+            dr_dq = dh_core * core_length[p] / core_area[p] * dphi_c_dq_fixed + phi * dr_gap[q]
+            dphi_dq = -dr_dq / derivative
+            dpsi_dq = turns[p] * (dphi_c_dphi * dphi_dq + dphi_c_dq_fixed)
+            out[p, 2 + qidx[q]] = sign * dpsi_dq
+            out[p, 8 + qidx[q]] = -0.5 * phi * phi * dr_gap[q]
+        u_outer = phi * r_gap + h_rail * rail_length[p]
+        phi_l = leakage[p] * u_outer
+        energy = (0.5 * phi * phi * r_gap + 0.5 * phi_l * phi_l / leakage[p]
+                  + w_core * core_area[p] * core_length[p] + w_rail * rail_area[p] * rail_length[p])
+        out[p, 14] = energy
+        out[p, 15] = turns[p] * abs(i) * phi_c - energy
+        out[p, 16] = it + 1
+        out[p, 17] = abs(residual)
+        out[p, 18] = sign * phi_c / core_area[p]
+        out[p, 19] = sign * phi / (2.0 * half_len * pole_width[p])
+
+
+class MagneticCircuitModel(ElectromagneticModel):
+    """Magnetic equivalent circuit of the pad and rail (see the module docstring)."""
+
+    name = "magnetic_circuit"
+
+    def __init__(self, pads: int, *, turns, residual_gap_m, pole_length_m, pole_width_m,
+                 pole_offset_m, fringing_factor, core_length_m, core_area_m2, rail_length_m,
+                 rail_area_m2, leakage_permeance_H, core_bh: BHCurve, rail_bh: BHCurve) -> None:
+        super().__init__(pads)
+
+        def per_pad(value) -> np.ndarray:
+            return np.ascontiguousarray(np.broadcast_to(np.asarray(value, float), (pads,)))
+
+        self.params = {
+            "turns": per_pad(turns), "residual_gap": per_pad(residual_gap_m),
+            "pole_length": per_pad(pole_length_m), "pole_width": per_pad(pole_width_m),
+            "pole_offset": per_pad(pole_offset_m), "core_length": per_pad(core_length_m),
+            "core_area": per_pad(core_area_m2), "rail_length": per_pad(rail_length_m),
+            "rail_area": per_pad(rail_area_m2), "leakage": per_pad(leakage_permeance_H),
+        }
+        self.fringing = float(fringing_factor)
+        self.core_bh = core_bh
+        self.rail_bh = rail_bh
+        self._out = np.empty((pads, 20))
+
+    def evaluate(self, current_A, pose) -> MagneticState:
+        i, x = self._as_inputs(current_A, pose, self.pads)
+        p = self.params
+        out = self._out
+        _circuit_kernel(np.ascontiguousarray(i), np.ascontiguousarray(x), p["turns"],
+                        p["residual_gap"], p["pole_length"], p["pole_width"], p["pole_offset"],
+                        self.fringing, p["core_length"], p["core_area"], p["rail_length"],
+                        p["rail_area"], p["leakage"], *self.core_bh.tables(),
+                        *self.rail_bh.tables(), out)
+        if not np.all(np.isfinite(out[:, :16])):
+            raise SolverError("magnetic_circuit: non-finite result (check the pad parameters)")
+        unconverged = out[:, 16] >= _NEWTON_MAX_ITERATIONS
+        if np.any(unconverged):
+            raise SolverError(
+                f"magnetic_circuit: MMF balance did not converge for pads "
+                f"{(np.nonzero(unconverged)[0] + 1).tolist()} (residual {out[:, 17].max():.3g} A)")
+        return MagneticState(
+            flux_linkage_Wb=out[:, 0].copy(),
+            incremental_inductance_H=out[:, 1].copy(),
+            dflux_dpose=out[:, 2:8].copy(),
+            force_N=out[:, 8:11].copy(),
+            moment_Nm=out[:, 11:14].copy(),
+            energy_J=out[:, 14].copy(),
+            coenergy_J=out[:, 15].copy(),
+            stats={"iterations": int(out[:, 16].max()), "residual_At": float(out[:, 17].max()),
+                   "core_flux_density_T": out[:, 18].copy(),
+                   "gap_flux_density_T": out[:, 19].copy()},
+        )
+
+    def describe(self) -> dict[str, Any]:
+        p = self.params
+        return {"model": self.name, "core_bh": self.core_bh.name, "rail_bh": self.rail_bh.name,
+                "residual_gap_m": float(p["residual_gap"][0]),
+                "leakage_permeance_H": float(p["leakage"][0]), "fringing_factor": self.fringing}

@@ -1,0 +1,94 @@
+"""Model names -> constructors, built from a rig configuration (per-pad values as arrays)."""
+from __future__ import annotations
+
+import importlib
+from typing import Callable
+
+import numpy as np
+
+from ..config import RigConfig
+from ..errors import ModelError
+from ..materials import BHCurve
+from .analytic import LiteratureModel, LumpedModel, TableModel
+from .base import ElectromagneticModel
+from .magnetic_circuit import MagneticCircuitModel
+
+__all__ = ["MODEL_NAMES", "create_model", "register_model"]
+
+
+def _pad_array(cfg: RigConfig, key: str) -> np.ndarray:
+    return np.array([getattr(p, key) for p in cfg.pad_parameters()], dtype=float)
+
+
+def _literature(cfg: RigConfig) -> ElectromagneticModel:
+    return LiteratureModel(
+        cfg.pads.count, turns=_pad_array(cfg, "turns"),
+        air_gap_area_m2=_pad_array(cfg, "air_gap_area_m2"),
+        path_length_m=_pad_array(cfg, "magnetic_path_length_m"),
+        relative_permeability=cfg.electromagnetic.literature.relative_permeability)
+
+
+def _lumped(cfg: RigConfig) -> ElectromagneticModel:
+    c = cfg.electromagnetic.lumped
+    return LumpedModel(
+        cfg.pads.count, turns=_pad_array(cfg, "turns"),
+        air_gap_area_m2=_pad_array(cfg, "air_gap_area_m2"),
+        path_length_m=_pad_array(cfg, "magnetic_path_length_m"),
+        relative_permeability=c.relative_permeability, alpha=c.alpha,
+        dispersed_gap_m=c.dispersed_gap_m)
+
+
+def _table(cfg: RigConfig) -> ElectromagneticModel:
+    turns = _pad_array(cfg, "turns")
+    # The table is for the default pad's turn count; L scales with N² for other pads.
+    reference_turns = cfg.pads.defaults.turns
+    return TableModel(cfg.pads.count, file=cfg.data_path(cfg.electromagnetic.table.file),
+                      scale=(turns / reference_turns) ** 2)
+
+
+def _magnetic_circuit(cfg: RigConfig) -> ElectromagneticModel:
+    c = cfg.electromagnetic.magnetic_circuit
+    return MagneticCircuitModel(
+        cfg.pads.count, turns=_pad_array(cfg, "turns"), residual_gap_m=c.residual_gap_m,
+        pole_length_m=c.pole_length_m, pole_width_m=c.pole_width_m, pole_offset_m=c.pole_offset_m,
+        fringing_factor=c.fringing_factor, core_length_m=c.core_length_m,
+        core_area_m2=c.core_area_m2, rail_length_m=c.rail_length_m, rail_area_m2=c.rail_area_m2,
+        leakage_permeance_H=c.leakage_permeance_H,
+        core_bh=BHCurve.from_csv(cfg.data_path(c.core_bh_file)),
+        rail_bh=BHCurve.from_csv(cfg.data_path(c.rail_bh_file)))
+
+
+def _lazy(module: str, attr: str) -> Callable[[RigConfig], ElectromagneticModel]:
+    def build(cfg: RigConfig) -> ElectromagneticModel:
+        try:
+            factory = getattr(importlib.import_module(module), attr)
+        except (ImportError, AttributeError) as exc:
+            raise ModelError(f"model needs {module}.{attr}, which is not available ({exc})") from None
+        return factory(cfg)
+    return build
+
+
+_FACTORIES: dict[str, Callable[[RigConfig], ElectromagneticModel]] = {
+    "literature": _literature,
+    "lumped": _lumped,
+    "table": _table,
+    "magnetic_circuit": _magnetic_circuit,
+    # The complete model and its flux map live in magbrake_sim.fem (imported on demand).
+    "flux_map": _lazy("magbrake_sim.fem.models", "flux_map_from_config"),
+    "fem": _lazy("magbrake_sim.fem.models", "fem_from_config"),
+}
+MODEL_NAMES = tuple(_FACTORIES)
+
+
+def register_model(name: str, factory: Callable[[RigConfig], ElectromagneticModel]) -> None:
+    _FACTORIES[name] = factory
+
+
+def create_model(name: str, cfg: RigConfig) -> ElectromagneticModel:
+    """The electromagnetic model ``name`` for the pads of ``cfg``."""
+    try:
+        factory = _FACTORIES[name]
+    except KeyError:
+        raise ModelError(f"unknown electromagnetic model '{name}' (available: "
+                         f"{', '.join(_FACTORIES)})") from None
+    return factory(cfg)

@@ -1,0 +1,208 @@
+"""Compiled (numba) kernels of the pad mechanics: the hot path of both integrators.
+
+:class:`magbrake_sim.mechanics.PadMechanics` is the only caller; it documents the physics.
+Every kernel loops over pads (and contact points) with plain scalar code, so one call costs a
+few microseconds instead of dozens of small numpy operations.
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+_ACTIVE_SET_ITERATIONS = 6
+
+
+@numba.njit(cache=True, inline="always")
+def _rotation(a, b, g):
+    """R = Rz(γ) Ry(β) Rx(α)."""
+    ca, sa, cb, sb, cg, sg = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(g), np.sin(g)
+    r = np.empty((3, 3))
+    r[0, 0] = cg * cb
+    r[0, 1] = cg * sb * sa - sg * ca
+    r[0, 2] = cg * sb * ca + sg * sa
+    r[1, 0] = sg * cb
+    r[1, 1] = sg * sb * sa + cg * ca
+    r[1, 2] = sg * sb * ca - cg * sa
+    r[2, 0] = -sb
+    r[2, 1] = cb * sa
+    r[2, 2] = cb * ca
+    return r
+
+
+@numba.njit(cache=True, inline="always")
+def _friction(speed, table_speed, table_coefficient):
+    last = table_speed.shape[0] - 1
+    if speed >= table_speed[last]:
+        return table_coefficient[last]
+    k = np.searchsorted(table_speed, speed, side="right") - 1
+    t = (speed - table_speed[k]) / (table_speed[k + 1] - table_speed[k])
+    return table_coefficient[k] + t * (table_coefficient[k + 1] - table_coefficient[k])
+
+
+@numba.njit(cache=True)
+def kinematics(position, angles, velocity, omega, com_offset, points, pose_out, rate_out,
+               arms_out, point_velocity_out):
+    """Face-centre pose and rate (n, 6); contact-point arms from the CoM and their velocities
+    (n, k, 3)."""
+    n = position.shape[0]
+    k = points.shape[1]
+    for p in range(n):
+        rot = _rotation(angles[p, 0], angles[p, 1], angles[p, 2])
+        arm = np.empty(3)
+        for i in range(3):
+            arm[i] = -(rot[i, 0] * com_offset[p, 0] + rot[i, 1] * com_offset[p, 1]
+                       + rot[i, 2] * com_offset[p, 2])
+        w = omega[p]
+        pose_out[p, 0] = position[p, 0] + arm[0]
+        pose_out[p, 1] = position[p, 1] + arm[1]
+        pose_out[p, 2] = position[p, 2] + arm[2]
+        rate_out[p, 0] = velocity[p, 0] + w[1] * arm[2] - w[2] * arm[1]
+        rate_out[p, 1] = velocity[p, 1] + w[2] * arm[0] - w[0] * arm[2]
+        rate_out[p, 2] = velocity[p, 2] + w[0] * arm[1] - w[1] * arm[0]
+        for i in range(3):
+            pose_out[p, 3 + i] = angles[p, i]
+            rate_out[p, 3 + i] = w[i]
+        for c in range(k):
+            local0 = points[p, c, 0] - com_offset[p, 0]
+            local1 = points[p, c, 1] - com_offset[p, 1]
+            local2 = points[p, c, 2] - com_offset[p, 2]
+            for i in range(3):
+                arms_out[p, c, i] = rot[i, 0] * local0 + rot[i, 1] * local1 + rot[i, 2] * local2
+            a = arms_out[p, c]
+            point_velocity_out[p, c, 0] = velocity[p, 0] + w[1] * a[2] - w[2] * a[1]
+            point_velocity_out[p, c, 1] = velocity[p, 1] + w[2] * a[0] - w[0] * a[2]
+            point_velocity_out[p, c, 2] = velocity[p, 2] + w[0] * a[1] - w[1] * a[0]
+
+
+@numba.njit(cache=True)
+def contact_loads(position, arms, point_velocity, stiffness, damping, table_speed,
+                  table_coefficient, force_out, moment_out, normal_out):
+    """Penalty contact with friction: total force and moment about the CoM (n, 3), and the
+    normal force at each point (n, k)."""
+    n, k = arms.shape[0], arms.shape[1]
+    for p in range(n):
+        for i in range(3):
+            force_out[p, i] = 0.0
+            moment_out[p, i] = 0.0
+        for c in range(k):
+            a = arms[p, c]
+            vel = point_velocity[p, c]
+            penetration = -(position[p, 1] + a[1])
+            normal = 0.0
+            if penetration > 0.0:
+                normal = stiffness * penetration - damping * vel[1]
+                if normal < 0.0:
+                    normal = 0.0  # a contact never pulls
+            normal_out[p, c] = normal
+            fx = 0.0
+            fz = 0.0
+            speed = np.sqrt(vel[0] * vel[0] + vel[2] * vel[2])
+            if normal > 0.0 and speed > 0.0:
+                mu = _friction(speed, table_speed, table_coefficient)
+                fx = -mu * normal * vel[0] / speed
+                fz = -mu * normal * vel[2] / speed
+            force_out[p, 0] += fx
+            force_out[p, 1] += normal
+            force_out[p, 2] += fz
+            moment_out[p, 0] += a[1] * fz - a[2] * normal
+            moment_out[p, 1] += a[2] * fx - a[0] * fz
+            moment_out[p, 2] += a[0] * normal - a[1] * fx
+
+
+@numba.njit(cache=True)
+def applied_loads(angles, com_offset, mass, gravity, em_force, em_moment, actuator_force,
+                  load_out):
+    """Magnetic force (at the face centre) and moment, gravity and actuator (+y at the CoM):
+    generalised load about the CoM (n, 6)."""
+    n = angles.shape[0]
+    for p in range(n):
+        rot = _rotation(angles[p, 0], angles[p, 1], angles[p, 2])
+        arm = np.empty(3)
+        for i in range(3):
+            arm[i] = -(rot[i, 0] * com_offset[p, 0] + rot[i, 1] * com_offset[p, 1]
+                       + rot[i, 2] * com_offset[p, 2])
+        f = em_force[p]
+        for i in range(3):
+            load_out[p, i] = f[i] + mass[p] * gravity[i]
+        load_out[p, 1] += actuator_force[p]
+        load_out[p, 3] = em_moment[p, 0] + arm[1] * f[2] - arm[2] * f[1]
+        load_out[p, 4] = em_moment[p, 1] + arm[2] * f[0] - arm[0] * f[2]
+        load_out[p, 5] = em_moment[p, 2] + arm[0] * f[1] - arm[1] * f[0]
+
+
+@numba.njit(cache=True)
+def semi_implicit_step(dt, position, angles, velocity, omega, arms, point_velocity, load,
+                       generalized_mass, stiffness, damping, table_speed, table_coefficient,
+                       friction_initial_slope, out_position, out_angles, out_velocity, out_omega):
+    """u+ = u + dt M⁻¹ (F_ext + F_contact(q+, u+)), q+ = q + dt u+, the contact law linearised
+    per point (normal: stiffness and damping; tangential: secant friction damping), its active
+    set iterated."""
+    n, k = arms.shape[0], arms.shape[1]
+    k_eff = stiffness * dt + damping
+    jn = np.empty((k, 6))
+    jx = np.empty((k, 6))
+    jz = np.empty((k, 6))
+    penetration = np.empty(k)
+    active = np.empty(k, dtype=np.bool_)
+    normal_prev = np.empty(k)
+    secant = np.empty(k)
+    matrix = np.empty((6, 6))
+    rhs = np.empty(6)
+    u = np.empty(6)
+    u_new = np.empty(6)
+    for p in range(n):
+        for i in range(3):
+            u[i] = velocity[p, i]
+            u[3 + i] = omega[p, i]
+        for c in range(k):
+            ax, ay, az = arms[p, c, 0], arms[p, c, 1], arms[p, c, 2]
+            jn[c, 0], jn[c, 1], jn[c, 2], jn[c, 3], jn[c, 4], jn[c, 5] = 0.0, -1.0, 0.0, az, 0.0, -ax
+            jx[c, 0], jx[c, 1], jx[c, 2], jx[c, 3], jx[c, 4], jx[c, 5] = 1.0, 0.0, 0.0, 0.0, az, -ay
+            jz[c, 0], jz[c, 1], jz[c, 2], jz[c, 3], jz[c, 4], jz[c, 5] = 0.0, 0.0, 1.0, ay, -ax, 0.0
+            penetration[c] = -(position[p, 1] + ay)
+            rate = 0.0
+            for i in range(6):
+                rate += jn[c, i] * u[i]
+            active[c] = penetration[c] + dt * rate > 0.0
+            normal_prev[c] = max(stiffness * penetration[c], 0.0) if active[c] else 0.0
+            vx, vz = point_velocity[p, c, 0], point_velocity[p, c, 2]
+            speed = np.sqrt(vx * vx + vz * vz)
+            if speed > 1e-9:
+                secant[c] = _friction(speed, table_speed, table_coefficient) / speed
+            else:
+                secant[c] = friction_initial_slope
+        for _ in range(_ACTIVE_SET_ITERATIONS):
+            for i in range(6):
+                for j in range(6):
+                    matrix[i, j] = 0.0
+                matrix[i, i] = generalized_mass[p, i]
+                rhs[i] = generalized_mass[p, i] * u[i] + dt * load[p, i]
+            for c in range(k):
+                wt = dt * secant[c] * normal_prev[c]
+                wn = dt * k_eff if active[c] else 0.0
+                fk = dt * stiffness * penetration[c] if active[c] else 0.0
+                for i in range(6):
+                    rhs[i] -= fk * jn[c, i]
+                    for j in range(6):
+                        matrix[i, j] += wn * jn[c, i] * jn[c, j] + wt * (
+                            jx[c, i] * jx[c, j] + jz[c, i] * jz[c, j])
+            u_new[:] = np.linalg.solve(matrix, rhs)
+            changed = False
+            for c in range(k):
+                rate = 0.0
+                for i in range(6):
+                    rate += jn[c, i] * u_new[i]
+                d_new = penetration[c] + dt * rate
+                normal = stiffness * d_new + damping * rate
+                now = normal > 0.0 and d_new > 0.0
+                if now != active[c]:
+                    changed = True
+                active[c] = now
+                normal_prev[c] = normal if now else 0.0
+            if not changed:
+                break
+        for i in range(3):
+            out_velocity[p, i] = u_new[i]
+            out_omega[p, i] = u_new[3 + i]
+            out_position[p, i] = position[p, i] + dt * u_new[i]
+            out_angles[p, i] = angles[p, i] + dt * u_new[3 + i]

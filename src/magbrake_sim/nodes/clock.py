@@ -1,0 +1,293 @@
+"""``clock``: owns simulation time, publishes /clock and opens the ticks of the lockstep exchange.
+
+Lockstep mode opens tick n+1 as soon as every participant acknowledged tick n (as fast as the
+graph allows, deterministic). Real-time mode opens it at the same condition but not before
+its wall-clock time ``t0 + (n+1) dt / rate_factor``; a tick whose acknowledgements come after
+its successor was due counts as an overrun (the schedule then catches up, or re-anchors when
+more than ``MAX_LAG_TICKS`` behind). Services: start, pause, resume, step.
+This node runs on wall-clock time (it is the source of /clock).
+"""
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from rclpy.clock import Clock
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_srvs.srv import Trigger
+
+from magbrake_msgs.msg import ClockStatus, StepDone, Tick
+from magbrake_msgs.srv import Step
+
+from .common import spin_node, STEADY, DiagnosticsReporter, ParamSpec, declare, load_rig_config, stamp_of
+from .qos import qos_of
+from .topics import (CLOCK, CLOCK_STATUS, SRV_PAUSE, SRV_RESUME, SRV_START, SRV_STEP, STEP_DONE,
+                     TICK)
+
+__all__ = ["ClockNode", "main", "DEFAULT_PARTICIPANTS"]
+
+DEFAULT_PARTICIPANTS = ["supply_circuit", "em_solver", "pad_dynamics", "rig_sensors",
+                        "test_sequence"]
+MAX_LAG_TICKS = 100  # real time: further behind than this, re-anchor instead of catching up
+STATUS_PERIOD_S = 0.5  # wall-clock period of the latched status while running
+HOUSEKEEPING_PERIOD_S = 0.05  # discovery wait and re-sends
+
+PARAMS = [
+    ParamSpec("mode", "lockstep", "lockstep (advance when all participants acknowledged) or "
+              "realtime (also pace ticks to wall-clock time / rate_factor)"),
+    ParamSpec("dt_s", 1e-3, "tick length [s]", 1e-6, 1.0, read_only=True),
+    ParamSpec("rate_factor", 1.0, "real-time mode: simulated seconds per wall-clock second [1]",
+              1e-3, 1e3),
+    ParamSpec("end_time_s", 0.0, "simulation time at which the clock stops [s]; 0 takes "
+              "simulation.duration_s (else max_duration_s) of the rig configuration; -1 never",
+              -1.0, 1e9),
+    ParamSpec("stop_when_finished", True, "stop after a tick in which a participant (the test "
+              "sequence) reported it is finished"),
+    ParamSpec("participants", DEFAULT_PARTICIPANTS, "node names whose StepDone each tick waits "
+              "for", read_only=True),
+    ParamSpec("autostart", True, "start once every participant subscribed to the tick topic"),
+    ParamSpec("resend_timeout_s", 0.5, "re-publish a tick not acknowledged within this wall "
+              "time [s] (lost messages, late discovery)", 0.01, 60.0),
+    ParamSpec("config_file", "", "rig configuration YAML ('' = default); used for end_time_s",
+              read_only=True),
+]
+
+
+class ClockNode(Node):
+    """Simulation clock of the rig graph."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("clock", **kwargs)
+        self.p = declare(self, PARAMS, self._validate)
+        self.dt_ns = int(round(self.p["dt_s"] * 1e9))
+        end = self.p["end_time_s"]
+        if end == 0.0:
+            sim = load_rig_config(self.p["config_file"]).simulation
+            end = sim.duration_s or sim.max_duration_s
+        self.end_ns = None if end < 0 else int(round(end * 1e9))
+        self.participants = list(self.p["participants"])
+        self.state = ClockStatus.STATE_IDLE
+        self.tick = -1  # open tick
+        self.acked: set[str] = set()
+        self.finish_requested = False
+        self.steps_left: int | None = None  # step service: ticks still to run, then pause
+        self.overruns = 0
+        self.resends = 0
+        self._opened_wall = 0.0
+        self._anchor_wall = 0.0  # real time: wall time at which tick _anchor_tick was due
+        self._anchor_tick = 0
+        self._run_wall_start = 0.0
+        self._run_tick_start = 0
+        self._last_status_wall = 0.0
+        self._clock_pub = self.create_publisher(ClockMsg, CLOCK.name, qos_of(CLOCK))
+        self._tick_pub = self.create_publisher(Tick, TICK.name, qos_of(TICK))
+        self._status_pub = self.create_publisher(ClockStatus, CLOCK_STATUS.name,
+                                                 qos_of(CLOCK_STATUS))
+        self.create_subscription(StepDone, STEP_DONE.name, self._on_done, qos_of(STEP_DONE))
+        self.create_service(Trigger, SRV_START[0], self._srv_start)
+        self.create_service(Trigger, SRV_PAUSE[0], self._srv_pause)
+        self.create_service(Trigger, SRV_RESUME[0], self._srv_resume)
+        self.create_service(Step, SRV_STEP[0], self._srv_step)
+        steady = Clock(clock_type=STEADY)
+        self.create_timer(HOUSEKEEPING_PERIOD_S, self._housekeeping, clock=steady)
+        self._pace_timer = self.create_timer(self.period_s, self._pace, clock=steady)
+        self.diagnostics = DiagnosticsReporter(self, "magbrake clock", self._diagnostics)
+        self._publish_status()
+        self.get_logger().info(
+            f"{self.p['mode']} clock, dt = {self.p['dt_s']:g} s, end = "
+            f"{'never' if self.end_ns is None else f'{self.end_ns * 1e-9:g} s'}, participants: "
+            f"{', '.join(self.participants)}")
+
+    @staticmethod
+    def _validate(values: dict[str, Any]) -> str | None:
+        if values["mode"] not in ("lockstep", "realtime"):
+            return f"mode must be 'lockstep' or 'realtime', not '{values['mode']}'"
+        return None
+
+    @property
+    def realtime(self) -> bool:
+        return self.p["mode"] == "realtime"
+
+    @property
+    def period_s(self) -> float:
+        return self.p["dt_s"] / self.p["rate_factor"]
+
+    # -- ticks ---------------------------------------------------------------------------
+    def _open(self, tick: int) -> None:
+        self.tick = tick
+        self.acked = set()
+        self._opened_wall = time.monotonic()
+        t_ns = tick * self.dt_ns
+        self._clock_pub.publish(ClockMsg(clock=stamp_of(t_ns)))
+        msg = Tick(tick=tick, dt_s=self.p["dt_s"])
+        msg.header.stamp = stamp_of(t_ns)
+        self._tick_pub.publish(msg)
+
+    def _due_wall(self, tick: int) -> float:
+        return self._anchor_wall + (tick - self._anchor_tick) * self.period_s
+
+    def _anchor(self, next_tick: int) -> None:
+        self._anchor_wall, self._anchor_tick = time.monotonic(), next_tick
+        self._run_wall_start, self._run_tick_start = self._anchor_wall, next_tick
+
+    def _on_done(self, msg: StepDone) -> None:
+        if self.state == ClockStatus.STATE_IDLE or msg.tick != self.tick or \
+                msg.node not in self.participants or msg.node in self.acked:
+            return
+        self.acked.add(msg.node)
+        self.finish_requested |= bool(msg.finished)
+        if len(self.acked) == len(self.participants):
+            self._complete()
+
+    @property
+    def complete(self) -> bool:
+        return self.tick >= 0 and len(self.acked) == len(self.participants)
+
+    def _complete(self) -> None:
+        """Every participant acknowledged the open tick: finish, pause, or open the next."""
+        now_ns = self.tick * self.dt_ns
+        if (self.end_ns is not None and now_ns >= self.end_ns) or \
+                (self.p["stop_when_finished"] and self.finish_requested):
+            self._set_state(ClockStatus.STATE_FINISHED)
+            wall = time.monotonic() - self._run_wall_start
+            self.get_logger().info(
+                f"finished at t = {now_ns * 1e-9:.6f} s (tick {self.tick}): "
+                f"{(self.tick - self._run_tick_start) / wall:.0f} ticks/s since (re)start, "
+                f"{self.overruns} overruns")
+            return
+        if self.steps_left is not None:
+            self.steps_left -= 1
+            if self.steps_left <= 0:
+                self.steps_left = None
+                self._set_state(ClockStatus.STATE_PAUSED)
+                return
+        if self.state != ClockStatus.STATE_RUNNING:
+            return
+        if not self.realtime:
+            self._open(self.tick + 1)
+            return
+        now = time.monotonic()
+        due = self._due_wall(self.tick + 1)
+        if now > due:
+            self.overruns += 1
+            if now - due > MAX_LAG_TICKS * self.period_s:
+                self._anchor_wall, self._anchor_tick = now, self.tick + 1
+            self._open(self.tick + 1)
+        # else: the pace timer opens it when due
+
+    def _pace(self) -> None:
+        if self.realtime and self.state == ClockStatus.STATE_RUNNING and self.complete and \
+                time.monotonic() >= self._due_wall(self.tick + 1) - 0.5e-3:
+            self._open(self.tick + 1)
+
+    def _housekeeping(self) -> None:
+        now = time.monotonic()
+        if self.state == ClockStatus.STATE_IDLE and self.p["autostart"]:
+            subscribed = self._tick_pub.get_subscription_count()
+            if subscribed >= len(self.participants):
+                self._start()
+        elif self.tick >= 0 and not self.complete and \
+                now - self._opened_wall > self.p["resend_timeout_s"]:
+            self.resends += 1
+            waiting = sorted(set(self.participants) - self.acked)
+            self.get_logger().warn(f"tick {self.tick} not acknowledged by {', '.join(waiting)}"
+                                   f" within {self.p['resend_timeout_s']:g} s: re-sending",
+                                   throttle_duration_sec=5.0)
+            self._reopen()
+        if now - self._last_status_wall >= STATUS_PERIOD_S:
+            self._publish_status()
+
+    def _reopen(self) -> None:
+        acked = self.acked
+        self._open(self.tick)
+        self.acked = acked
+
+    # -- state machine -------------------------------------------------------------------
+    def _set_state(self, state: int) -> None:
+        self.state = state
+        self._publish_status()
+
+    def _start(self) -> bool:
+        if self.state != ClockStatus.STATE_IDLE:
+            return False
+        self._anchor(0)
+        self._set_state(ClockStatus.STATE_RUNNING)
+        self._open(0)
+        return True
+
+    def _srv_start(self, request: Trigger.Request, response: Trigger.Response):
+        response.success = self._start()
+        response.message = "started" if response.success else "already started"
+        return response
+
+    def _srv_pause(self, request: Trigger.Request, response: Trigger.Response):
+        response.success = self.state == ClockStatus.STATE_RUNNING
+        if response.success:
+            self._set_state(ClockStatus.STATE_PAUSED)
+        response.message = f"paused at tick {self.tick}" if response.success else "not running"
+        return response
+
+    def _resume(self) -> None:
+        self._anchor(self.tick + 1)
+        self._set_state(ClockStatus.STATE_RUNNING)
+        if self.complete:
+            self._open(self.tick + 1)
+
+    def _srv_resume(self, request: Trigger.Request, response: Trigger.Response):
+        response.success = self.state == ClockStatus.STATE_PAUSED
+        if response.success:
+            self.steps_left = None
+            self._resume()
+        response.message = "resumed" if response.success else "not paused"
+        return response
+
+    def _srv_step(self, request: Step.Request, response: Step.Response):
+        if request.ticks < 1 or self.state not in (ClockStatus.STATE_IDLE,
+                                                   ClockStatus.STATE_PAUSED):
+            response.success = False
+            response.message = "step needs ticks >= 1 and an idle or paused clock"
+            return response
+        self.steps_left = int(request.ticks)
+        response.tick = self.tick + int(request.ticks)
+        if self.state == ClockStatus.STATE_IDLE:
+            self._start()
+        else:
+            self._resume()
+        response.success, response.message = True, f"running {request.ticks} tick(s)"
+        return response
+
+    # -- status --------------------------------------------------------------------------
+    def achieved_rate_factor(self) -> float:
+        wall = time.monotonic() - self._run_wall_start
+        ticks = self.tick - self._run_tick_start
+        return ticks * self.p["dt_s"] / wall if wall > 0 and ticks > 0 else 0.0
+
+    def _publish_status(self) -> None:
+        self._last_status_wall = time.monotonic()
+        msg = ClockStatus(
+            mode=ClockStatus.MODE_REALTIME if self.realtime else ClockStatus.MODE_LOCKSTEP,
+            state=self.state, tick=max(self.tick, 0), dt_s=self.p["dt_s"],
+            end_time_s=float("inf") if self.end_ns is None else self.end_ns * 1e-9,
+            rate_factor=self.p["rate_factor"], achieved_rate_factor=self.achieved_rate_factor(),
+            overruns=self.overruns, participants=self.participants,
+            waiting_for=sorted(set(self.participants) - self.acked) if self.tick >= 0 else [])
+        msg.header.stamp = stamp_of(max(self.tick, 0) * self.dt_ns)
+        self._status_pub.publish(msg)
+
+    def _diagnostics(self) -> tuple[int, str, dict[str, str]]:
+        states = {0: "idle", 1: "running", 2: "paused", 3: "finished"}
+        values = {"mode": self.p["mode"], "state": states[self.state], "tick": str(self.tick),
+                  "sim_time_s": f"{max(self.tick, 0) * self.dt_ns * 1e-9:.6f}",
+                  "overruns": str(self.overruns), "resends": str(self.resends),
+                  "achieved_rate_factor": f"{self.achieved_rate_factor():.4f}"}
+        level = 1 if self.overruns or self.resends else 0  # WARN
+        return level, f"{states[self.state]}, {self.overruns} overruns", values
+
+
+def main(args: list[str] | None = None) -> None:
+    spin_node(ClockNode, args)
+
+
+if __name__ == "__main__":
+    main()

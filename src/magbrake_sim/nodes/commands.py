@@ -1,0 +1,95 @@
+"""Validation of external commands (no rclpy): a command is accepted only when every value is
+finite and within the configured limits, its frame and length are right and its stamp is
+neither stale nor in the future; otherwise it is rejected, counted by reason, and the last
+valid command stays in force. A watchdog says when valid commands stopped arriving."""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["CommandGate", "Watchdog", "REASONS"]
+
+REASONS = ("non_finite", "out_of_range", "wrong_frame", "wrong_length", "stale", "future")
+
+
+@dataclass
+class CommandGate:
+    """Limits of one command topic; ``held`` is the command in force."""
+
+    name: str
+    lower: float
+    upper: float
+    held: np.ndarray
+    length: int | None = None  # required number of values (None: any)
+    frame: str | None = None  # required header.frame_id (None: not checked)
+    max_age_ns: int = 500_000_000  # older than this against the node's time: stale
+    future_tolerance_ns: int = 1_000_000  # stamped ahead of the node's time by more: future
+    rejected: Counter = field(default_factory=Counter)
+    accepted: int = 0
+
+    def check(self, values: np.ndarray, frame_id: str, stamp_ns: int, now_ns: int) -> str | None:
+        """Why the command is refused, or None when it is valid."""
+        if self.length is not None and values.size != self.length:
+            return "wrong_length"
+        if not np.all(np.isfinite(values)):
+            return "non_finite"
+        if np.any(values < self.lower) or np.any(values > self.upper):
+            return "out_of_range"
+        if self.frame is not None and frame_id != self.frame:
+            return "wrong_frame"
+        if stamp_ns < now_ns - self.max_age_ns:
+            return "stale"
+        if stamp_ns > now_ns + self.future_tolerance_ns:
+            return "future"
+        return None
+
+    def offer(self, values: np.ndarray, frame_id: str, stamp_ns: int, now_ns: int) -> str | None:
+        """Check and, if valid, put in force; returns the rejection reason or None."""
+        values = np.asarray(values, dtype=float).ravel()
+        reason = self.check(values, frame_id, stamp_ns, now_ns)
+        if reason is None:
+            self.held = values.copy()
+            self.accepted += 1
+        else:
+            self.rejected[reason] += 1
+        return reason
+
+    def describe(self, values: np.ndarray, reason: str) -> str:
+        shown = np.array2string(np.asarray(values, float).ravel()[:6], precision=4)
+        return (f"rejected {self.name} command ({reason}): {shown}; limits [{self.lower:g}, "
+                f"{self.upper:g}], holding the last valid command")
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values())
+
+
+@dataclass
+class Watchdog:
+    """Trips when no valid command arrived for ``timeout_s`` of wall-clock time."""
+
+    timeout_s: float  # 0 disables
+    last_valid_s: float | None = None
+    tripped: bool = False
+    trips: int = 0
+
+    def feed(self, now_s: float) -> None:
+        self.last_valid_s = now_s
+        self.tripped = False
+
+    def arm(self, now_s: float) -> None:
+        """Start timing (from the first real-time tick if no command came yet)."""
+        if self.last_valid_s is None:
+            self.last_valid_s = now_s
+
+    def check(self, now_s: float) -> bool:
+        """True on the transition to tripped."""
+        if self.timeout_s <= 0 or self.last_valid_s is None or self.tripped:
+            return False
+        if now_s - self.last_valid_s > self.timeout_s:
+            self.tripped = True
+            self.trips += 1
+            return True
+        return False

@@ -1,0 +1,141 @@
+"""``em_solver``: the electromagnetic model of all pads (any model of the core's registry,
+chosen by the ``model`` parameter; the complete FEM one as soon as magbrake_sim.fem provides it).
+
+Two evaluations per tick, as ``Rig.step`` does: at the tick's new currents and the pads'
+start-of-tick pose (published on /magbrake/em/loads, what the pad dynamics integrate), then,
+once the pads moved, at the end-of-tick pose (/magbrake/em/state, the magnetic state of tick n
+the circuit uses for tick n+1). Tick 0 publishes only the state.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from magbrake_msgs.msg import CircuitState, MagneticState, PadState, SolverStats
+
+from ..em import MODEL_NAMES, MagneticState as CoreMagneticState, create_model
+from .common import (spin_node, DiagnosticsReporter, ParamSpec, Participant, declare, farray,
+                     load_rig_config, nparray, stamp_of)
+from .qos import qos_of
+from .topics import CIRCUIT_STATE, MAGNETIC_LOADS, MAGNETIC_STATE, PAD_STATE, RAIL_FRAME
+
+__all__ = ["EmSolverNode", "main", "to_msg"]
+
+PARAMS = [
+    ParamSpec("config_file", "", "rig configuration YAML ('' = default)", read_only=True),
+    ParamSpec("model", "", "electromagnetic model (" + ", ".join(MODEL_NAMES) + "); '' takes "
+              "electromagnetic.model of the rig configuration", read_only=True),
+]
+
+
+def to_msg(state: CoreMagneticState, model: str, tick: int, t_ns: int, current_A: np.ndarray,
+           compute_time_s: float) -> MagneticState:
+    """magbrake_msgs/MagneticState from the core's MagneticState."""
+    stats = state.stats or {}
+    known = {"iterations", "residual", "converged"}
+    extra = {k: float(v) for k, v in stats.items()
+             if k not in known and isinstance(v, (int, float, np.floating, np.integer))}
+    solver = SolverStats(iterations=int(stats.get("iterations", 0)),
+                         residual=float(stats.get("residual", 0.0)),
+                         converged=bool(stats.get("converged", True)),
+                         compute_time_s=compute_time_s, keys=list(extra),
+                         values=farray(list(extra.values())))
+    msg = MagneticState(
+        tick=tick, model=model, current_a=farray(current_A), force_n=farray(state.force_N),
+        moment_nm=farray(state.moment_Nm), flux_linkage_wb=farray(state.flux_linkage_Wb),
+        incremental_inductance_h=farray(state.incremental_inductance_H),
+        dflux_dpose=farray(state.dflux_dpose), energy_j=farray(state.energy_J),
+        coenergy_j=farray(state.coenergy_J), solver=solver)
+    msg.header.stamp = stamp_of(t_ns)
+    msg.header.frame_id = RAIL_FRAME
+    return msg
+
+
+class EmSolverNode(Participant):
+    """Adapter over an ElectromagneticModel of the core."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("em_solver", **kwargs)
+        self.p = declare(self, PARAMS)
+        cfg = load_rig_config(self.p["config_file"])
+        self.model = create_model(self.p["model"] or cfg.electromagnetic.model, cfg)
+        self.n = cfg.pads.count
+        self.loads_tick = 0  # newest tick whose loads (first evaluation) were published
+        self.max_residual = 0.0
+        self.unconverged = 0
+        self.add_input("circuit", CircuitState, CIRCUIT_STATE)
+        self.add_input("pads", PadState, PAD_STATE)
+        self.loads_pub = self.create_publisher(MagneticState, MAGNETIC_LOADS.name,
+                                               qos_of(MAGNETIC_LOADS))
+        self.state_pub = self.create_publisher(MagneticState, MAGNETIC_STATE.name,
+                                               qos_of(MAGNETIC_STATE))
+        self.diagnostics = DiagnosticsReporter(self, f"magbrake em ({self.model.name})",
+                                               self._diagnostics)
+        self.get_logger().info(f"model {self.model.name} for {self.n} pads")
+        # Warm up (JIT compilation of compiled models) before joining the exchange.
+        self.model.evaluate(np.zeros(self.n), np.zeros((self.n, 6)))
+        self.join()
+
+    def _evaluate(self, tick: int, current_A: np.ndarray, pose: np.ndarray) -> MagneticState:
+        start = time.perf_counter()
+        state = self.model.evaluate(current_A, pose)
+        msg = to_msg(state, self.model.name, tick, self.t_ns(tick), current_A,
+                     time.perf_counter() - start)
+        self.max_residual = max(self.max_residual, msg.solver.residual)
+        self.unconverged += not msg.solver.converged
+        return msg
+
+    def try_advance(self) -> None:
+        # First evaluation of tick n: needs the new currents and the pose of tick n-1.
+        tick = self.done_tick + 1
+        if tick > 0 and self.opened_tick >= tick and self.loads_tick < tick and \
+                self.has("circuit", tick) and self.has("pads", tick - 1):
+            current = nparray(self.get("circuit", tick).pad_current_a)
+            pose = nparray(self.get("pads", tick - 1).pose, (self.n, 6))
+            msg = self._evaluate(tick, current, pose)
+            self.loads_pub.publish(msg)
+            self.loads_tick = tick
+            self._loads_msg = msg
+        super().try_advance()
+
+    def ready(self, tick: int) -> bool:
+        return (tick == 0 or self.loads_tick >= tick) and self.has("circuit", tick) and \
+            self.has("pads", tick)
+
+    def compute(self, tick: int) -> list[tuple[Any, Any]]:
+        current = nparray(self.get("circuit", tick).pad_current_a)
+        pose = nparray(self.get("pads", tick).pose, (self.n, 6))
+        outputs = [(self.state_pub, self._evaluate(tick, current, pose))]
+        if tick > 0:  # re-published with the state when the tick is repeated
+            outputs.insert(0, (_Republish(self.loads_pub), self._loads_msg))
+        return outputs
+
+    def _diagnostics(self) -> tuple[int, str, dict[str, str]]:
+        values = {**self.runtime.report(), "model": self.model.name,
+                  "max_residual": f"{self.max_residual:.3e}", "unconverged": str(self.unconverged)}
+        return (1 if self.unconverged else 0), f"model {self.model.name}", values
+
+
+class _Republish:
+    """The loads were published when computed; on a normal tick do not publish them again,
+    on a repeated tick (``Participant._on_tick``) the real publisher is used."""
+
+    def __init__(self, pub: Any) -> None:
+        self._pub = pub
+        self._first = True
+
+    def publish(self, msg: Any) -> None:
+        if self._first:
+            self._first = False
+            return
+        self._pub.publish(msg)
+
+
+def main(args: list[str] | None = None) -> None:
+    spin_node(EmSolverNode, args)
+
+
+if __name__ == "__main__":
+    main()

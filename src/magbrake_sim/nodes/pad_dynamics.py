@@ -1,0 +1,160 @@
+"""``pad_dynamics``: the pads as rigid bodies on the rail (the core's PadMechanics), all n pads.
+
+Tick n: ``PadMechanics.step`` from the state of tick n-1 with the magnetic loads of tick n (EM
+at the new currents, start-of-tick pose) and the actuator command of tick n-1. Publishes the
+pads' state, their poses on /tf (rail -> pad_k, at ``tf_rate_hz`` of simulation time) and
+their shapes as markers.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from geometry_msgs.msg import TransformStamped
+from visualization_msgs.msg import Marker, MarkerArray
+
+from magbrake_msgs.msg import ActuatorCommand, MagneticState, PadState
+
+from ..mechanics import PadMechanics
+from .commands import CommandGate
+from .common import (spin_node, DiagnosticsReporter, ParamSpec, Participant, declare, farray,
+                     load_rig_config, magnetic_from_msg, stamp_of)
+from .qos import qos_of
+from .supply_circuit import COMMAND_PARAMS, CommandInput, validate_command_params
+from .topics import ACTUATOR_COMMAND, MAGNETIC_LOADS, MARKERS, PAD_STATE, RAIL_FRAME, TF, pad_frame
+
+try:  # the ros-* wheels have no tf2_msgs; magbrake_msgs' pip build supplies it when missing
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pragma: no cover - without it there is simply no /tf
+    TFMessage = None
+
+__all__ = ["PadDynamicsNode", "main", "quaternion_of"]
+
+PAD_HEIGHT_M = 0.12  # marker height of a pad (display only)
+RAIL_HEAD_HEIGHT_M = 0.05  # marker height of the rail head (display only)
+RAIL_LENGTH_M = 3.0  # marker length of the rail (display only)
+
+PARAMS = [
+    ParamSpec("config_file", "", "rig configuration YAML ('' = default)", read_only=True),
+    ParamSpec("max_actuator_force_n", 5e4, "largest accepted actuator force command, either "
+              "direction [N]", 0.0, 1e7),
+    ParamSpec("pad_spacing_m", 0.2, "display: distance between neighbouring pads along the "
+              "rail in /tf and the markers [m]", 0.0, 10.0),
+    ParamSpec("tf_rate_hz", 50.0, "rate of /tf in simulation time [Hz]; 0 disables", 0.0, 1e4),
+    *COMMAND_PARAMS,
+]
+
+
+def quaternion_of(alpha: float, beta: float, gamma: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of R = Rz(γ) Ry(β) Rx(α), the core's rotation convention."""
+    ca, sa = math.cos(alpha / 2), math.sin(alpha / 2)
+    cb, sb = math.cos(beta / 2), math.sin(beta / 2)
+    cg, sg = math.cos(gamma / 2), math.sin(gamma / 2)
+    return (sa * cb * cg - ca * sb * sg, ca * sb * cg + sa * cb * sg,
+            ca * cb * sg - sa * sb * cg, ca * cb * cg + sa * sb * sg)
+
+
+class PadDynamicsNode(Participant):
+    """Adapter over magbrake_sim.mechanics.PadMechanics."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("pad_dynamics", **kwargs)
+        self.p = declare(self, PARAMS, validate_command_params)
+        cfg = load_rig_config(self.p["config_file"])
+        self.mechanics = PadMechanics(cfg)
+        self.pad_params = cfg.pad_parameters()
+        self.n = self.mechanics.pads
+        self.state = self.mechanics.initial_state()
+        limit = self.p["max_actuator_force_n"]
+        gate = CommandGate("actuator_force", -limit, limit, held=np.zeros(self.n),
+                           length=self.n, frame=RAIL_FRAME)
+        self.command = CommandInput(self, gate, self.p, lambda m: m.force_n, "command")
+        self.create_subscription(ActuatorCommand, ACTUATOR_COMMAND.name, self.command.offer,
+                                 qos_of(ACTUATOR_COMMAND))
+        self.add_input("loads", MagneticState, MAGNETIC_LOADS)
+        self.pub = self.create_publisher(PadState, PAD_STATE.name, qos_of(PAD_STATE))
+        self.tf_pub = None if TFMessage is None else self.create_publisher(
+            TFMessage, TF.name, qos_of(TF))
+        self.markers_pub = self.create_publisher(MarkerArray, MARKERS.name, qos_of(MARKERS))
+        self._next_tf_ns = 0
+        self._publish_markers()
+        self.diagnostics = DiagnosticsReporter(self, "magbrake pad dynamics", self._diagnostics)
+        if TFMessage is None:
+            self.get_logger().warn("tf2_msgs is not installed: no /tf")
+        self.join()
+
+    def ready(self, tick: int) -> bool:
+        return tick == 0 or (self.has("loads", tick) and self.command.ready(tick))
+
+    def compute(self, tick: int) -> list[tuple[Any, Any]]:
+        force = self.command.value(tick, np.zeros(self.n))
+        if tick > 0:
+            loads = magnetic_from_msg(self.get("loads", tick), self.n)
+            self.state = self.mechanics.step(self.dt_ns * 1e-9, self.state, loads, force)
+        pose, rate = self.mechanics.face_pose(self.state)
+        contact, _, normal = self.mechanics.contact_forces(self.state)
+        msg = PadState(tick=tick, pose=farray(pose), twist=farray(rate), gap_m=farray(pose[:, 1]),
+                       contact_force_n=farray(contact), actuator_force_n=farray(force),
+                       in_contact=[bool(c) for c in np.any(normal > 0.0, axis=1)])
+        t_ns = self.t_ns(tick)
+        msg.header.stamp = stamp_of(t_ns)
+        msg.header.frame_id = RAIL_FRAME
+        outputs: list[tuple[Any, Any]] = [(self.pub, msg)]
+        if self.tf_pub is not None and self.p["tf_rate_hz"] > 0 and t_ns >= self._next_tf_ns:
+            self._next_tf_ns = t_ns + int(1e9 / self.p["tf_rate_hz"])
+            outputs.append((self.tf_pub, self._transforms(pose, t_ns)))
+        return outputs
+
+    def _pad_x_m(self, k: int) -> float:
+        return (k - (self.n - 1) / 2) * self.p["pad_spacing_m"]
+
+    def _transforms(self, pose: np.ndarray, t_ns: int) -> Any:
+        transforms = []
+        for k in range(self.n):
+            tf = TransformStamped()
+            tf.header.stamp = stamp_of(t_ns)
+            tf.header.frame_id = RAIL_FRAME
+            tf.child_frame_id = pad_frame(k)
+            tf.transform.translation.x = float(pose[k, 0]) + self._pad_x_m(k)
+            tf.transform.translation.y = float(pose[k, 1])
+            tf.transform.translation.z = float(pose[k, 2])
+            q = quaternion_of(*pose[k, 3:6])
+            tf.transform.rotation.x, tf.transform.rotation.y = q[0], q[1]
+            tf.transform.rotation.z, tf.transform.rotation.w = q[2], q[3]
+            transforms.append(tf)
+        return TFMessage(transforms=transforms)
+
+    def _publish_markers(self) -> None:
+        markers = []
+        rail = Marker(ns="rail", id=0, type=Marker.CUBE, action=Marker.ADD)
+        rail.header.frame_id = RAIL_FRAME
+        rail.pose.position.y = -RAIL_HEAD_HEIGHT_M / 2
+        rail.pose.orientation.w = 1.0
+        rail.scale.x, rail.scale.y = RAIL_LENGTH_M, RAIL_HEAD_HEIGHT_M
+        rail.scale.z = self.pad_params[0].face_width_m
+        rail.color.r = rail.color.g = rail.color.b = 0.6
+        rail.color.a = 1.0
+        markers.append(rail)
+        for k, pad in enumerate(self.pad_params):
+            m = Marker(ns="pads", id=k, type=Marker.CUBE, action=Marker.ADD)
+            m.header.frame_id = pad_frame(k)
+            m.pose.position.y = PAD_HEIGHT_M / 2  # the frame is the face centre
+            m.pose.orientation.w = 1.0
+            m.scale.x, m.scale.y, m.scale.z = pad.face_length_m, PAD_HEIGHT_M, pad.face_width_m
+            m.color.r, m.color.g, m.color.b, m.color.a = 0.8, 0.3, 0.1, 0.9
+            markers.append(m)
+        self.markers_pub.publish(MarkerArray(markers=markers))
+
+    def _diagnostics(self) -> tuple[int, str, dict[str, str]]:
+        values = {**self.runtime.report(), **self.command.diagnostics()}
+        rejected = self.command.gate.rejected_total
+        return (1 if rejected else 0), f"{rejected} commands rejected", values
+
+
+def main(args: list[str] | None = None) -> None:
+    spin_node(PadDynamicsNode, args)
+
+
+if __name__ == "__main__":
+    main()

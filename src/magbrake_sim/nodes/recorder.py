@@ -1,0 +1,168 @@
+"""``recorder`` (run by ``rig --out``): a lockstep participant that keeps the graph's per-tick
+results and writes the same timeseries.csv, summary.json and plot.png as the in-process
+simulator (magbrake_sim.outputs), so the two can be compared directly. Being a participant, it
+never misses a tick and the run stays deterministic.
+"""
+from __future__ import annotations
+
+import math
+import time
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from magbrake_msgs.msg import (ActuatorCommand, CircuitState, MagneticState, PadState,
+                               SequenceStatus, SupplyCommand)
+
+from ..circuit import SupplyCircuit
+from ..config import RigConfig
+from .common import Participant, nparray, time_ns_of
+from .qos import qos_of
+from .topics import (ACTUATOR_COMMAND, CIRCUIT_STATE, MAGNETIC_STATE, PAD_STATE, SEQUENCE_STATUS,
+                     SUPPLY_COMMAND)
+
+__all__ = ["RecorderNode"]
+
+KELVIN_OFFSET = 273.15
+
+
+class RecorderNode(Participant):
+    """Collects rows on the output grid of the rig configuration and the summary figures."""
+
+    def __init__(self, cfg: RigConfig, *, commands_from_sequence: bool, method: str,
+                 **kwargs: Any) -> None:
+        super().__init__("recorder", **kwargs)
+        self.cfg = cfg
+        self.n = cfg.pads.count
+        self.circuit = SupplyCircuit(cfg)  # for the fold-back voltage shown in the CSV
+        self.thermal = bool(np.any(self.circuit.params.thermal_enabled))
+        self.commands_from_sequence = commands_from_sequence
+        self.method = method
+        self.interval_ns = int(round(cfg.simulation.output_interval_s * 1e9))
+        self.next_ns = 0
+        self.rows: list[np.ndarray] = []
+        self.last_row: np.ndarray | None = None
+        self.model = ""
+        self.peak_current = (-math.inf, 0.0)
+        self.peak_load = (-math.inf, 0.0)
+        self.sequence_status: SequenceStatus | None = None
+        self.wall_start = time.perf_counter()
+        self.wall_s = 0.0
+        self.last_tick = -1
+        self.add_input("circuit", CircuitState, CIRCUIT_STATE)
+        self.add_input("pads", PadState, PAD_STATE)
+        self.add_input("magnetic", MagneticState, MAGNETIC_STATE)
+        if commands_from_sequence:
+            self.inbox["supply"], self.inbox["actuator"] = {}, {}
+            self.create_subscription(SupplyCommand, SUPPLY_COMMAND.name,
+                                     lambda m: self._command("supply", m), qos_of(SUPPLY_COMMAND))
+            self.create_subscription(ActuatorCommand, ACTUATOR_COMMAND.name,
+                                     lambda m: self._command("actuator", m),
+                                     qos_of(ACTUATOR_COMMAND))
+        self.create_subscription(SequenceStatus, SEQUENCE_STATUS.name, self._on_status,
+                                 qos_of(SEQUENCE_STATUS))
+        self.join()
+
+    def _command(self, key: str, msg: Any) -> None:
+        stamp = time_ns_of(msg.header.stamp)
+        if self.dt_ns and stamp % self.dt_ns == 0:
+            self.inbox[key].setdefault(stamp // self.dt_ns, msg)
+            self.try_advance()
+
+    def _on_status(self, msg: SequenceStatus) -> None:
+        if self.sequence_status is None or msg.tick >= self.sequence_status.tick:
+            self.sequence_status = msg
+
+    def ready(self, tick: int) -> bool:
+        keys = ["circuit", "pads", "magnetic"]
+        if self.commands_from_sequence:
+            keys += ["supply", "actuator"]
+        return all(self.has(k, tick) for k in keys)
+
+    def compute(self, tick: int) -> list[tuple[Any, Any]]:
+        t_ns = self.t_ns(tick)
+        circuit, pads, mag = (self.get(k, tick) for k in ("circuit", "pads", "magnetic"))
+        self.model = mag.model
+        supply = float(circuit.ammeter_current_a)
+        if self.commands_from_sequence:
+            voltage = self.circuit.effective_supply_voltage(
+                self.get("supply", tick).supply_voltage_v, supply)
+            load = nparray(self.get("actuator", tick).force_n)
+        else:
+            voltage, load = float(circuit.supply_voltage_v), nparray(pads.actuator_force_n)
+        t_s = t_ns * 1e-9
+        if tick > 0:  # as the in-process tracker: the state after each step
+            if supply > self.peak_current[0]:
+                self.peak_current = (supply, t_s)
+            if load[0] > self.peak_load[0]:
+                self.peak_load = (float(load[0]), t_s)
+        current = nparray(circuit.pad_current_a)
+        gap = nparray(pads.gap_m)
+        per_pad = np.stack([current, gap, nparray(mag.force_n, (self.n, 3))[:, 1],
+                            nparray(pads.contact_force_n, (self.n, 3))[:, 1], load],
+                           axis=1).ravel()
+        parts = [np.array([t_s, voltage, supply, load[0], gap[0]]), per_pad]
+        if self.thermal:
+            parts.append(nparray(circuit.winding_temperature_k) - KELVIN_OFFSET)
+        row = np.concatenate(parts)
+        if t_ns >= self.next_ns - 1:
+            self.rows.append(row)
+            self.next_ns += self.interval_ns
+            self.last_row = None
+        else:
+            self.last_row = row
+        self.last_tick = tick
+        self.wall_s = time.perf_counter() - self.wall_start
+        return []
+
+    # -- results -------------------------------------------------------------------------
+    def columns(self) -> list[str]:
+        cols = ["t_s", "supply_voltage_V", "ammeter_current_A", "load_cell_N", "gap_m"]
+        for k in range(1, self.n + 1):
+            cols += [f"pad{k}_current_A", f"pad{k}_gap_m", f"pad{k}_em_force_N",
+                     f"pad{k}_contact_force_N", f"pad{k}_load_cell_N"]
+        if self.thermal:
+            cols += [f"pad{k}_temperature_C" for k in range(1, self.n + 1)]
+        return cols
+
+    def timeseries(self) -> dict[str, np.ndarray]:
+        rows = self.rows + ([self.last_row] if self.last_row is not None else [])
+        data = np.array(rows) if rows else np.zeros((0, len(self.columns())))
+        return {name: data[:, k] for k, name in enumerate(self.columns())}
+
+    def summary(self) -> dict[str, Any]:
+        ts = self.timeseries()
+        status = self.sequence_status
+        detachments, phases, steady = [], [], None
+        if status is not None:
+            detachments = [{"pad": int(p), "cycle": int(c), "t_s": float(t), "load_cell_N": float(f)}
+                           for p, c, t, f in zip(status.detachment_pad, status.detachment_cycle,
+                                                 status.detachment_time_s,
+                                                 status.detachment_force_n)]
+            phases = [{"t_s": float(t), "phase": p}
+                      for t, p in zip(status.phase_time_s, status.phase_name)]
+            pull = [p["t_s"] for p in phases if p["phase"] == "pull"]
+            if pull and ts["t_s"].size:
+                steady = float(np.interp(pull[0], ts["t_s"], ts["ammeter_current_A"]))
+        sim_time = self.last_tick * self.dt_ns * 1e-9 if self.last_tick >= 0 else 0.0
+        return {
+            "model": self.model, "pads": self.n, "topology": self.cfg.circuit.topology,
+            "method": self.method, "tick_s": self.dt_ns * 1e-9, "ticks": self.last_tick + 1,
+            "sim_time_s": sim_time, "wall_time_s": self.wall_s,
+            "time_ratio": self.wall_s / sim_time if sim_time > 0 else None,
+            "steady_current_A": steady,
+            "steady_current_expected_A": float(self.circuit.steady_current_A(
+                float(ts["supply_voltage_V"][0]) if ts["t_s"].size else 0.0)),
+            "peak_current_A": self.peak_current[0], "t_peak_current_s": self.peak_current[1],
+            "detachments": [{"t_s": d["t_s"], "load_cell_N": d["load_cell_N"]}
+                            for d in detachments if d["pad"] == 1],
+            "pad_detachments": detachments,
+            "peak_load_cell_N": self.peak_load[0], "t_peak_load_cell_s": self.peak_load[1],
+            "phases": phases,
+        }
+
+    def write(self, out_dir: str, *, plot: bool = True) -> dict[str, str]:
+        from ..outputs import write_outputs
+        return write_outputs(SimpleNamespace(timeseries=self.timeseries(),
+                                             summary=self.summary()), out_dir, plot=plot)

@@ -1,0 +1,241 @@
+"""``rig``: start the whole graph from one parameter file (config/rig.params.yaml, which names
+the rig configuration), each node in its own process (default) or all in one process.
+
+With ``--out DIR`` a recorder takes part in the lockstep exchange and, when the clock finishes,
+writes timeseries.csv, summary.json and plot.png as ``magbrake simulate`` does. Ctrl-C (SIGINT
+to the process group, or to this process alone, or SIGTERM) stops every node: children get
+SIGINT, are waited for, and are killed only if they do not exit in time; a child also gets
+SIGTERM from the kernel if this launcher dies without cleaning up (PR_SET_PDEATHSIG).
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import importlib
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+NODES = {  # executable name -> (module, node class)
+    "clock": ("magbrake_sim.nodes.clock", "ClockNode"),
+    "supply_circuit": ("magbrake_sim.nodes.supply_circuit", "SupplyCircuitNode"),
+    "em_solver": ("magbrake_sim.nodes.em_solver", "EmSolverNode"),
+    "pad_dynamics": ("magbrake_sim.nodes.pad_dynamics", "PadDynamicsNode"),
+    "rig_sensors": ("magbrake_sim.nodes.rig_sensors", "RigSensorsNode"),
+    "test_sequence": ("magbrake_sim.nodes.test_sequence", "TestSequenceNode"),
+}
+STOP_TIMEOUT_S = 10.0  # a child that has not exited this long after SIGINT is killed
+_PR_SET_PDEATHSIG = 1
+
+__all__ = ["main", "build_parser", "run", "default_params_file", "NODES"]
+
+
+def default_params_file() -> Path:
+    """config/rig.params.yaml of the source tree or of the installed share/ directory."""
+    here = Path(__file__).resolve()
+    candidates = [here.parents[3] / "config" / "rig.params.yaml",
+                  Path(sys.prefix) / "share" / "magbrake_sim" / "config" / "rig.params.yaml"]
+    return next((c for c in candidates if c.exists()), candidates[0])
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    p = parser or argparse.ArgumentParser(prog="rig", description=__doc__.split("\n\n")[0])
+    p.add_argument("--params", default=None, help="ROS parameter file (default: "
+                   "config/rig.params.yaml)")
+    p.add_argument("--config", default=None, help="rig configuration YAML (overrides "
+                   "config_file of the parameter file)")
+    p.add_argument("--one-process", action="store_true", help="all nodes in this process")
+    p.add_argument("--mode", choices=["lockstep", "realtime"], default=None)
+    p.add_argument("--rate-factor", type=float, default=None, help="real-time rate factor")
+    p.add_argument("--dt", type=float, default=None, help="tick length [s]")
+    p.add_argument("--duration", type=float, default=None, help="simulation end time [s]")
+    p.add_argument("--model", default=None, help="electromagnetic model")
+    p.add_argument("--no-sequence", action="store_true",
+                   help="no test sequence: an external controller commands the rig")
+    p.add_argument("--without", action="append", default=[], choices=sorted(NODES),
+                   help="do not start this node (e.g. run it on another host)")
+    p.add_argument("--out", default=None, help="record and write timeseries.csv, "
+                   "summary.json, plot.png here when the clock finishes")
+    p.add_argument("--no-plot", action="store_true", help="with --out: no plot.png")
+    p.add_argument("--quiet", action="store_true", help="children's logs at warning level")
+    return p
+
+
+def _overrides(args: argparse.Namespace, participants: list[str]) -> dict[str, dict[str, Any]]:
+    """Per-node parameter overrides from the command line. They go into a second parameter
+    file: a node's own section of the first file would win over ``-p`` (a wildcard)."""
+    nodes: dict[str, dict[str, Any]] = {"clock": {"participants": participants}}
+    if args.config:
+        for name in [*NODES, "current_controller"]:
+            nodes.setdefault(name, {})["config_file"] = str(Path(args.config).resolve())
+    for key, value in (("mode", args.mode), ("rate_factor", args.rate_factor),
+                       ("dt_s", args.dt), ("end_time_s", args.duration)):
+        if value is not None:
+            nodes["clock"][key] = float(value) if key != "mode" else value
+    if args.model:
+        nodes.setdefault("em_solver", {})["model"] = args.model
+    if args.no_sequence:
+        for name in ("supply_circuit", "pad_dynamics"):
+            nodes.setdefault(name, {})["command_mode"] = "latest"
+        nodes.setdefault("test_sequence", {})["enabled"] = False
+    return nodes
+
+
+def _ros_args(args: argparse.Namespace, participants: list[str], tmpdir: str) -> list[str]:
+    import yaml
+
+    params = args.params or str(default_params_file())
+    overrides = Path(tmpdir) / "overrides.params.yaml"
+    overrides.write_text(yaml.safe_dump({name: {"ros__parameters": values} for name, values in
+                                         _overrides(args, participants).items()}))
+    ros = ["--ros-args", "--params-file", params, "--params-file", str(overrides)]
+    if args.quiet:
+        ros += ["--log-level", "warn"]
+    return ros
+
+
+def _die_with_parent() -> None:
+    """preexec_fn: SIGTERM to the child if the launcher dies (Linux)."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except OSError:
+        pass
+
+
+def _stop(children: list[subprocess.Popen]) -> None:
+    """SIGINT every child still running, wait, then kill the stragglers."""
+    for child in children:
+        if child.poll() is None:
+            try:
+                child.send_signal(signal.SIGINT)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + STOP_TIMEOUT_S
+    for child in children:
+        try:
+            child.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+
+
+def run(args: argparse.Namespace) -> int:
+    """Start the graph; returns when the clock finished or on Ctrl-C."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from .clock import DEFAULT_PARTICIPANTS
+    from .common import make_executor
+
+    names = [n for n in NODES if n not in args.without]
+    participants = list(DEFAULT_PARTICIPANTS)  # a node run elsewhere (--without) still takes part
+    if args.out:
+        participants.append("recorder")
+    tmpdir = tempfile.mkdtemp(prefix="magbrake_rig-")
+    ros = _ros_args(args, participants, tmpdir)
+    children: list[subprocess.Popen] = []
+    # SIGTERM behaves as Ctrl-C, so that the children are stopped the same way.
+    previous = signal.signal(signal.SIGTERM, lambda *_: os.kill(os.getpid(), signal.SIGINT))
+    try:
+        with rclpy.init(args=["magbrake_rig", *ros]):
+            executor = make_executor()
+            nodes: list[Any] = []
+            if args.one_process:
+                for name in names:
+                    module, cls = NODES[name]
+                    nodes.append(getattr(importlib.import_module(module), cls)())
+            else:
+                for name in names:
+                    children.append(subprocess.Popen(
+                        [sys.executable, "-m", NODES[name][0], *ros],
+                        preexec_fn=_die_with_parent))
+            watcher = _Watcher(args, ros)
+            nodes.append(watcher.node)
+            if watcher.recorder is not None:
+                nodes.append(watcher.recorder)
+            for node in nodes:
+                executor.add_node(node)
+            while not watcher.finished:
+                executor.spin_once(timeout_sec=0.2)
+                dead = [c for c in children if c.poll() is not None]
+                if dead:
+                    print(f"rig: a node exited (code {dead[0].returncode}): stopping",
+                          file=sys.stderr)
+                    return 1
+            watcher.write()
+            return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        _stop(children)
+        signal.signal(signal.SIGTERM, previous)
+        shutil.rmtree(tmpdir, ignore_errors=True)
+
+
+class _Watcher:
+    """Follows the clock's latched status; owns the recorder when recording."""
+
+    def __init__(self, args: argparse.Namespace, ros: list[str]) -> None:
+        from rclpy.node import Node
+
+        from magbrake_msgs.msg import ClockStatus
+
+        from ..config import load_config
+        from .qos import qos_of
+        from .recorder import RecorderNode
+        from .topics import CLOCK_STATUS
+
+        self.args = args
+        self.finished = False
+        self.node = Node("rig_launcher")
+        self._finished_state = ClockStatus.STATE_FINISHED
+        self.node.create_subscription(ClockStatus, CLOCK_STATUS.name, self._on_status,
+                                      qos_of(CLOCK_STATUS))
+        self.recorder = None
+        if args.out:
+            cfg = load_config(args.config) if args.config else load_config(self._config_file())
+            method = f"ros-{args.mode or 'lockstep'}" + ("-one-process" if args.one_process
+                                                         else "")
+            self.recorder = RecorderNode(cfg, commands_from_sequence=not args.no_sequence,
+                                         method=method)
+
+    def _config_file(self) -> str | None:
+        import yaml
+        path = self.args.params or str(default_params_file())
+        data = yaml.safe_load(Path(path).read_text()) or {}
+        for section in data.values():
+            value = (section or {}).get("ros__parameters", {}).get("config_file")
+            if value:
+                resolved = Path(value)
+                return str(resolved if resolved.is_absolute() else Path(path).parent / resolved)
+        return None
+
+    def _on_status(self, msg: Any) -> None:
+        if msg.state == self._finished_state:
+            self.finished = True
+
+    def write(self) -> None:
+        if self.recorder is not None and self.args.out:
+            paths = self.recorder.write(self.args.out, plot=not self.args.no_plot)
+            s = self.recorder.summary()
+            print(f"rig: {s['ticks']} ticks, {s['sim_time_s']:.3f} s simulated in "
+                  f"{s['wall_time_s']:.1f} s; peak current {s['peak_current_A']:.4g} A; wrote "
+                  f"{', '.join(paths.values())}")
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    from rclpy.utilities import remove_ros_args
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(remove_ros_args(["rig", *argv])[1:])
+    sys.exit(run(args))
+
+
+if __name__ == "__main__":
+    main()

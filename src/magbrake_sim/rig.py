@@ -1,0 +1,241 @@
+"""The rig: supply circuit + electromagnetic model + pad mechanics + test sequence, coupled.
+
+Two ways to advance the coupled system share every sub-model:
+- :meth:`Rig.derivatives` is the monolithic right-hand side for the stiff integrator;
+- :meth:`Rig.step` is the fixed-step partitioned scheme the ROS graph also runs within one
+  tick: (1) circuit (backward Euler with the flux-linkage sensitivities of the start of the
+  step), (2) electromagnetics at the new currents, (3) mechanics (semi-implicit, contact
+  implicit). Its splitting error is first order in the step.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .circuit import SupplyCircuit
+from .config import RigConfig, load_config
+from .em import ElectromagneticModel, MagneticState, create_model
+from .mechanics import MechanicalState, PadMechanics
+from .sequence import Observation, TestSequence
+
+__all__ = ["Rig", "RigState"]
+
+
+@dataclass
+class RigState:
+    """Everything that evolves. Energies are running integrals for the energy balance."""
+
+    t_s: float
+    branch_current_A: np.ndarray  # (m,) mesh currents (m = n parallel, 1 series)
+    temperature_C: np.ndarray  # (n,)
+    mech: MechanicalState
+    supply_energy_J: float = 0.0  # ∫ V_s I_s dt (at the supply terminals, before R_s)
+    resistive_loss_J: float = 0.0  # ∫ (R_s + R_amm) I_s² + Σ R_k i_k² dt
+    mechanical_work_J: float = 0.0  # ∫ Q_em · ẋ dt: work done by the field on the pads
+    magnetic: MagneticState | None = field(default=None, repr=False)
+
+    def copy(self) -> "RigState":
+        return RigState(self.t_s, self.branch_current_A.copy(), self.temperature_C.copy(),
+                        self.mech.copy(), self.supply_energy_J, self.resistive_loss_J,
+                        self.mechanical_work_J, self.magnetic)
+
+
+class Rig:
+    """A configured rig; see the module docstring."""
+
+    def __init__(self, cfg: RigConfig, em: ElectromagneticModel | None = None) -> None:
+        self.cfg = cfg
+        self.pads = cfg.pads.count
+        self.circuit = SupplyCircuit(cfg)
+        self.em = em if em is not None else create_model(cfg.electromagnetic.model, cfg)
+        self.mechanics = PadMechanics(cfg)
+        self.sequence = TestSequence(cfg, self.pads)
+        n, m = self.pads, self.circuit.branches
+        # State vector layout for the stiff integrator.
+        self.slices = {
+            "j": slice(0, m), "T": slice(m, m + n),
+            "r": slice(m + n, m + 4 * n), "theta": slice(m + 4 * n, m + 7 * n),
+            "v": slice(m + 7 * n, m + 10 * n), "omega": slice(m + 10 * n, m + 13 * n),
+            "energy": slice(m + 13 * n, m + 13 * n + 3),
+        }
+        self.size = m + 13 * n + 3
+        # The stiff integrator integrates everything but the energy integrals, which it
+        # accumulates by Gauss quadrature over each step's dense output (see simulate.py):
+        # as ODE states they would have all-zero Jacobian columns that break scipy's
+        # finite-difference Jacobian step control.
+        self.ode_size = m + 13 * n
+
+    @classmethod
+    def from_config(cls, cfg: RigConfig | str | None = None, *, model: str | None = None,
+                    pads: int | None = None) -> "Rig":
+        """A rig from a configuration (object, path, or None for the default), optionally
+        with another EM model or pad count."""
+        if not isinstance(cfg, RigConfig):
+            cfg = load_config(cfg)
+        changes = {}
+        if model is not None:
+            changes["electromagnetic.model"] = model
+        if pads is not None:
+            changes["pads.count"] = int(pads)
+        if changes:
+            cfg = cfg.with_changes(**changes)
+        return cls(cfg)
+
+    # -- state ---------------------------------------------------------------------------
+    def initial_state(self) -> RigState:
+        return RigState(0.0, self.circuit.initial_branch_currents(),
+                        self.circuit.params.initial_C.copy(), self.mechanics.initial_state())
+
+    def pack(self, state: RigState) -> np.ndarray:
+        s = self.slices
+        y = np.empty(self.size)
+        y[s["j"]] = state.branch_current_A
+        y[s["T"]] = state.temperature_C
+        y[s["r"]] = state.mech.position_m.ravel()
+        y[s["theta"]] = state.mech.angles_rad.ravel()
+        y[s["v"]] = state.mech.velocity_m_s.ravel()
+        y[s["omega"]] = state.mech.angular_velocity_rad_s.ravel()
+        y[s["energy"]] = (state.supply_energy_J, state.resistive_loss_J, state.mechanical_work_J)
+        return y
+
+    def unpack(self, t_s: float, y: np.ndarray) -> RigState:
+        s, n = self.slices, self.pads
+        mech = MechanicalState(y[s["r"]].reshape(n, 3).copy(), y[s["theta"]].reshape(n, 3).copy(),
+                               y[s["v"]].reshape(n, 3).copy(), y[s["omega"]].reshape(n, 3).copy())
+        e = y[s["energy"]]
+        return RigState(t_s, y[s["j"]].copy(), y[s["T"]].copy(), mech, float(e[0]), float(e[1]),
+                        float(e[2]))
+
+    # -- coupled evaluation --------------------------------------------------------------
+    def magnetics(self, state: RigState) -> tuple[np.ndarray, np.ndarray, np.ndarray, MagneticState]:
+        """Pad currents, face pose and its rate, and the EM model's answer for them."""
+        i = self.circuit.pad_currents(state.branch_current_A)
+        pose, rate = self.mechanics.face_pose(state.mech)
+        return i, pose, rate, self.em.evaluate(i, pose)
+
+    def _power_terms(self, set_voltage_V, j, temperature_C, i, magnetic, rate):
+        supply = self.circuit.supply_current(j)
+        v = self.circuit.effective_supply_voltage(set_voltage_V, supply)
+        r = self.circuit.resistance_ohm(temperature_C)
+        loss = self.circuit.params.common_resistance_ohm * supply**2 + float(np.sum(r * i * i))
+        if v != set_voltage_V:  # fold-back droop dissipates inside the supply
+            loss += (set_voltage_V - v) * supply
+        mech_power = float(np.sum(magnetic.generalized_force * rate))
+        return set_voltage_V * supply, loss, mech_power
+
+    def _views(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, MechanicalState]:
+        """Branch currents, temperatures and mechanical state as views into y (no copies)."""
+        s, n = self.slices, self.pads
+        mech = MechanicalState(y[s["r"]].reshape(n, 3), y[s["theta"]].reshape(n, 3),
+                               y[s["v"]].reshape(n, 3), y[s["omega"]].reshape(n, 3))
+        return y[s["j"]], y[s["T"]], mech
+
+    def derivatives(self, t_s: float, y: np.ndarray, set_voltage_V: float,
+                    actuator_force_N: np.ndarray | None = None) -> np.ndarray:
+        """dy/dt of the packed state; the actuator force comes from the sequence when None."""
+        j, temperature, mech = self._views(np.ascontiguousarray(y))
+        kinematics = self.mechanics._kinematics(mech)
+        pose, rate = kinematics[0], kinematics[1]
+        i = self.circuit.pad_currents(j)
+        magnetic = self.em.evaluate(i, pose)
+        emf = np.sum(magnetic.dflux_dpose * rate, axis=1)
+        dj, dtemp = self.circuit.derivatives(set_voltage_V, j, temperature,
+                                             magnetic.incremental_inductance_H, emf)
+        if actuator_force_N is None:
+            actuator_force_N = self.sequence.actuator_force(t_s, pose[:, 1], rate[:, 1])
+        dr, dtheta, dv, domega = self.mechanics.derivatives(mech, magnetic, actuator_force_N,
+                                                            kinematics)
+        s = self.slices
+        dy = np.empty(y.shape[0])
+        dy[s["j"]] = dj
+        dy[s["T"]] = dtemp
+        dy[s["r"]] = dr.ravel()
+        dy[s["theta"]] = dtheta.ravel()
+        dy[s["v"]] = dv.ravel()
+        dy[s["omega"]] = domega.ravel()
+        if y.shape[0] == self.size:
+            dy[s["energy"]] = self._power_terms(set_voltage_V, j, temperature, i, magnetic, rate)
+        return dy
+
+    def power(self, t_s: float, y: np.ndarray, set_voltage_V: float) -> np.ndarray:
+        """(supply power, resistive loss, mechanical power of the field) [W] at a state."""
+        j, temperature, mech = self._views(np.ascontiguousarray(y))
+        pose, rate = self.mechanics.face_pose(mech)
+        i = self.circuit.pad_currents(j)
+        magnetic = self.em.evaluate(i, pose)
+        return np.array(self._power_terms(set_voltage_V, j, temperature, i, magnetic, rate))
+
+    def jacobian_sparsity(self) -> np.ndarray:
+        """Which derivative depends on which state (for the stiff integrator's FD Jacobian),
+        over the ODE part of the state (without the energy integrals)."""
+        n, s = self.pads, self.slices
+        sp = np.zeros((self.ode_size, self.ode_size), dtype=bool)
+        index = np.arange(self.ode_size)
+        j_rows = index[s["j"]]
+        mech_all = np.r_[index[s["r"]], index[s["theta"]], index[s["v"]], index[s["omega"]]]
+        coupled = self.circuit.topology == "series" or np.any(self.circuit.mutual_matrix)
+        for k in range(n):
+            mech_k = np.r_[[s["r"].start + 3 * k + a for a in range(3)],
+                           [s["theta"].start + 3 * k + a for a in range(3)],
+                           [s["v"].start + 3 * k + a for a in range(3)],
+                           [s["omega"].start + 3 * k + a for a in range(3)]]
+            current_k = j_rows if self.circuit.topology == "series" else [j_rows[k]]
+            temp_k = s["T"].start + k
+            # Circuit rows: all currents (common resistance), own pad's pose/rate/temperature.
+            if self.circuit.topology == "parallel":
+                rows = [j_rows[k]]
+                sp[j_rows[k], j_rows] = True
+                sp[j_rows[k], np.arange(s["T"].start, s["T"].stop) if coupled else temp_k] = True
+                sp[j_rows[k], mech_all if coupled else mech_k] = True
+            else:
+                rows = list(j_rows)
+                sp[np.ix_(rows, mech_k)] = True
+                sp[np.ix_(rows, [temp_k])] = True
+                sp[np.ix_(rows, j_rows)] = True
+            sp[temp_k, current_k] = True
+            sp[temp_k, temp_k] = True
+            for row in mech_k:
+                sp[row, mech_k] = True
+                sp[row, current_k] = True
+        return sp
+
+    def step(self, state: RigState, dt_s: float, set_voltage_V: float | None = None,
+             actuator_force_N: np.ndarray | None = None) -> RigState:
+        """One fixed step of the partitioned scheme (circuit → EM → mechanics)."""
+        t = state.t_s
+        if set_voltage_V is None:
+            set_voltage_V = self.circuit.profile(t)
+        magnetic = state.magnetic
+        i0, pose, rate, m0 = self.magnetics(state) if magnetic is None else (
+            self.circuit.pad_currents(state.branch_current_A), *self.mechanics.face_pose(state.mech),
+            magnetic)
+        emf = np.sum(m0.dflux_dpose * rate, axis=1)
+        j, temperature = self.circuit.step(dt_s, set_voltage_V, state.branch_current_A,
+                                           state.temperature_C, m0.incremental_inductance_H, emf)
+        i = self.circuit.pad_currents(j)
+        m1 = self.em.evaluate(i, pose)
+        if actuator_force_N is None:
+            actuator_force_N = self.sequence.actuator_force(t, pose[:, 1], rate[:, 1])
+        mech = self.mechanics.step(dt_s, state.mech, m1, actuator_force_N)
+        supply_power, loss_power, _ = self._power_terms(set_voltage_V, j, state.temperature_C, i,
+                                                        m1, rate)
+        new = RigState(t + dt_s, j, temperature, mech)
+        pose1, rate1 = self.mechanics.face_pose(mech)
+        m2 = self.em.evaluate(i, pose1)
+        new.magnetic = m2
+        new.supply_energy_J = state.supply_energy_J + dt_s * supply_power
+        new.resistive_loss_J = state.resistive_loss_J + dt_s * loss_power
+        new.mechanical_work_J = state.mechanical_work_J + float(
+            np.sum(0.5 * (m1.generalized_force + m2.generalized_force) * (pose1 - pose)))
+        return new
+
+    # -- what the controller and the instruments see ------------------------------------
+    def observe(self, state: RigState, current_rate_A_s: float = 0.0) -> Observation:
+        pose, rate = self.mechanics.face_pose(state.mech)
+        return Observation(state.t_s, pose[:, 1], rate[:, 1], self.mechanics.in_contact(state.mech),
+                           self.circuit.supply_current(state.branch_current_A), current_rate_A_s)
+
+    def magnetic_energy_J(self, state: RigState) -> float:
+        i, _, _, magnetic = self.magnetics(state)
+        return float(np.sum(magnetic.energy_J)) + self.circuit.mutual_energy_J(i)

@@ -1,0 +1,197 @@
+"""The detachment test of the paper's Section 4, as the rig's controller runs it.
+
+Phases: ``contact`` (winding energised, no pull, until the ammeter current is steady) →
+``pull`` (force-controlled ramp on every pad's actuator; each pad, once detached, goes to
+``after_detachment``: ``lift`` = its actuator switches to position control and lifts the pad
+to ``lift_gap_m`` along a bumpless critically damped reference; ``release`` = its force is set to
+zero, as the paper says) → ``hold`` (until
+``lift_time_s`` after the last detachment) → ``lower`` (position target back to the rail) →
+``dwell`` (no pull) → the next ``pull``, ``detachments`` times; then ``done``.
+
+A pad counts as detached when its gap exceeds ``detachment_gap_m``; the detachment is
+recorded at the instant its contact force vanished, with the actuator (load-cell) force of
+that instant. Each pad's actuator is in one of three modes, constant between transitions, so
+the actuator force is a smooth function of time and state inside a segment (the stiff
+integrator restarts at every transition).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import RigConfig
+
+__all__ = ["TestSequence", "Observation", "Detachment", "MODE_FREE", "MODE_FORCE", "MODE_SERVO"]
+
+MODE_FREE, MODE_FORCE, MODE_SERVO = 0, 1, 2
+
+
+@dataclass
+class Observation:
+    """What the sequence controller sees of the rig at time t."""
+
+    t_s: float
+    gap_m: np.ndarray  # (n,) face-centre gap
+    gap_rate_m_s: np.ndarray  # (n,)
+    in_contact: np.ndarray  # (n,) bool
+    supply_current_A: float
+    supply_current_rate_A_s: float
+
+
+@dataclass
+class Detachment:
+    pad: int  # 1-based
+    cycle: int  # 1-based
+    t_s: float  # instant the contact force vanished
+    load_cell_N: float  # actuator force at that instant
+    t_detected_s: float  # instant the gap passed detachment_gap_m
+
+
+@dataclass
+class TestSequence:
+    cfg: RigConfig
+    pads: int
+    phase: str = "contact"
+    phase_start_s: float = 0.0
+    cycle: int = 0  # detachments completed on every pad
+    mode: np.ndarray = field(default=None)  # type: ignore[assignment]
+    force_start_N: np.ndarray = field(default=None)  # type: ignore[assignment]
+    force_rate_N_s: np.ndarray = field(default=None)  # type: ignore[assignment]
+    mode_start_s: np.ndarray = field(default=None)  # type: ignore[assignment]
+    target_goal_m: np.ndarray = field(default=None)  # type: ignore[assignment]
+    target_a_m: np.ndarray = field(default=None)  # type: ignore[assignment]
+    target_b_m_s: np.ndarray = field(default=None)  # type: ignore[assignment]
+    detached: np.ndarray = field(default=None)  # type: ignore[assignment]
+    last_contact_s: np.ndarray = field(default=None)  # type: ignore[assignment]
+    detachments: list[Detachment] = field(default_factory=list)
+    phase_log: list[tuple[float, str]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        n = self.pads
+        self.s = self.cfg.sequence
+        self.mode = np.full(n, MODE_FREE)
+        self.force_start_N = np.zeros(n)
+        self.force_rate_N_s = np.zeros(n)
+        self.mode_start_s = np.zeros(n)
+        self.target_goal_m = np.zeros(n)
+        self.target_a_m = np.zeros(n)
+        self.target_b_m_s = np.zeros(n)
+        self.detached = np.zeros(n, dtype=bool)
+        self.last_contact_s = np.zeros(n)
+        if not self.s.enabled or self.s.detachments == 0:
+            self.phase = "done" if not self.s.enabled else "contact"
+        self.phase_log.append((0.0, self.phase))
+
+    @property
+    def finished(self) -> bool:
+        return self.phase == "done"
+
+    # -- actuator law --------------------------------------------------------------------
+    def servo_target(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Position reference of the servo and its rate: a critically damped approach to the
+        goal, y_t = goal + (A + B τ) e^(−ωτ), that starts at the pad's own gap and velocity
+        (bumpless: no force step when the servo takes over)."""
+        omega = self.s.servo_bandwidth_rad_s
+        tau = np.maximum(t_s - self.mode_start_s, 0.0)
+        decay = np.exp(-omega * tau)
+        a, b = self.target_a_m, self.target_b_m_s
+        target = self.target_goal_m + (a + b * tau) * decay
+        rate = (b - omega * (a + b * tau)) * decay
+        return target, rate
+
+    def _start_servo(self, pads: np.ndarray, t_s: float, gap_m, gap_rate_m_s, goal_m: float) -> None:
+        self.mode[pads] = MODE_SERVO
+        self.mode_start_s[pads] = t_s
+        self.target_goal_m[pads] = goal_m
+        self.target_a_m[pads] = gap_m[pads] - goal_m
+        self.target_b_m_s[pads] = gap_rate_m_s[pads] + self.s.servo_bandwidth_rad_s * (
+            gap_m[pads] - goal_m)
+
+    def actuator_force(self, t_s: float, gap_m: np.ndarray, gap_rate_m_s: np.ndarray) -> np.ndarray:
+        """Actuator force along +y [N] on each pad (what each load cell reads)."""
+        force = self.force_start_N + self.force_rate_N_s * (t_s - self.mode_start_s)
+        target, rate = self.servo_target(t_s)
+        servo = (self.s.lift_stiffness_N_per_m * (target - gap_m)
+                 + self.s.lift_damping_N_s_per_m * (rate - gap_rate_m_s))
+        return np.where(self.mode == MODE_FORCE, force,
+                        np.where(self.mode == MODE_SERVO, servo, 0.0))
+
+    # -- transitions ---------------------------------------------------------------------
+    def next_scheduled_time(self) -> float:
+        """The next time at which a time-based transition is due (inf if none)."""
+        s = self.s
+        if self.phase == "contact":
+            return self.phase_start_s + s.contact_max_s
+        if self.phase == "hold":
+            return self.phase_start_s + s.lift_time_s
+        if self.phase == "dwell":
+            return self.phase_start_s + s.dwell_s
+        return np.inf
+
+    def _enter(self, phase: str, t_s: float) -> None:
+        self.phase = phase
+        self.phase_start_s = t_s
+        self.phase_log.append((t_s, phase))
+
+    def _start_pull(self, t_s: float) -> None:
+        self._enter("pull", t_s)
+        self.mode[:] = MODE_FORCE
+        self.force_start_N[:] = self.s.pull_start_N
+        self.force_rate_N_s[:] = self.s.pull_rate_N_per_s
+        self.mode_start_s[:] = t_s
+        self.detached[:] = False
+
+    def update(self, obs: Observation) -> bool:
+        """Apply every transition due at ``obs``; True when an actuator mode changed."""
+        s = self.s
+        t = obs.t_s
+        changed = False
+        self.last_contact_s = np.where(obs.in_contact, t, self.last_contact_s)
+        if self.phase == "contact":
+            steady = (abs(obs.supply_current_rate_A_s)
+                      <= s.steady_current_tolerance_per_s * max(abs(obs.supply_current_A), 1e-9))
+            if (t - self.phase_start_s >= s.contact_min_s and steady) or \
+                    t >= self.phase_start_s + s.contact_max_s - 1e-12:
+                self._start_pull(t)
+                changed = True
+        elif self.phase == "pull":
+            newly = (self.mode == MODE_FORCE) & (obs.gap_m > s.detachment_gap_m)
+            for k in np.nonzero(newly)[0]:
+                t_lost = float(self.last_contact_s[k])
+                load = float(self.force_start_N[k] + self.force_rate_N_s[k]
+                             * (t_lost - self.mode_start_s[k]))
+                self.detachments.append(Detachment(int(k) + 1, self.cycle + 1, t_lost, load, t))
+                self.detached[k] = True
+                self.mode_start_s[k] = t
+                self.force_rate_N_s[k] = 0.0
+                self.force_start_N[k] = 0.0
+                if s.after_detachment == "lift":
+                    self._start_servo(np.array([k]), t, obs.gap_m, obs.gap_rate_m_s, s.lift_gap_m)
+                else:
+                    self.mode[k] = MODE_FREE
+                changed = True
+            if np.all(self.detached):
+                self.cycle += 1
+                self._enter("hold", t)
+        elif self.phase == "hold":
+            if t >= self.phase_start_s + s.lift_time_s - 1e-12:
+                self._enter("lower", t)
+                lifted = np.nonzero(self.mode == MODE_SERVO)[0]
+                self._start_servo(lifted, t, obs.gap_m, obs.gap_rate_m_s, 0.0)
+                changed = bool(lifted.size)
+        elif self.phase == "lower":
+            landed = (self.mode == MODE_SERVO) & obs.in_contact
+            if np.any(landed):
+                self.mode[landed] = MODE_FREE
+                changed = True
+            if not np.any(self.mode == MODE_SERVO) and np.all(obs.in_contact):
+                self._enter("dwell", t)
+        elif self.phase == "dwell":
+            if t >= self.phase_start_s + s.dwell_s - 1e-12:
+                if self.cycle >= s.detachments:
+                    self._enter("done", t)
+                else:
+                    self._start_pull(t)
+                    changed = True
+        return changed

@@ -1,0 +1,390 @@
+"""Run the rig in process: the detachment test (or externally given commands) with the stiff
+integrator (scipy Radau/BDF/LSODA, default) or the fixed-step partitioned scheme.
+
+>>> from magbrake_sim import simulate
+>>> result = simulate(model="lumped", pads=10)          # doctest: +SKIP
+>>> result.summary["detachments"], result.timeseries["ammeter_current_A"]   # doctest: +SKIP
+
+Sequence transitions (contact loss, detachment, scheduled phase ends) are located on the stiff
+solver's dense output, and the solver restarts at each actuator-mode change, so no step
+straddles a discontinuity of the loads.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+from scipy.integrate import BDF, LSODA, Radau
+
+from .config import RigConfig, load_config
+from .errors import SolverError
+from .rig import Rig, RigState
+
+__all__ = ["simulate", "SimulationResult", "Progress"]
+
+_SOLVERS = {"Radau": Radau, "BDF": BDF, "LSODA": LSODA}
+_CONTACT_BISECTIONS = 30  # locate contact loss to (step / 2^30)
+
+
+class Progress:
+    """Prints simulated-time progress to stderr at most every ``interval_s`` of wall time."""
+
+    def __init__(self, total_s: float, label: str = "simulate", interval_s: float = 1.0,
+                 stream=None) -> None:
+        self.total_s, self.label, self.interval_s = total_s, label, interval_s
+        self.stream = stream if stream is not None else sys.stderr
+        self._last = time.perf_counter()
+        self._start = self._last
+
+    def __call__(self, t_s: float, phase: str = "") -> None:
+        now = time.perf_counter()
+        if now - self._last >= self.interval_s:
+            self._last = now
+            frac = min(t_s / self.total_s, 1.0) if self.total_s > 0 else 1.0
+            print(f"{self.label}: t = {t_s:.3f} s of {self.total_s:.3f} s ({frac:4.0%}) "
+                  f"{phase} [{now - self._start:.1f} s]", file=self.stream, flush=True)
+
+
+@dataclass
+class SimulationResult:
+    """Time series (columns of timeseries.csv) and the summary (summary.json)."""
+
+    timeseries: dict[str, np.ndarray]
+    summary: dict[str, Any]
+    rig: Rig = field(repr=False)
+    final_state: RigState = field(repr=False)
+
+    def write(self, out_dir, *, plot: bool = True) -> dict[str, str]:
+        from .outputs import write_outputs
+        return write_outputs(self, out_dir, plot=plot)
+
+
+class _Recorder:
+    """Samples the rig on a uniform output grid."""
+
+    def __init__(self, rig: Rig, interval_s: float) -> None:
+        self.rig = rig
+        self.interval_s = interval_s
+        self.next_t = 0.0
+        self.rows: list[np.ndarray] = []
+        n = rig.pads
+        self.columns = ["t_s", "supply_voltage_V", "ammeter_current_A", "load_cell_N", "gap_m"]
+        for k in range(1, n + 1):
+            self.columns += [f"pad{k}_current_A", f"pad{k}_gap_m", f"pad{k}_em_force_N",
+                             f"pad{k}_contact_force_N", f"pad{k}_load_cell_N"]
+        self.thermal = bool(np.any(rig.circuit.params.thermal_enabled))
+        if self.thermal:
+            self.columns += [f"pad{k}_temperature_C" for k in range(1, n + 1)]
+
+    def sample(self, state: RigState, voltage_V: float, actuator_N: np.ndarray | None) -> None:
+        rig = self.rig
+        i, pose, rate, magnetic = rig.magnetics(state)
+        if actuator_N is None:
+            actuator_N = rig.sequence.actuator_force(state.t_s, pose[:, 1], rate[:, 1])
+        contact, _, _ = rig.mechanics.contact_forces(state.mech)
+        supply = rig.circuit.supply_current(state.branch_current_A)
+        per_pad = np.stack([i, pose[:, 1], magnetic.force_N[:, 1], contact[:, 1], actuator_N],
+                           axis=1).ravel()
+        row = [np.array([state.t_s, rig.circuit.effective_supply_voltage(voltage_V, supply),
+                         supply, actuator_N[0], pose[0, 1]]), per_pad]
+        if self.thermal:
+            row.append(state.temperature_C)
+        self.rows.append(np.concatenate(row))
+
+    def due(self, t_s: float) -> bool:
+        return t_s >= self.next_t - 1e-12
+
+    def advance(self) -> None:
+        self.next_t += self.interval_s
+
+    def table(self) -> dict[str, np.ndarray]:
+        data = np.array(self.rows) if self.rows else np.zeros((0, len(self.columns)))
+        return {name: data[:, k] for k, name in enumerate(self.columns)}
+
+
+def simulate(cfg: RigConfig | str | None = None, *, model: str | None = None,
+             pads: int | None = None, duration_s: float | None = None,
+             method: str | None = None, supply_voltage_V: Callable[[float], float] | None = None,
+             actuator_force_N: Callable[[float], np.ndarray] | None = None,
+             progress: bool | Callable[[float, str], None] = False) -> SimulationResult:
+    """Simulate the rig described by ``cfg`` (object, path or None for the default).
+
+    ``supply_voltage_V(t)`` and ``actuator_force_N(t) -> (n,)`` replace the configured supply
+    profile and the test sequence (e.g. to replay a recording's commands). ``duration_s``
+    defaults to the end of the test sequence (bounded by simulation.max_duration_s).
+    """
+    wall_start = time.perf_counter()
+    rig = Rig.from_config(cfg, model=model, pads=pads)
+    cfg = rig.cfg
+    sim = cfg.simulation
+    method = method or sim.method
+    if actuator_force_N is not None:
+        rig.sequence.phase = "done"
+    voltage = supply_voltage_V or rig.circuit.profile
+    external = actuator_force_N
+    t_end = duration_s or sim.duration_s or sim.max_duration_s
+    stop_when_done = duration_s is None and sim.duration_s is None and external is None
+    reporter = progress if callable(progress) else (Progress(t_end) if progress else None)
+    recorder = _Recorder(rig, sim.output_interval_s)
+    tracker = _Tracker(rig)
+    state = rig.initial_state()
+    if method == "fixed":
+        state, stats = _run_fixed(rig, state, t_end, voltage, external, recorder, tracker,
+                                  stop_when_done, reporter)
+    elif method == "stiff":
+        state, stats = _run_stiff(rig, state, t_end, voltage, external, recorder, tracker,
+                                  stop_when_done, reporter)
+    else:
+        raise SolverError(f"unknown integration method '{method}' (available: stiff, fixed)")
+    recorder.sample(state, voltage(state.t_s), None if external is None else
+                    np.asarray(external(state.t_s), float))
+    wall = time.perf_counter() - wall_start
+    summary = _summary(rig, state, tracker, stats, wall, method, voltage)
+    return SimulationResult(recorder.table(), summary, rig, state)
+
+
+class _Tracker:
+    """Peak current, steady current at the end of the first contact phase."""
+
+    def __init__(self, rig: Rig) -> None:
+        self.rig = rig
+        self.peak_current_A = -math.inf
+        self.t_peak_s = 0.0
+        self.steady_current_A: float | None = None
+        self.peak_load_cell_N = -math.inf
+        self.t_peak_load_s = 0.0
+        self.initial_magnetic_energy_J = 0.0
+
+    def see(self, state: RigState, load_cell_N: float, phase_before: str) -> None:
+        supply = self.rig.circuit.supply_current(state.branch_current_A)
+        if supply > self.peak_current_A:
+            self.peak_current_A, self.t_peak_s = supply, state.t_s
+        if load_cell_N > self.peak_load_cell_N:
+            self.peak_load_cell_N, self.t_peak_load_s = load_cell_N, state.t_s
+        if self.steady_current_A is None and phase_before == "contact" and \
+                self.rig.sequence.phase != "contact":
+            self.steady_current_A = supply
+
+
+def _voltage_and_force(rig: Rig, t: float, voltage, external):
+    return voltage(t), (None if external is None else np.asarray(external(t), float))
+
+
+def _run_fixed(rig, state, t_end, voltage, external, recorder, tracker, stop_when_done, reporter):
+    dt = rig.cfg.simulation.fixed_step_s
+    steps = 0
+    supply_prev = rig.circuit.supply_current(state.branch_current_A)
+    while state.t_s < t_end - 1e-12 and not (stop_when_done and rig.sequence.finished):
+        v, force = _voltage_and_force(rig, state.t_s, voltage, external)
+        if recorder.due(state.t_s):
+            recorder.sample(state, v, force)
+            recorder.advance()
+        phase = rig.sequence.phase
+        state = rig.step(state, dt, v, force)
+        steps += 1
+        supply = rig.circuit.supply_current(state.branch_current_A)
+        obs = rig.observe(state, (supply - supply_prev) / dt)
+        supply_prev = supply
+        load = float(force[0]) if force is not None else float(
+            rig.sequence.actuator_force(state.t_s, obs.gap_m, obs.gap_rate_m_s)[0])
+        if external is None:
+            rig.sequence.update(obs)
+        tracker.see(state, load, phase)
+        if reporter:
+            reporter(state.t_s, rig.sequence.phase)
+    return state, {"integrator": "fixed", "steps": steps, "fixed_step_s": dt}
+
+
+def _run_stiff(rig, state, t_end, voltage, external, recorder, tracker, stop_when_done, reporter):
+    sim = rig.cfg.simulation
+    solver_class = _SOLVERS[sim.stiff_solver]
+    s, n = rig.slices, rig.pads
+    atol = np.empty(rig.ode_size)
+    atol[s["j"]] = sim.atol_current_A
+    atol[s["T"]] = 1e-4
+    atol[s["r"]] = sim.atol_position_m
+    atol[s["theta"]] = sim.atol_position_m  # rad, ~ position over a 1 m arm
+    atol[s["v"]] = sim.atol_position_m * 1e3
+    atol[s["omega"]] = sim.atol_position_m * 1e3
+    jacobian = _GroupedJacobian(rig.jacobian_sparsity(), atol)
+    stats = {"integrator": sim.stiff_solver, "steps": 0, "rhs_evaluations": 0,
+             "jacobian_evaluations": 0, "restarts": 0}
+    full = rig.pack(state)
+    y = full[:rig.ode_size].copy()
+    energy = full[rig.ode_size:].copy()
+    t = 0.0
+    force_fn = None if external is None else (lambda tt: np.asarray(external(tt), float))
+
+    def rhs(tt, yy):
+        return rig.derivatives(tt, yy, voltage(tt), None if force_fn is None else force_fn(tt))
+
+    in_contact = rig.mechanics.in_contact(state.mech)
+    while t < t_end - 1e-12 and not (stop_when_done and rig.sequence.finished):
+        t_bound = min(t_end, rig.sequence.next_scheduled_time()) if external is None else t_end
+        if t_bound <= t + 1e-12:
+            t_bound = t_end
+        kwargs = {"jac": jacobian.bind(rhs)} if solver_class is not LSODA else {}
+        solver = solver_class(rhs, t, y, t_bound, rtol=sim.rtol, atol=atol,
+                              max_step=max(sim.output_interval_s * 20, 1e-3), **kwargs)
+        stats["restarts"] += 1
+        restart = False
+        while solver.status == "running" and not restart:
+            t_old = solver.t
+            message = solver.step()
+            if solver.status == "failed":
+                raise SolverError(f"{sim.stiff_solver} failed at t = {t_old:.6g} s: {message}")
+            stats["steps"] += 1
+            dense = solver.dense_output()
+            # Output samples inside this step.
+            while recorder.next_t <= solver.t + 1e-12:
+                ts = recorder.next_t
+                v, f = _voltage_and_force(rig, ts, voltage, external)
+                recorder.sample(rig.unpack(ts, np.r_[dense(ts), energy]), v, f)
+                recorder.advance()
+            energy += _step_energy(rig, dense, t_old, solver.t, voltage)
+            new_state = rig.unpack(solver.t, np.r_[solver.y, energy])
+            now_contact = rig.mechanics.in_contact(new_state.mech)
+            for k in np.nonzero(in_contact & ~now_contact)[0]:
+                rig.sequence.last_contact_s[k] = _locate_contact_loss(rig, dense, t_old, solver.t, k)
+            in_contact = now_contact
+            dy = rhs(solver.t, solver.y)
+            current_rate = float(rig.circuit.supply_vector @ dy[s["j"]])
+            phase = rig.sequence.phase
+            obs = rig.observe(new_state, current_rate)
+            if external is None:
+                changed = rig.sequence.update(obs)
+                restart = changed or rig.sequence.phase != phase
+            load = float(rig.sequence.actuator_force(solver.t, obs.gap_m, obs.gap_rate_m_s)[0]
+                         if external is None else force_fn(solver.t)[0])
+            tracker.see(new_state, load, phase)
+            if reporter:
+                reporter(solver.t, rig.sequence.phase)
+        stats["rhs_evaluations"] += solver.nfev
+        stats["jacobian_evaluations"] += getattr(solver, "njev", 0)
+        t, y = solver.t, solver.y
+    return rig.unpack(t, np.r_[y, energy]), stats
+
+
+_GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(3)
+
+
+def _step_energy(rig: Rig, dense, t0: float, t1: float, voltage) -> np.ndarray:
+    """∫ power dt over one step: 3-point Gauss-Legendre on the dense output."""
+    half, mid = 0.5 * (t1 - t0), 0.5 * (t0 + t1)
+    total = np.zeros(3)
+    for x, w in zip(_GAUSS_NODES, _GAUSS_WEIGHTS):
+        tt = mid + half * x
+        total += w * rig.power(tt, dense(tt), voltage(tt))
+    return half * total
+
+
+class _GroupedJacobian:
+    """Finite-difference Jacobian with structurally orthogonal column groups (one RHS call per
+    group) and a fixed relative step. scipy's own adaptive-step version grows its step without
+    bound for columns with no influence (a pad's x and z in the normal problem) and overflows.
+    """
+
+    def __init__(self, sparsity: np.ndarray, scale: np.ndarray) -> None:
+        from scipy.sparse import csc_matrix
+        self.sparsity = csc_matrix(sparsity)
+        self.scale = scale
+        groups: list[list[int]] = []
+        rows_of_group: list[np.ndarray] = []
+        size = sparsity.shape[0]
+        for col in range(size):
+            rows = sparsity[:, col]
+            for g, used in enumerate(rows_of_group):
+                if not np.any(used & rows):
+                    groups[g].append(col)
+                    rows_of_group[g] = used | rows
+                    break
+            else:
+                groups.append([col])
+                rows_of_group.append(rows.copy())
+        self.groups = [np.array(g) for g in groups]
+        self.rows, self.cols = np.nonzero(sparsity)
+        self.group_of_col = np.empty(size, dtype=int)
+        for g, cols in enumerate(self.groups):
+            self.group_of_col[cols] = g
+        self.evaluations = 0
+
+    def bind(self, rhs):
+        from scipy.sparse import csc_matrix
+        size = self.sparsity.shape[0]
+
+        def jac(t, y):
+            f0 = rhs(t, y)
+            step = np.sqrt(np.finfo(float).eps) * np.maximum(np.abs(y), self.scale * 1e3)
+            diffs = np.empty((len(self.groups), size))
+            for g, cols in enumerate(self.groups):
+                yy = y.copy()
+                yy[cols] += step[cols]
+                diffs[g] = rhs(t, yy) - f0
+            self.evaluations += 1
+            values = diffs[self.group_of_col[self.cols], self.rows] / step[self.cols]
+            return csc_matrix((values, (self.rows, self.cols)), shape=(size, size))
+        return jac
+
+
+def _locate_contact_loss(rig: Rig, dense, t0: float, t1: float, pad: int) -> float:
+    """Bisection on the dense output for the instant pad ``pad`` lost contact."""
+    lo, hi = t0, t1
+    for _ in range(_CONTACT_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        if rig.mechanics.in_contact(rig._views(dense(mid))[2])[pad]:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-9:
+            break
+    return lo
+
+
+def _summary(rig: Rig, state: RigState, tracker: _Tracker, stats, wall_s, method, voltage):
+    cfg = rig.cfg
+    pads = cfg.pad_parameters()
+    seq = rig.sequence
+    pad1 = [d for d in seq.detachments if d.pad == 1]
+    magnetic_energy = rig.magnetic_energy_J(state)
+    residual = (state.supply_energy_J - state.resistive_loss_J - magnetic_energy
+                - state.mechanical_work_J)
+    sim_time = state.t_s
+    return {
+        "model": rig.em.name,
+        "pads": rig.pads,
+        "topology": rig.circuit.topology,
+        "method": method,
+        "parameters": {
+            "supply_voltage_V": voltage(0.0),
+            "pad_resistance_ohm": pads[0].resistance_ohm,
+            "ammeter_resistance_ohm": cfg.circuit.ammeter_resistance_ohm,
+            "supply_resistance_ohm": cfg.circuit.supply_resistance_ohm,
+            "turns": pads[0].turns,
+        },
+        "model_parameters": rig.em.describe(),
+        "sim_time_s": sim_time,
+        "wall_time_s": wall_s,
+        "time_ratio": wall_s / sim_time if sim_time > 0 else None,
+        "steady_current_A": tracker.steady_current_A,
+        "steady_current_expected_A": float(rig.circuit.steady_current_A(voltage(0.0))),
+        "peak_current_A": tracker.peak_current_A,
+        "t_peak_current_s": tracker.t_peak_s,
+        "detachments": [{"t_s": d.t_s, "load_cell_N": d.load_cell_N} for d in pad1],
+        "pad_detachments": [vars(d) for d in seq.detachments],
+        "peak_load_cell_N": tracker.peak_load_cell_N,
+        "t_peak_load_cell_s": tracker.t_peak_load_s,
+        "phases": [{"t_s": t, "phase": p} for t, p in seq.phase_log],
+        "energy_balance": {
+            "supply_J": state.supply_energy_J,
+            "resistive_loss_J": state.resistive_loss_J,
+            "magnetic_energy_J": magnetic_energy,
+            "mechanical_work_J": state.mechanical_work_J,
+            "residual_J": residual,
+            "relative_residual": residual / state.supply_energy_J if state.supply_energy_J else 0.0,
+        },
+        "integrator": stats,
+    }

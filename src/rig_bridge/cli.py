@@ -42,6 +42,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
              "displacement_m, supply_command_v, actuator_force_n) to columns; repeatable")
     p.set_defaults(func=_import_csv)
 
+    p = bag_sub.add_parser("synth", help="synthesise a labelled reference recording from a model")
+    p.add_argument("--out", type=Path, required=True, help="bag folder to create")
+    p.add_argument("--model", default="magnetic_circuit",
+                   help="electromagnetic model (default: magnetic_circuit; fem once available)")
+    p.add_argument("--rate", type=float, default=1000.0, help="acquisition rate [Hz]")
+    p.add_argument("--seed", type=int, default=1, help="noise seed")
+    p.add_argument("--config", type=Path, default=None, help="rig configuration YAML")
+    p.set_defaults(func=_synth)
+
     from . import record_cli, play_cli  # argument definitions only; no rclpy at import
 
     record_cli.register(bag_sub)
@@ -65,6 +74,18 @@ def _recover(args: argparse.Namespace) -> int:
     r = recover(args.source, args.out)
     state = "complete" if r.complete else f"truncated after byte {r.bytes_read} of {r.bytes_total}"
     print(f"recovered {r.messages} messages from {r.source} ({state}) into {r.destination}")
+    return 0
+
+
+def _synth(args: argparse.Namespace) -> int:
+    from .synth import synthesise
+
+    command = (f"magbrake bag synth --out {args.out} --model {args.model} --rate {args.rate:g} "
+               f"--seed {args.seed}" + (f" --config {args.config}" if args.config else ""))
+    meta = synthesise(args.out, model=args.model, rate_hz=args.rate, seed=args.seed,
+                      config=args.config, command=command)
+    print(f"wrote {args.out}: model {meta['model']}, detachments at {meta['detachments_s']} s, "
+          f"peak current {meta['peak_current_A']:.2f} A")
     return 0
 
 

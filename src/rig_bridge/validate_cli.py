@@ -1,7 +1,41 @@
-"""Placeholder: being written."""
+"""``magbrake validate --bag DIR --models literature,lumped,... --out DIR``."""
 from __future__ import annotations
+
 import argparse
+from pathlib import Path
+
+__all__ = ["register"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    pass
+    p = subparsers.add_parser(
+        "validate", help="compare the models with a recording (metrics.json, report, plots)")
+    p.add_argument("--bag", type=Path, required=True, help="recording (rosbag2 folder)")
+    p.add_argument("--models", required=True,
+                   help="comma-separated electromagnetic models, e.g. literature,lumped")
+    p.add_argument("--out", type=Path, required=True, help="output folder (never overwritten)")
+    p.add_argument("--drive", choices=["auto", "commands", "sequence"], default="auto",
+                   help="what drives the simulation (default: the bag's commands if any)")
+    p.add_argument("--config", type=Path, default=None, help="rig configuration YAML")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--progress", action="store_true", help="simulation progress on stderr")
+    p.set_defaults(func=_validate)
+
+
+def _validate(args: argparse.Namespace) -> int:
+    from .validation import validate
+
+    models = [m.strip() for m in args.models.split(",") if m.strip()]
+    metrics = validate(args.bag, models, args.out, drive=args.drive, config=args.config,
+                       plots=not args.no_plots, progress=args.progress)
+    failed = [m for m, r in metrics["models"].items() if r["status"] != "ok"]
+    for model, result in metrics["models"].items():
+        if result["status"] != "ok":
+            print(f"{model}: FAILED: {result['error']}")
+            continue
+        cur = result["channels"]["ammeter_current"]
+        print(f"{model}: ammeter current RMSE {cur['rmse']:.4g} A, max error "
+              f"{cur['max_abs_error']:.4g} A, correlation {cur['correlation']:.3f} "
+              f"({result['wall_time_s']:.1f} s)")
+    print(f"wrote {args.out}/metrics.json, report.md")
+    return 1 if failed else 0

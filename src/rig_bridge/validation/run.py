@@ -1,0 +1,239 @@
+"""``magbrake validate``: drive the in-process simulation with a recording's commands and
+compare the simulated instrument readings with the recorded ones.
+
+Drive modes:
+- ``commands``: supply voltage and actuator force per pad from the recording's command topics
+  (linear interpolation between commands). The core's simulated load cell reads the actuator
+  force it is given, so in this mode force errors show command versus measured load cell;
+  the models differ in current, gap and when their pads let go.
+- ``sequence``: supply voltage from the recording; the actuator force from the configured test
+  sequence (the rig's force control, emulated), so each model finds its own detachment force.
+``auto`` (default) is ``commands`` when the bag has actuator commands, else ``sequence``.
+Without a supply command topic the measured supply voltage drives the circuit.
+"""
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from magbrake_sim.errors import MagbrakeError
+
+from ..errors import BagExistsError, ValidationError
+from .metrics import WINDOW_AFTER_S, WINDOW_BEFORE_S, channel_metrics, find_detachments, peak_in
+from .recording import Recording, load_recording
+
+__all__ = ["validate", "channels_of", "drive_functions", "DRIVES"]
+
+DRIVES = ("auto", "commands", "sequence")
+
+
+def drive_functions(rec: Recording, drive: str) -> tuple[str, Callable[[float], float],
+                                                          Callable[[float], np.ndarray] | None]:
+    """(resolved drive, supply_voltage_V(t), actuator_force_N(t) or None for the sequence)."""
+    if drive not in DRIVES:
+        raise ValidationError(f"drive {drive!r}; allowed: {', '.join(DRIVES)}.")
+    if drive == "auto":
+        drive = "commands" if rec.actuator_t_s is not None else "sequence"
+    if drive == "commands" and rec.actuator_t_s is None:
+        raise ValidationError(f"{rec.path}: drive 'commands' needs actuator commands; the bag "
+                              "has none (use --drive sequence).")
+    if rec.supply_command_t_s is not None:
+        tv, v = rec.supply_command_t_s, rec.supply_command_V
+    else:
+        ok = np.isfinite(rec.supply_voltage_V)
+        if not ok.any():
+            raise ValidationError(f"{rec.path}: neither supply commands nor a measured supply "
+                                  "voltage: nothing to drive the circuit with.")
+        tv, v = rec.t_s[ok], rec.supply_voltage_V[ok]
+
+    def voltage(t: float) -> float:
+        return float(np.interp(t, tv, v))
+
+    if drive == "sequence":
+        return drive, voltage, None
+    ta, fa = rec.actuator_t_s, rec.actuator_force_N
+    assert ta is not None and fa is not None
+    last = len(ta) - 1
+
+    def force(t: float) -> np.ndarray:
+        k = int(np.searchsorted(ta, t, side="right"))  # fa[k-1] <= t < fa[k]
+        if k <= 0:
+            return fa[0].copy()
+        if k > last:
+            return fa[last].copy()
+        w = (t - ta[k - 1]) / (ta[k] - ta[k - 1])
+        return (1.0 - w) * fa[k - 1] + w * fa[k]
+
+    return drive, voltage, force
+
+
+def channels_of(rec: Recording) -> list[tuple[str, str, np.ndarray, str]]:
+    """(channel, unit, recorded values, simulated column) for every recorded channel."""
+    out = [("ammeter_current", "A", rec.ammeter_current_A, "ammeter_current_A"),
+           ("supply_voltage", "V", rec.supply_voltage_V, "supply_voltage_V")]
+    for k in range(rec.pads):
+        if np.isfinite(rec.load_cell_N[:, k]).any():
+            out.append((f"load_cell_force_pad{k + 1}", "N", rec.load_cell_N[:, k],
+                        f"pad{k + 1}_load_cell_N"))
+    for k in range(rec.pads):
+        if np.isfinite(rec.gap_m[:, k]).any():
+            out.append((f"gap_pad{k + 1}", "m", rec.gap_m[:, k], f"pad{k + 1}_gap_m"))
+    return [c for c in out if np.isfinite(c[2]).any()]
+
+
+def _force_pad(rec: Recording) -> int | None:
+    """Index of the first pad with a load cell (the paper measures pad 1's)."""
+    for k in range(rec.pads):
+        if np.isfinite(rec.load_cell_N[:, k]).any():
+            return k
+    return None
+
+
+def _first_gap(rec: Recording) -> np.ndarray | None:
+    for k in range(rec.pads):
+        if np.isfinite(rec.gap_m[:, k]).any():
+            return rec.gap_m[:, k]
+    return None
+
+
+def _peaks(t_s: np.ndarray, series: np.ndarray, t_det: float) -> dict[str, float] | None:
+    p = peak_in(t_s, series, t_det - WINDOW_BEFORE_S, t_det + WINDOW_AFTER_S)
+    return None if p is None else {"t_s": p.t_s, "value": p.value}
+
+
+def _peak_errors(measured: dict | None, simulated: dict | None) -> dict[str, Any]:
+    out: dict[str, Any] = {"measured": measured, "simulated": simulated}
+    if measured and simulated:
+        out["peak_error"] = simulated["value"] - measured["value"]
+        out["peak_relative_error"] = (out["peak_error"] / abs(measured["value"])
+                                      if measured["value"] else math.nan)
+        out["peak_time_error_s"] = simulated["t_s"] - measured["t_s"]
+    return out
+
+
+def _simulate_model(rec: Recording, model: str, config: Path | None, drive: str,
+                    progress: bool) -> tuple[dict[str, np.ndarray], dict[str, Any], float]:
+    from magbrake_sim.simulate import simulate
+
+    resolved, voltage, force = drive_functions(rec, drive)
+    t = time.perf_counter()
+    result = simulate(str(config) if config else None, model=model, pads=rec.pads,
+                      duration_s=rec.duration_s, supply_voltage_V=voltage,
+                      actuator_force_N=force, progress=progress)
+    return result.timeseries, result.summary, time.perf_counter() - t
+
+
+def compare(rec: Recording, sim: dict[str, np.ndarray], detachments: Sequence[float]) -> dict:
+    """Metrics of one simulated time series against the recording."""
+    t_sim = sim["t_s"]
+    channels: dict[str, Any] = {}
+    resampled: dict[str, np.ndarray] = {}
+    for name, unit, measured, column in channels_of(rec):
+        if column not in sim:
+            raise ValidationError(f"the simulation has no column {column!r} for channel {name} "
+                                  f"(it has: {', '.join(sorted(sim))}).")
+        values = np.interp(rec.t_s, t_sim, sim[column], left=np.nan, right=np.nan)
+        resampled[name] = values
+        m = channel_metrics(measured, values)
+        channels[name] = {"unit": unit, "rmse": m.rmse, "max_abs_error": m.max_abs_error,
+                          "correlation": m.correlation, "samples": m.samples}
+    pad = _force_pad(rec)
+    per_det = []
+    for j, t_det in enumerate(detachments):
+        entry: dict[str, Any] = {"index": j + 1, "t_measured_s": t_det}
+        entry["current"] = _peak_errors(_peaks(rec.t_s, rec.ammeter_current_A, t_det),
+                                        _peaks(rec.t_s, resampled["ammeter_current"], t_det))
+        if pad is not None:
+            ch = f"load_cell_force_pad{pad + 1}"
+            entry["force"] = _peak_errors(_peaks(rec.t_s, rec.load_cell_N[:, pad], t_det),
+                                          _peaks(rec.t_s, resampled[ch], t_det))
+        per_det.append(entry)
+    return {"channels": channels, "detachments": per_det, "resampled": resampled}
+
+
+def validate(
+    bag: Path | str,
+    models: Sequence[str],
+    out: Path | str,
+    *,
+    drive: str = "auto",
+    config: Path | None = None,
+    plots: bool = True,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Run every model, write ``metrics.json``, ``report.md`` and plots into ``out`` (created;
+    never overwritten). Returns the metrics. A model that fails is reported, not fatal."""
+    from magbrake_sim.em.registry import MODEL_NAMES
+
+    out = Path(out)
+    if out.exists():
+        raise BagExistsError(f"{out} exists already, not overwriting.")
+    if not models:
+        raise ValidationError("no model given (e.g. --models literature,lumped).")
+    if unknown := [m for m in models if m not in MODEL_NAMES]:
+        raise ValidationError(f"unknown model {', '.join(unknown)}; available: "
+                              f"{', '.join(MODEL_NAMES)}.")
+    rec = load_recording(bag)
+    resolved = drive_functions(rec, drive)[0]
+    detachments = find_detachments(rec.t_s, _first_gap(rec), rec.ammeter_current_A)
+    metrics: dict[str, Any] = {
+        "bag": str(Path(bag)),
+        "synthetic": rec.custom_data.get("synthetic", "false") == "true",
+        "custom_data": rec.custom_data,
+        "drive": resolved,
+        "duration_s": rec.duration_s,
+        "pads": rec.pads,
+        "readings": int(len(rec.t_s)),
+        "measured_detachments_s": detachments,
+        "window_s": [-WINDOW_BEFORE_S, WINDOW_AFTER_S],
+        "models": {},
+    }
+    series: dict[str, dict[str, np.ndarray]] = {}
+    for model in models:
+        try:
+            sim, summary, wall = _simulate_model(rec, model, config, resolved, progress)
+            result = compare(rec, sim, detachments)
+        except MagbrakeError as exc:
+            metrics["models"][model] = {"status": "failed", "error": str(exc)}
+            continue
+        series[model] = result.pop("resampled")
+        metrics["models"][model] = {
+            "status": "ok", "wall_time_s": wall, "time_ratio": wall / rec.duration_s,
+            "simulated_detachments_s": find_detachments(
+                sim["t_s"], sim.get("pad1_gap_m"), sim["ammeter_current_A"]),
+            **result,
+        }
+    partial = out.with_name(out.name + ".partial")
+    if partial.exists():
+        raise BagExistsError(f"{partial} exists already, not overwriting.")
+    partial.mkdir(parents=True)
+    try:
+        from .report import write_plots, write_report
+
+        images = write_plots(partial, rec, series, detachments) if plots else []
+        (partial / "metrics.json").write_text(json.dumps(_jsonable(metrics), indent=2) + "\n")
+        write_report(partial / "report.md", metrics, images)
+        partial.rename(out)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    return metrics
+
+
+def _jsonable(obj: Any) -> Any:
+    """NaN/inf as null (strict JSON), numpy scalars as Python numbers."""
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj

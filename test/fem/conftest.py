@@ -8,7 +8,7 @@ import pytest
 from magbrake_sim.fem import MagnetostaticProblem, PadGeometry, pad_geometry
 
 # Coarse but resolved: the gap and pole edges get cells of min_size, growing 1.5x outwards.
-COARSE = dict(min_size_m=0.004, max_size_m=0.04, growth_rate=1.6, air_margin_m=0.08)
+COARSE = dict(min_size_m=0.004, max_size_m=0.04, growth_rate=1.6, air_margin_m=0.08)  # = defaults
 
 
 @pytest.fixture(scope="session")

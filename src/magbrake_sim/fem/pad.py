@@ -59,7 +59,7 @@ class PadGeometry:
     rail_web_thickness_m: float = 0.0165
     rail_web_height_m: float = 0.060
     rail_length_m: float = 0.300
-    air_margin_m: float = 0.10  # far boundary distance from the parts
+    air_margin_m: float = 0.08  # far boundary distance from the parts
     enclosure_margin_m: float = 0.005  # Maxwell-stress surface distance from the pad/rail
     contact_gap_m: float = 1e-4  # smallest modelled gap: residual air of touching rough faces
     pad_bh_csv: str = "bh_m19_silicon_steel.csv"
@@ -67,9 +67,11 @@ class PadGeometry:
     pad_mu_r: float | None = None  # linear pad iron instead of the B-H curve
     rail_mu_r: float | None = None
     symmetry: str = "quarter"  # quarter, half (z = 0 plane) or full
-    min_size_m: float = 0.0015
-    max_size_m: float = 0.03
-    growth_rate: float = 1.5
+    # in-the-loop resolution (~26 k DOFs for the quarter model); benchmarks/results_fem.md
+    # gives the change against finer meshes
+    min_size_m: float = 0.004
+    max_size_m: float = 0.04
+    growth_rate: float = 1.6
 
     @property
     def pole_area_m2(self) -> float:

@@ -105,15 +105,19 @@ def newton(residual: Callable[[np.ndarray], tuple[np.ndarray, float, object]],
     else the result with ``converged=False``.
     """
     t0 = time.perf_counter()
+    if rhs_norm == 0.0:  # no current: the field is zero
+        a0 = np.zeros_like(a0)
     a = a0.copy()
     R, energy, state = residual(a)
-    scale = max(rhs_norm, 1e-300)
+    if rhs_norm == 0.0:
+        result = NewtonResult(a, True, 0, [0.0], None, 0.0)
+        result.state = state  # type: ignore[attr-defined]
+        return result
+    scale = rhs_norm
     history = [float(np.linalg.norm(R) / scale)]
     factor = None
     steps = 0
     chord = reuse
-    if rhs_norm == 0.0:
-        return NewtonResult(np.zeros_like(a), True, 0, [0.0], None, 0.0)
     while history[-1] > rtol and steps < max_iterations:
         if chord is not None:
             d = chord.solve(R)

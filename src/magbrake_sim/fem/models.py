@@ -1,0 +1,182 @@
+"""Electromagnetic models from the complete model: ``flux_map`` (tables) and ``fem`` (solved at
+every call).
+
+``FluxMapModel`` interpolates the co-energy W'(i, y) with a bicubic spline (C², in i and in
+s = log(y + y_s)) and takes ψ = ∂W'/∂i, F_y = ∂W'/∂y, L_inc = ∂²W'/∂i², ∂ψ/∂y = ∂²W'/∂i∂y,
+so force and flux linkage stay energy-consistent by construction (reciprocity holds exactly
+for the interpolant). The grid is mirrored to negative currents (W' is even in i).
+Normal problem only: x, z, and the angles do not enter; force x, z and moments are zero.
+
+``FemModel`` solves the pad at each pad's current and pose: identical pads (same current and
+pose within ``reuse_rtol``) are solved once; each pose keeps a reference mesh that is
+deformed for nearby poses (warm start from the previous solution, chord iterations with the
+previous tangent factor) and remeshed when the gap changes by more than ``remesh_fraction``.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.interpolate import RectBivariateSpline
+
+from ..em.base import ElectromagneticModel, MagneticState
+from .pad import PadGeometry, pad_geometry
+from .post import maxwell_force
+from .problem import MagnetostaticProblem, Solution
+from .tables import DEFAULT_GRID, FluxForceMap, TableGrid, cached_map
+
+__all__ = ["FluxMapModel", "FemModel"]
+
+_LOG_SHIFT_M = 2e-4  # y_s in s = log(y + y_s): resolves the sub-millimetre range
+
+
+class FluxMapModel(ElectromagneticModel):
+    name = "flux_map"
+    energy_consistent = True
+
+    def __init__(self, pads: int, pad: PadGeometry | None = None,
+                 grid: TableGrid = DEFAULT_GRID, fmap: FluxForceMap | None = None,
+                 progress=None) -> None:
+        super().__init__(pads)
+        self.pad = pad or PadGeometry()
+        self.fmap = fmap if fmap is not None else cached_map(self.pad, grid, progress)
+        i = self.fmap.current_A
+        y = self.fmap.gap_m
+        W = self.fmap.coenergy_J
+        if i[0] != 0.0:
+            raise ValueError("flux map must start at zero current")
+        ii = np.concatenate([-i[:0:-1], i])
+        WW = np.concatenate([W[:0:-1], W], axis=0)
+        self._s = np.log(y + _LOG_SHIFT_M)
+        self._spline = RectBivariateSpline(ii, self._s, WW, kx=3, ky=3, s=0)
+        self.i_max = float(i[-1])
+        self.y_range = (float(y[0]), float(y[-1]))
+
+    def describe(self) -> dict[str, Any]:
+        return {"model": self.name, "key": self.fmap.meta.get("key"),
+                "currents_A": [float(self.fmap.current_A[0]), self.i_max],
+                "gaps_m": list(self.y_range)}
+
+    def evaluate(self, current_A, pose) -> MagneticState:
+        i, x = self._as_inputs(current_A, pose, self.pads)
+        ic = np.clip(i, -self.i_max, self.i_max)
+        y = np.clip(x[:, 1], *self.y_range)
+        s = np.log(y + _LOG_SHIFT_M)
+        ds_dy = 1.0 / (y + _LOG_SHIFT_M)
+        ev = self._spline.ev
+        coenergy = ev(ic, s)
+        psi = ev(ic, s, dx=1)
+        L = ev(ic, s, dx=2)
+        fy = ev(ic, s, dy=1) * ds_dy
+        dpsi_dy = ev(ic, s, dx=1, dy=1) * ds_dy
+        n = self.pads
+        force = np.zeros((n, 3))
+        force[:, 1] = fy
+        dflux = np.zeros((n, 6))
+        dflux[:, 1] = dpsi_dy
+        return MagneticState(psi, L, dflux, force, np.zeros((n, 3)), i * psi - coenergy,
+                             coenergy, {"model": self.name})
+
+
+class FemModel(ElectromagneticModel):
+    """The complete model at every call (steady state within the step)."""
+
+    name = "fem"
+    energy_consistent = True
+
+    def __init__(self, pads: int, pad: PadGeometry | None = None, *,
+                 remesh_fraction: float = 0.25, reuse_rtol: float = 1e-9,
+                 pose_derivatives: bool = True, fd_step_m: float = 2e-6,
+                 rtol: float = 2.5e-6) -> None:
+        super().__init__(pads)
+        self.pad = pad or PadGeometry()
+        self.remesh_fraction = remesh_fraction
+        self.reuse_rtol = reuse_rtol
+        self.pose_derivatives = pose_derivatives
+        self.fd_step_m = fd_step_m
+        self.rtol = rtol
+        self._problems: dict[tuple, MagnetostaticProblem] = {}  # reference meshes
+        self._last: dict[tuple, Solution] = {}  # previous solution on each reference mesh
+        self.stats = {"solves": 0, "newton_iterations": 0, "remeshes": 0}
+
+    def describe(self) -> dict[str, Any]:
+        return {"model": self.name, "pad": self.pad.to_dict()}
+
+    @staticmethod
+    def _symmetry(pose: np.ndarray) -> str:
+        """The smallest model that the pose keeps symmetric (see motion.check_pose_symmetry)."""
+        x, _, z, a, b, g = pose
+        if x == 0 and z == 0 and a == 0 and b == 0 and g == 0:
+            return "quarter"
+        if z == 0 and a == 0 and b == 0:
+            return "half"
+        return "full"
+
+    def _reference(self, pose: np.ndarray) -> tuple[tuple, MagnetostaticProblem, np.ndarray]:
+        sym = self._symmetry(pose)
+        y = max(float(pose[1]), self.pad.contact_gap_m)
+        best = None
+        for key, prob in self._problems.items():
+            if key[0] == sym and abs(y - key[1]) <= self.remesh_fraction * key[1]:
+                if best is None or abs(y - key[1]) < abs(y - best[0][1]):
+                    best = (key, prob)
+        if best is None:
+            pad = self.pad.replace(symmetry=sym)
+            key = (sym, y)
+            best = (key, MagnetostaticProblem(pad_geometry(pad, y), pad.mesh_controls()))
+            self._problems[key] = best[1]
+            self.stats["remeshes"] += 1
+        key, prob = best
+        rel = np.array(pose, float)
+        rel[1] = y - key[1]
+        return key, prob, rel
+
+    def _solve_one(self, current: float, pose: np.ndarray) -> dict[str, Any]:
+        key, ref, rel = self._reference(pose)
+        prob = ref if not np.any(rel) else ref.moved("pad", rel)
+        last = self._last.get(key)
+        a0 = last.a if last is not None else None
+        reuse = last._factor if last is not None else None
+        sol = prob.solve({"winding": current}, a0=a0, rtol=self.rtol, reuse=reuse)
+        self.stats["solves"] += 1
+        self.stats["newton_iterations"] += sol.newton.iterations
+        L = sol.incremental_inductance_H()["winding"]["winding"]
+        self._last[key] = sol
+        mst = maxwell_force(sol, "pad")
+        out = {"psi": sol.flux_linkage_Wb("winding"), "L": L, "force": mst.force_N,
+               "moment": mst.moment_Nm, "W": sol.energy_J(), "Wc": sol.coenergy_J(),
+               "dpsi": np.zeros(6), "iterations": sol.newton.iterations,
+               "residual": sol.newton.residuals[-1]}
+        if self.pose_derivatives and current != 0.0:
+            # ∂ψ/∂y at constant current: one more (chord, warm-started) solve, gap + δ
+            rel2 = rel.copy()
+            rel2[1] += self.fd_step_m
+            up = ref.moved("pad", rel2).solve({"winding": current}, a0=sol.a, rtol=self.rtol,
+                                              reuse=sol.tangent_factor())
+            out["dpsi"][1] = (up.flux_linkage_Wb("winding") - out["psi"]) / self.fd_step_m
+        return out
+
+    def evaluate(self, current_A, pose) -> MagneticState:
+        i, x = self._as_inputs(current_A, pose, self.pads)
+        n = self.pads
+        psi, L, W, Wc = (np.zeros(n) for _ in range(4))
+        force, moment, dflux = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 6))
+        done: list[tuple[float, np.ndarray, dict]] = []
+        iterations = []
+        for k in range(n):
+            hit = None
+            for ci, cp, res in done:  # identical-pad reuse
+                scale = max(abs(ci), 1e-12)
+                if abs(ci - i[k]) <= self.reuse_rtol * scale and np.allclose(
+                        cp, x[k], rtol=0, atol=1e-12):
+                    hit = res
+                    break
+            if hit is None:
+                hit = self._solve_one(float(i[k]), x[k])
+                done.append((float(i[k]), x[k].copy(), hit))
+                iterations.append(hit["iterations"])
+            psi[k], L[k], W[k], Wc[k] = hit["psi"], hit["L"], hit["W"], hit["Wc"]
+            force[k], moment[k], dflux[k] = hit["force"], hit["moment"], hit["dpsi"]
+        return MagneticState(psi, L, dflux, force, moment, W, Wc,
+                             {"model": self.name, "unique_solves": len(done),
+                              "newton_iterations": iterations})

@@ -16,6 +16,7 @@ integrator restarts at every transition).
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -141,6 +142,18 @@ class TestSequence:
         self.force_rate_N_s[:] = self.s.pull_rate_N_per_s
         self.mode_start_s[:] = t_s
         self.detached[:] = False
+
+    def probe(self, obs: Observation) -> bool:
+        """Whether :meth:`update` would change anything at ``obs``, without changing self
+        (the stiff integrator bisects on it to locate a transition)."""
+        trial = copy.copy(self)
+        for name in ("mode", "force_start_N", "force_rate_N_s", "mode_start_s", "target_goal_m",
+                     "target_a_m", "target_b_m_s", "detached", "last_contact_s"):
+            setattr(trial, name, getattr(self, name).copy())
+        trial.detachments = list(self.detachments)
+        trial.phase_log = list(self.phase_log)
+        phase = self.phase
+        return trial.update(obs) or trial.phase != phase
 
     def update(self, obs: Observation) -> bool:
         """Apply every transition due at ``obs``; True when an actuator mode changed."""

@@ -27,7 +27,7 @@ from .rig import Rig, RigState
 __all__ = ["simulate", "SimulationResult", "Progress"]
 
 _SOLVERS = {"Radau": Radau, "BDF": BDF, "LSODA": LSODA}
-_CONTACT_BISECTIONS = 30  # locate contact loss to (step / 2^30)
+_BISECTIONS = 60  # locate transitions to 1 ns within a step
 
 
 class Progress:
@@ -239,33 +239,38 @@ def _run_stiff(rig, state, t_end, voltage, external, recorder, tracker, stop_whe
                 raise SolverError(f"{sim.stiff_solver} failed at t = {t_old:.6g} s: {message}")
             stats["steps"] += 1
             dense = solver.dense_output()
-            # Output samples inside this step.
-            while recorder.next_t <= solver.t + 1e-12:
-                ts = recorder.next_t
-                v, f = _voltage_and_force(rig, ts, voltage, external)
-                recorder.sample(rig.unpack(ts, np.r_[dense(ts), energy]), v, f)
-                recorder.advance()
-            energy += _step_energy(rig, dense, t_old, solver.t, voltage)
-            new_state = rig.unpack(solver.t, np.r_[solver.y, energy])
-            now_contact = rig.mechanics.in_contact(new_state.mech)
-            for k in np.nonzero(in_contact & ~now_contact)[0]:
-                rig.sequence.last_contact_s[k] = _locate_contact_loss(rig, dense, t_old, solver.t, k)
-            in_contact = now_contact
-            dy = rhs(solver.t, solver.y)
-            current_rate = float(rig.circuit.supply_vector @ dy[s["j"]])
-            phase = rig.sequence.phase
-            obs = rig.observe(new_state, current_rate)
+            t_new, y_new = solver.t, solver.y
             if external is None:
-                changed = rig.sequence.update(obs)
-                restart = changed or rig.sequence.phase != phase
-            load = float(rig.sequence.actuator_force(solver.t, obs.gap_m, obs.gap_rate_m_s)[0]
-                         if external is None else force_fn(solver.t)[0])
-            tracker.see(new_state, load, phase)
+                obs = _observe(rig, rhs, t_new, y_new)
+                if rig.sequence.probe(obs):
+                    # Locate the transition inside the step and restart exactly there.
+                    t_new = _locate(lambda tt: rig.sequence.probe(_observe(rig, rhs, tt, dense(tt))),
+                                    t_old, t_new)
+                    y_new = dense(t_new)
+                    restart = True
+            _record_until(recorder, rig, dense, t_new, energy, voltage, external)
+            energy += _step_energy(rig, dense, t_old, t_new, voltage)
+            mech_new = rig._views(y_new)[2]
+            now_contact = rig.mechanics.in_contact(mech_new)
+            for k in np.nonzero(in_contact & ~now_contact)[0]:
+                rig.sequence.last_contact_s[k] = _locate(
+                    lambda tt: not rig.mechanics.in_contact(rig._views(dense(tt))[2])[k], t_old, t_new)
+            in_contact = now_contact
+            phase = rig.sequence.phase
+            obs = _observe(rig, rhs, t_new, y_new)
+            if external is None:
+                rig.sequence.update(obs)
+            load = float(rig.sequence.actuator_force(t_new, obs.gap_m, obs.gap_rate_m_s)[0]
+                         if external is None else force_fn(t_new)[0])
+            tracker.see(rig.unpack(t_new, np.r_[y_new, energy]), load, phase)
             if reporter:
-                reporter(solver.t, rig.sequence.phase)
+                reporter(t_new, rig.sequence.phase)
+            if restart:
+                t, y = t_new, y_new.copy()
         stats["rhs_evaluations"] += solver.nfev
         stats["jacobian_evaluations"] += getattr(solver, "njev", 0)
-        t, y = solver.t, solver.y
+        if not restart:
+            t, y = solver.t, solver.y
     return rig.unpack(t, np.r_[y, energy]), stats
 
 
@@ -330,18 +335,35 @@ class _GroupedJacobian:
         return jac
 
 
-def _locate_contact_loss(rig: Rig, dense, t0: float, t1: float, pad: int) -> float:
-    """Bisection on the dense output for the instant pad ``pad`` lost contact."""
+def _locate(condition, t0: float, t1: float) -> float:
+    """Earliest time in (t0, t1] at which ``condition(t)`` holds (true at t1), by bisection
+    to 1 ns on the step's dense output."""
     lo, hi = t0, t1
-    for _ in range(_CONTACT_BISECTIONS):
-        mid = 0.5 * (lo + hi)
-        if rig.mechanics.in_contact(rig._views(dense(mid))[2])[pad]:
-            lo = mid
-        else:
-            hi = mid
+    for _ in range(_BISECTIONS):
         if hi - lo < 1e-9:
             break
-    return lo
+        mid = 0.5 * (lo + hi)
+        if condition(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def _observe(rig: Rig, rhs, t_s: float, y: np.ndarray):
+    """What the sequence sees at (t, y), with the ammeter current's rate from the RHS."""
+    dy = rhs(t_s, y)
+    rate = float(rig.circuit.supply_vector @ dy[rig.slices["j"]])
+    return rig.observe(rig.unpack(t_s, np.r_[y, np.zeros(3)]), rate)
+
+
+def _record_until(recorder, rig: Rig, dense, t_end: float, energy, voltage, external) -> None:
+    """Output samples on the uniform grid up to t_end, from the step's dense output."""
+    while recorder.next_t <= t_end + 1e-12:
+        ts = recorder.next_t
+        v, f = _voltage_and_force(rig, ts, voltage, external)
+        recorder.sample(rig.unpack(ts, np.r_[dense(ts), energy]), v, f)
+        recorder.advance()
 
 
 def _summary(rig: Rig, state: RigState, tracker: _Tracker, stats, wall_s, method, voltage):

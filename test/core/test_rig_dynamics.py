@@ -1,0 +1,105 @@
+"""Coupled behaviour: detachment force, current transient, energy balance, contact,
+integrator agreement."""
+import numpy as np
+import pytest
+
+from magbrake_sim import Rig, simulate
+from magbrake_sim.em import create_model
+
+QUASI_STATIC_TOLERANCE = 0.005  # relative, slow ramp
+ENERGY_TOLERANCE = 1e-3  # |residual| relative to the magnetic + mechanical energy moved
+
+
+def test_quasi_static_detachment_force_is_holding_force_plus_weight(default_cfg):
+    cfg = default_cfg.with_changes(**{"pads.count": 1, "sequence.detachments": 1,
+                                      "sequence.pull_rate_N_per_s": 2000.0,
+                                      "pads.defaults.thermal.enabled": False})
+    result = simulate(cfg)
+    detachment = result.summary["detachments"][0]
+    steady = result.summary["steady_current_A"]
+    holding = -create_model("magnetic_circuit", cfg).evaluate([steady], np.zeros((1, 6))).force_N[0, 1]
+    weight = 30.0 * 9.81
+    assert detachment["load_cell_N"] == pytest.approx(holding + weight, rel=QUASI_STATIC_TOLERANCE)
+    assert holding > 10 * weight  # the test is about the magnet, not the weight
+
+
+def test_current_rises_at_detachment_then_relaxes(default_run):
+    s, ts = default_run.summary, default_run.timeseries
+    steady = s["steady_current_A"]
+    assert steady == pytest.approx(s["steady_current_expected_A"], rel=1e-4)
+    assert len(s["detachments"]) == 2
+    t_detach = s["detachments"][0]["t_s"]
+    t = ts["t_s"]
+    i = ts["ammeter_current_A"]
+    window = (t > t_detach) & (t < t_detach + 0.05)
+    k_peak = np.argmax(np.where(window, i, -np.inf))
+    assert i[k_peak] > 2.0 * steady  # flux linkage is kept while the inductance collapses
+    assert t[k_peak] - t_detach < 0.03
+    # Before lowering starts, the current is back at its steady value.
+    t_lower = next(p["t_s"] for p in s["phases"] if p["phase"] == "lower")
+    assert np.interp(t_lower - 1e-3, t, i) == pytest.approx(steady, rel=0.01)
+    # The pad stayed up meanwhile, and its gap is what the sequence asked.
+    assert np.interp(t_lower - 1e-3, t, ts["gap_m"]) == pytest.approx(0.01, rel=0.05)
+
+
+def test_energy_balance_over_whole_run(default_run):
+    e = default_run.summary["energy_balance"]
+    moved = abs(e["mechanical_work_J"]) + abs(e["magnetic_energy_J"])
+    assert moved > 10.0  # a real exchange between circuit, field and mechanics
+    residual = e["supply_J"] - e["resistive_loss_J"] - e["magnetic_energy_J"] - e["mechanical_work_J"]
+    assert residual == pytest.approx(e["residual_J"])
+    assert abs(residual) < ENERGY_TOLERANCE * moved
+
+
+def test_energy_balance_fixed_step(default_cfg):
+    cfg = default_cfg.with_changes(**{"pads.count": 2, "sequence.detachments": 1})
+    e = simulate(cfg, method="fixed").summary["energy_balance"]
+    moved = abs(e["mechanical_work_J"]) + abs(e["magnetic_energy_J"])
+    assert abs(e["residual_J"]) < 20 * ENERGY_TOLERANCE * moved  # first-order scheme
+
+
+def test_contact_never_pulls_and_load_cell_is_actuator(default_run):
+    ts = default_run.timeseries
+    for k in range(1, 11):
+        assert ts[f"pad{k}_contact_force_N"].min() >= 0.0
+    np.testing.assert_array_equal(ts["load_cell_N"], ts["pad1_load_cell_N"])
+    # In contact, the contact force carries magnet + weight + pull.
+    contact = ts["pad1_contact_force_N"] > 0
+    balance = (ts["pad1_contact_force_N"] + ts["pad1_em_force_N"] + ts["pad1_load_cell_N"]
+               - 30.0 * 9.81)
+    steady = contact & (np.abs(np.gradient(ts["pad1_gap_m"], ts["t_s"])) < 1e-5)
+    assert np.abs(balance[steady]).max() < 5.0
+
+
+def test_contact_points_restore_a_tilted_pad(default_cfg):
+    cfg = default_cfg.with_changes(**{"pads.count": 2, "sequence.enabled": False})
+    rig = Rig(cfg)
+    state = rig.initial_state()
+    state.mech.angles_rad[:, 0] = [2e-4, -1e-4]  # roll
+    state.mech.angles_rad[:, 2] = [1e-4, 3e-4]  # pitch
+    moment_seen = False
+    for _ in range(2000):
+        state = rig.step(state, 5e-5)
+        moment_seen |= bool(np.any(np.abs(rig.mechanics.contact_forces(state.mech)[1]) > 1.0))
+    assert moment_seen
+    # Roll and pitch are restored by the contact points; yaw has no restoring moment (it
+    # only creeps through friction as the pad rocks), so it just stays small.
+    np.testing.assert_allclose(state.mech.angles_rad[:, [0, 2]], 0.0, atol=2e-6)
+    assert np.abs(state.mech.angles_rad[:, 1]).max() < 1e-3
+
+
+def test_fixed_step_agrees_with_stiff(default_cfg):
+    """The partitioned fixed-step scheme (the ROS graph's) agrees with the stiff integrator on
+    the detachment transient. Its error is not monotone in the step below 1e-4 s: sequence
+    transitions snap to step ends, which quantises the detachment instant; the bound holds."""
+    cfg = default_cfg.with_changes(**{"pads.count": 1, "sequence.detachments": 1,
+                                      "sequence.dwell_s": 0.0, "sequence.lift_time_s": 0.05,
+                                      "pads.defaults.thermal.enabled": False,
+                                      "simulation.rtol": 1e-7})
+    reference = simulate(cfg).summary
+    for dt, tolerance in ((1e-4, 0.005), (2.5e-5, 0.0025)):
+        s = simulate(cfg.with_changes(**{"simulation.fixed_step_s": dt}), method="fixed").summary
+        assert s["peak_current_A"] == pytest.approx(reference["peak_current_A"], rel=tolerance)
+        assert abs(s["t_peak_current_s"] - reference["t_peak_current_s"]) < 3 * dt
+        assert s["detachments"][0]["load_cell_N"] == pytest.approx(
+            reference["detachments"][0]["load_cell_N"], rel=1e-3)

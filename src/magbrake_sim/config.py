@@ -360,9 +360,10 @@ def _format_errors(exc: ValidationError, where: str) -> str:
             message = message[len("Value error, "):]
         elif err["type"] == "finite_number":
             message = "expected a finite number"
+        elif message.startswith("Input should be "):
+            message = "expected " + message[len("Input should be "):]
         else:
             message = "expected " + message[0].lower() + message[1:]
-            message = message.replace("expected input should be", "expected a value")
         lines.append(f"{where}: {path or '(top level)'}: {message}, found {found!r}")
     return "\n".join(lines)
 

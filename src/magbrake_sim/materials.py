@@ -96,7 +96,7 @@ class BHCurve:
                 k = int(bad[0])
                 raise ConfigError(
                     f"{where}: expected {label} strictly increasing, found {label}[{k + 1}] = "
-                    f"{v[k + 1]} after {label}[{k}] = {v[k]} (row {k + 2})")
+                    f"{v[k + 1]} after {label}[{k}] = {v[k]} (line {k + 3} of a file with a header)")
         # Monotone C1 slopes of H(B) (PCHIP); the end slope continues into the μ0 extension when
         # that keeps the last interval monotone (Fritsch-Carlson bound 3 × secant).
         slopes = PchipInterpolator(b, h).derivative()(b)

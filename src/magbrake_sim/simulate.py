@@ -110,12 +110,15 @@ def simulate(cfg: RigConfig | str | None = None, *, model: str | None = None,
              pads: int | None = None, duration_s: float | None = None,
              method: str | None = None, supply_voltage_V: Callable[[float], float] | None = None,
              actuator_force_N: Callable[[float], np.ndarray] | None = None,
+             initial_state: RigState | None = None,
              progress: bool | Callable[[float, str], None] = False) -> SimulationResult:
     """Simulate the rig described by ``cfg`` (object, path or None for the default).
 
     ``supply_voltage_V(t)`` and ``actuator_force_N(t) -> (n,)`` replace the configured supply
     profile and the test sequence (e.g. to replay a recording's commands). ``duration_s``
     defaults to the end of the test sequence (bounded by simulation.max_duration_s).
+    ``initial_state`` (e.g. a previous result's ``final_state``) starts the run from it, with
+    time counted from its ``t_s``.
     """
     wall_start = time.perf_counter()
     rig = Rig.from_config(cfg, model=model, pads=pads)
@@ -131,7 +134,14 @@ def simulate(cfg: RigConfig | str | None = None, *, model: str | None = None,
     reporter = progress if callable(progress) else (Progress(t_end) if progress else None)
     recorder = _Recorder(rig, sim.output_interval_s)
     tracker = _Tracker(rig)
-    state = rig.initial_state()
+    state = rig.initial_state() if initial_state is None else initial_state.copy()
+    state.magnetic = None
+    t_start, magnetic_energy_start = state.t_s, rig.magnetic_energy_J(state)
+    energy_start = (state.supply_energy_J, state.resistive_loss_J, state.mechanical_work_J)
+    if state.t_s:
+        recorder.next_t = state.t_s
+        rig.sequence.phase_start_s = state.t_s
+        t_end += state.t_s
     if method == "fixed":
         state, stats = _run_fixed(rig, state, t_end, voltage, external, recorder, tracker,
                                   stop_when_done, reporter)
@@ -143,7 +153,8 @@ def simulate(cfg: RigConfig | str | None = None, *, model: str | None = None,
     recorder.sample(state, voltage(state.t_s), None if external is None else
                     np.asarray(external(state.t_s), float))
     wall = time.perf_counter() - wall_start
-    summary = _summary(rig, state, tracker, stats, wall, method, voltage)
+    summary = _summary(rig, state, tracker, stats, wall, method, voltage, t_start,
+                       magnetic_energy_start, energy_start)
     return SimulationResult(recorder.table(), summary, rig, state)
 
 
@@ -216,7 +227,7 @@ def _run_stiff(rig, state, t_end, voltage, external, recorder, tracker, stop_whe
     full = rig.pack(state)
     y = full[:rig.ode_size].copy()
     energy = full[rig.ode_size:].copy()
-    t = 0.0
+    t = state.t_s
     force_fn = None if external is None else (lambda tt: np.asarray(external(tt), float))
 
     def rhs(tt, yy):
@@ -366,15 +377,18 @@ def _record_until(recorder, rig: Rig, dense, t_end: float, energy, voltage, exte
         recorder.advance()
 
 
-def _summary(rig: Rig, state: RigState, tracker: _Tracker, stats, wall_s, method, voltage):
+def _summary(rig: Rig, state: RigState, tracker: _Tracker, stats, wall_s, method, voltage,
+             t_start, magnetic_energy_start, energy_start):
     cfg = rig.cfg
     pads = cfg.pad_parameters()
     seq = rig.sequence
     pad1 = [d for d in seq.detachments if d.pad == 1]
-    magnetic_energy = rig.magnetic_energy_J(state)
-    residual = (state.supply_energy_J - state.resistive_loss_J - magnetic_energy
-                - state.mechanical_work_J)
-    sim_time = state.t_s
+    supply = state.supply_energy_J - energy_start[0]
+    loss = state.resistive_loss_J - energy_start[1]
+    work = state.mechanical_work_J - energy_start[2]
+    magnetic_energy = rig.magnetic_energy_J(state) - magnetic_energy_start
+    residual = supply - loss - magnetic_energy - work
+    sim_time = state.t_s - t_start
     return {
         "model": rig.em.name,
         "pads": rig.pads,
@@ -400,13 +414,13 @@ def _summary(rig: Rig, state: RigState, tracker: _Tracker, stats, wall_s, method
         "peak_load_cell_N": tracker.peak_load_cell_N,
         "t_peak_load_cell_s": tracker.t_peak_load_s,
         "phases": [{"t_s": t, "phase": p} for t, p in seq.phase_log],
-        "energy_balance": {
-            "supply_J": state.supply_energy_J,
-            "resistive_loss_J": state.resistive_loss_J,
+        "energy_balance": {  # over the run; magnetic energy is its change
+            "supply_J": supply,
+            "resistive_loss_J": loss,
             "magnetic_energy_J": magnetic_energy,
-            "mechanical_work_J": state.mechanical_work_J,
+            "mechanical_work_J": work,
             "residual_J": residual,
-            "relative_residual": residual / state.supply_energy_J if state.supply_energy_J else 0.0,
+            "relative_residual": residual / supply if supply else 0.0,
         },
         "integrator": stats,
     }

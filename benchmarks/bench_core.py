@@ -1,0 +1,87 @@
+"""Time ratio (wall / simulated) of the in-process simulator on the paper's 0.35 s analysis
+window around a detachment, per EM model and integrator, and its growth with pad count.
+
+    .venv/bin/python benchmarks/bench_core.py [--pads 1,10,100] [--repeat 3] [--markdown FILE]
+
+Each case: the rig is first settled in contact at steady current (not timed), then the timed
+run starts a force ramp that detaches every pad about 0.1 s into the 0.35 s window (ramp from
+80 % of the pad's holding force plus weight, 20 % more in 0.1 s). Every configuration runs in
+the same process, side by side; the figure is the best of --repeat runs (the machine is shared
+and noisy). Compilation (numba) is warmed up before timing.
+"""
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from magbrake_sim import load_config, simulate
+from magbrake_sim.em import create_model
+
+WINDOW_S = 0.35
+MODELS = ["literature", "lumped", "table", "magnetic_circuit"]
+
+
+def window_case(model: str, pads: int, method: str):
+    cfg = load_config(None).with_changes(**{
+        "pads.count": pads, "electromagnetic.model": model,
+        "pads.defaults.thermal.enabled": False})
+    settled = simulate(cfg.with_changes(**{"sequence.enabled": False}), duration_s=0.4)
+    state = settled.final_state
+    current = settled.timeseries["pad1_current_A"][-1]
+    hold = -create_model(model, cfg.with_changes(**{"pads.count": 1})).evaluate(
+        [current], np.zeros((1, 6))).force_N[0, 1] + 30.0 * 9.81
+    run_cfg = cfg.with_changes(**{
+        "sequence.detachments": 1, "sequence.contact_min_s": 0.0,
+        "sequence.pull_start_N": 0.8 * hold, "sequence.pull_rate_N_per_s": 0.2 * hold / 0.1,
+        "sequence.lift_time_s": 1.0, "simulation.method": method})
+
+    def run():
+        start = time.perf_counter()
+        result = simulate(run_cfg, duration_s=WINDOW_S, initial_state=state)
+        return time.perf_counter() - start, result
+    return run
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--pads", default="1,10,100")
+    parser.add_argument("--models", default=",".join(MODELS))
+    parser.add_argument("--methods", default="stiff,fixed")
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--markdown", type=Path, default=None, help="append a results table")
+    args = parser.parse_args()
+    pads_list = [int(p) for p in args.pads.split(",")]
+    rows = []
+    print(f"{'model':18s} {'method':6s} {'pads':>5s} {'wall_s':>9s} {'ratio':>9s} "
+          f"{'steps':>7s} {'detached':>9s}")
+    for method in args.methods.split(","):
+        for model in args.models.split(","):
+            for pads in pads_list:
+                if method == "fixed" and pads > 10:
+                    continue  # the fixed-step scheme is the nodes' tick, not a batch tool
+                run = window_case(model, pads, method)
+                run()  # warm-up (compilation, caches)
+                best, result = min((run() for _ in range(args.repeat)), key=lambda r: r[0])
+                ratio = best / WINDOW_S
+                steps = result.summary["integrator"]["steps"]
+                detached = len(result.summary["pad_detachments"])
+                rows.append((model, method, pads, best, ratio, steps, detached))
+                print(f"{model:18s} {method:6s} {pads:5d} {best:9.4f} {ratio:9.4f} {steps:7d} "
+                      f"{detached:9d}", flush=True)
+    if args.markdown:
+        with args.markdown.open("a") as f:
+            f.write(f"\n### {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+                    f"{platform.processor() or platform.machine()}, numpy {np.__version__}\n\n")
+            f.write("| model | integrator | pads | wall [s] | time ratio | steps | pads detached |\n")
+            f.write("|---|---|---:|---:|---:|---:|---:|\n")
+            for model, method, pads, best, ratio, steps, detached in rows:
+                f.write(f"| {model} | {method} | {pads} | {best:.4f} | {ratio:.4f} | {steps} | "
+                        f"{detached} |\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -22,6 +22,7 @@ import numpy as np
 
 from .config import RigConfig
 from .errors import ConfigError
+from .tables import read_csv_table
 
 __all__ = ["SupplyProfile", "SupplyCircuit", "CURRENT_LIMIT_FOLDBACK_OHM"]
 
@@ -63,22 +64,8 @@ class SupplyProfile:
 
 
 def _read_voltage_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    try:
-        data = np.genfromtxt(path, delimiter=",", names=True)
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read supply CSV ({exc})") from None
-    names = data.dtype.names or ()
-    if "t_s" not in names or "voltage_V" not in names:
-        raise ConfigError(f"{path}: expected columns t_s, voltage_V; found {list(names)}")
-    t, v = np.atleast_1d(data["t_s"]), np.atleast_1d(data["voltage_V"])
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
-        bad = int(np.nonzero(~(np.isfinite(t) & np.isfinite(v)))[0][0])
-        raise ConfigError(f"{path}: row {bad + 2}: expected finite t_s and voltage_V, found NaN")
-    if np.any(np.diff(t) <= 0):
-        bad = int(np.nonzero(np.diff(t) <= 0)[0][0])
-        raise ConfigError(f"{path}: row {bad + 3}: expected t_s strictly increasing, found "
-                          f"{t[bad + 1]} after {t[bad]}")
-    return t, v
+    table = read_csv_table(path, ("t_s", "voltage_V"), "supply CSV", increasing="t_s")
+    return table["t_s"], table["voltage_V"]
 
 
 @dataclass

@@ -30,6 +30,16 @@ def _rotation(a, b, g):
 
 
 @numba.njit(cache=True, inline="always")
+def _face_arm(rot, com_offset_p):
+    """Vector from the CoM to the face centre, in the rail frame: −R c."""
+    arm = np.empty(3)
+    for i in range(3):
+        arm[i] = -(rot[i, 0] * com_offset_p[0] + rot[i, 1] * com_offset_p[1]
+                   + rot[i, 2] * com_offset_p[2])
+    return arm
+
+
+@numba.njit(cache=True, inline="always")
 def _friction(speed, table_speed, table_coefficient):
     last = table_speed.shape[0] - 1
     if speed >= table_speed[last]:
@@ -48,10 +58,7 @@ def kinematics(position, angles, velocity, omega, com_offset, points, pose_out, 
     k = points.shape[1]
     for p in range(n):
         rot = _rotation(angles[p, 0], angles[p, 1], angles[p, 2])
-        arm = np.empty(3)
-        for i in range(3):
-            arm[i] = -(rot[i, 0] * com_offset[p, 0] + rot[i, 1] * com_offset[p, 1]
-                       + rot[i, 2] * com_offset[p, 2])
+        arm = _face_arm(rot, com_offset[p])
         w = omega[p]
         pose_out[p, 0] = position[p, 0] + arm[0]
         pose_out[p, 1] = position[p, 1] + arm[1]
@@ -117,10 +124,7 @@ def applied_loads(angles, com_offset, mass, gravity, em_force, em_moment, actuat
     n = angles.shape[0]
     for p in range(n):
         rot = _rotation(angles[p, 0], angles[p, 1], angles[p, 2])
-        arm = np.empty(3)
-        for i in range(3):
-            arm[i] = -(rot[i, 0] * com_offset[p, 0] + rot[i, 1] * com_offset[p, 1]
-                       + rot[i, 2] * com_offset[p, 2])
+        arm = _face_arm(rot, com_offset[p])
         f = em_force[p]
         for i in range(3):
             load_out[p, i] = f[i] + mass[p] * gravity[i]

@@ -114,15 +114,11 @@ class BHCurve:
 
     @classmethod
     def from_csv(cls, path: str | Path) -> "BHCurve":
+        from .tables import read_csv_table
         path = Path(path)
-        try:
-            data = np.genfromtxt(path, delimiter=",", names=True)
-        except OSError as exc:
-            raise ConfigError(f"{path}: cannot read B-H table ({exc})") from None
-        names = data.dtype.names or ()
-        if "H_A_per_m" not in names or "B_T" not in names:
-            raise ConfigError(f"{path}: expected columns H_A_per_m, B_T; found {list(names)}")
-        return cls.from_points(data["H_A_per_m"], data["B_T"], name=path.stem, where=str(path))
+        table = read_csv_table(path, ("H_A_per_m", "B_T"), "B-H table", increasing="H_A_per_m",
+                               min_rows=3)
+        return cls.from_points(table["H_A_per_m"], table["B_T"], name=path.stem, where=str(path))
 
     def evaluate(self, b_T) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """H [A/m], dH/dB [A/(m T)] and energy density ∫0^B H dB [J/m³] at B [T]."""

@@ -63,8 +63,8 @@ def test_wrong_type(tmp_path):
 def test_non_monotonic_bh_table(tmp_path):
     (tmp_path / "bh.csv").write_text("H_A_per_m,B_T\n0,0\n100,0.5\n90,0.7\n")
     path = _write(tmp_path, "electromagnetic: {magnetic_circuit: {core_bh_file: bh.csv}}\n")
-    with pytest.raises(ConfigError, match=r"bh\.csv: expected H strictly increasing, found "
-                                          r"H\[2\] = 90\.0 after H\[1\] = 100\.0 \(line 4"):
+    with pytest.raises(ConfigError, match=r"bh\.csv: line 4: expected H_A_per_m strictly "
+                                          r"increasing, found 90\.0 after 100\.0"):
         from magbrake_sim import Rig
         Rig.from_config(path)
 
@@ -131,5 +131,5 @@ def test_supply_csv_with_nan(tmp_path):
     (tmp_path / "v.csv").write_text("t_s,voltage_V\n0,24\n1,nan\n")
     path = _write(tmp_path, "supply: {profile: csv, csv_file: v.csv}\n")
     from magbrake_sim import Rig
-    with pytest.raises(ConfigError, match=r"v\.csv: row 3: expected finite t_s and voltage_V"):
+    with pytest.raises(ConfigError, match=r"v\.csv: line 3: expected finite t_s and voltage_V"):
         Rig.from_config(path)

@@ -103,3 +103,17 @@ def test_fixed_step_agrees_with_stiff(default_cfg):
         assert abs(s["t_peak_current_s"] - reference["t_peak_current_s"]) < 3 * dt
         assert s["detachments"][0]["load_cell_N"] == pytest.approx(
             reference["detachments"][0]["load_cell_N"], rel=1e-3)
+
+
+def test_friction_decelerates_sliding_pad_by_f_of_s(default_cfg):
+    """A pad sliding along the rail in contact: tangential deceleration f(s) F_n / m."""
+    cfg = default_cfg.with_changes(**{"pads.count": 1})
+    rig = Rig(cfg)
+    state = rig.initial_state()
+    speed = 0.05  # m/s, on the table between 0.01 (f = 0.25) and 0.1 (f = 0.2)
+    state.mech.velocity_m_s[:, 0] = speed
+    force, _, normal = rig.mechanics.contact_forces(state.mech)
+    f_expected = np.interp(speed, [0.01, 0.1], [0.25, 0.2])
+    assert normal.sum() == pytest.approx(30.0 * 9.81, rel=1e-6)  # resting under its weight
+    assert force[0, 0] == pytest.approx(-f_expected * normal.sum(), rel=1e-9)
+    assert force[0, 2] == 0.0

@@ -16,6 +16,7 @@ from scipy.interpolate import PchipInterpolator
 
 from ..errors import ConfigError
 from ..materials import MU0
+from ..tables import read_csv_table
 from .base import ElectromagneticModel, MagneticState
 
 __all__ = ["InductanceModel", "LiteratureModel", "LumpedModel", "TableModel",
@@ -127,25 +128,10 @@ class LumpedModel(InductanceModel):
 
 
 def _read_inductance_table(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    try:
-        data = np.genfromtxt(path, delimiter=",", names=True)
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read inductance table ({exc})") from None
-    names = data.dtype.names or ()
-    if "gap_m" not in names or "inductance_H" not in names:
-        raise ConfigError(f"{path}: expected columns gap_m, inductance_H; found {list(names)}")
-    gap, inductance = np.atleast_1d(data["gap_m"]), np.atleast_1d(data["inductance_H"])
-    if gap.size < 2:
-        raise ConfigError(f"{path}: expected at least 2 rows, found {gap.size}")
-    if not (np.all(np.isfinite(gap)) and np.all(np.isfinite(inductance))):
-        raise ConfigError(f"{path}: expected finite values, found NaN or inf")
-    if np.any(np.diff(gap) <= 0):
-        k = int(np.nonzero(np.diff(gap) <= 0)[0][0])
-        raise ConfigError(f"{path}: expected gap_m strictly increasing, found {gap[k + 1]} "
-                          f"after {gap[k]} (row {k + 3})")
-    if np.any(inductance <= 0):
-        raise ConfigError(f"{path}: expected inductance_H > 0, found {inductance.min()}")
-    return gap, inductance
+    table = read_csv_table(path, ("gap_m", "inductance_H"), "inductance table", increasing="gap_m")
+    if np.any(table["inductance_H"] <= 0):
+        raise ConfigError(f"{path}: expected inductance_H > 0, found {table['inductance_H'].min()}")
+    return table["gap_m"], table["inductance_H"]
 
 
 class TableModel(InductanceModel):

@@ -15,6 +15,15 @@ CONSOLE_SCRIPTS = [
     "magbrake = magbrake_sim.cli:main",
     "magbrake_recorder = rig_bridge.recorder:main",
     "magbrake_player = rig_bridge.player:main",
+    # The rig graph (issue 3): one executable per node, and the launcher.
+    "clock = magbrake_sim.nodes.clock:main",
+    "supply_circuit = magbrake_sim.nodes.supply_circuit:main",
+    "em_solver = magbrake_sim.nodes.em_solver:main",
+    "pad_dynamics = magbrake_sim.nodes.pad_dynamics:main",
+    "rig_sensors = magbrake_sim.nodes.rig_sensors:main",
+    "test_sequence = magbrake_sim.nodes.test_sequence:main",
+    "current_controller = magbrake_sim.nodes.controller:main",
+    "rig = magbrake_sim.nodes.rig:main",
 ]
 
 setup(

@@ -32,7 +32,8 @@ from ..em.base import MagneticState
 from .qos import qos_of
 from .topics import DIAGNOSTICS, STEP_DONE, TICK
 
-__all__ = ["make_executor", "spin_node", "ParamSpec", "declare", "farray", "nparray", "stamp_of", "time_ns_of", "load_rig_config",
+__all__ = ["make_executor", "spin_node", "ParamSpec", "declare", "farray", "nparray", "stamp_of",
+           "time_ns_of", "load_rig_config",
            "magnetic_from_msg", "Participant", "DiagnosticsReporter", "STEADY", "RuntimeStats"]
 
 STEADY = ClockType.STEADY_TIME
@@ -93,9 +94,9 @@ def declare(node: Node, specs: Sequence[ParamSpec],
 
 
 def make_executor() -> Any:
-    """rclpy's events executor where available: the default executor rebuilds its wait set
-    (every subscription, service, timer and QoS event of every node) on each spin, which
-    costs a millisecond per callback here; the lockstep exchange runs a dozen per tick."""
+    """rclpy's events executor where available, for all nodes in one process: the default
+    executor rebuilds its wait set (every subscription, service, timer and QoS event of every
+    node) on each spin, which costs about a millisecond per callback with seven nodes."""
     try:
         from rclpy.experimental import EventsExecutor
     except ImportError:  # pragma: no cover - older rclpy
@@ -112,7 +113,9 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> Non
 
     try:
         with rclpy.init(args=args):
-            rclpy.spin(factory(), executor=make_executor())
+            # The default executor here: the events executor did not exchange messages
+            # between processes in our tests (rclpy 9.1.2); one-process mode uses it.
+            rclpy.spin(factory())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
 
@@ -203,8 +206,8 @@ class Participant(Node):
     """Base of the nodes that take part in the lockstep exchange.
 
     Subclasses call :meth:`add_input` for each per-tick input, implement :meth:`ready` and
-    :meth:`compute`, and call :meth:`join` at the end of their constructor. :meth:`compute` returns the
-    (publisher, message) pairs of tick n; this class publishes them and acknowledges.
+    :meth:`compute`, and call :meth:`join` at the end of their constructor. :meth:`compute`
+    returns the (publisher, message) pairs of tick n; this class publishes and acknowledges.
     """
 
     def __init__(self, name: str, **kwargs: Any) -> None:

@@ -8,7 +8,8 @@ from .topics import LATCHED_STATUS, LOCKSTEP, RELIABLE_COMMAND, SENSOR_DATA, QoS
 __all__ = ["profile", "qos_of", "SENSOR_DATA_QOS", "RELIABLE_COMMAND_QOS", "LATCHED_STATUS_QOS",
            "LOCKSTEP_QOS"]
 
-_RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
+_RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE,
+                "best_effort": ReliabilityPolicy.BEST_EFFORT}
 _DURABILITY = {"volatile": DurabilityPolicy.VOLATILE,
                "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}
 

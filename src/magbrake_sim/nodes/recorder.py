@@ -17,7 +17,7 @@ from magbrake_msgs.msg import (ActuatorCommand, CircuitState, MagneticState, Pad
 
 from ..circuit import SupplyCircuit
 from ..config import RigConfig
-from .common import Participant, nparray, time_ns_of
+from .common import nparray, Participant, time_ns_of
 from .qos import qos_of
 from .topics import (ACTUATOR_COMMAND, CIRCUIT_STATE, MAGNETIC_STATE, PAD_STATE, SEQUENCE_STATUS,
                      SUPPLY_COMMAND)
@@ -136,10 +136,10 @@ class RecorderNode(Participant):
         status = self.sequence_status
         detachments, phases, steady = [], [], None
         if status is not None:
-            detachments = [{"pad": int(p), "cycle": int(c), "t_s": float(t), "load_cell_N": float(f)}
-                           for p, c, t, f in zip(status.detachment_pad, status.detachment_cycle,
-                                                 status.detachment_time_s,
-                                                 status.detachment_force_n)]
+            rows = zip(status.detachment_pad, status.detachment_cycle, status.detachment_time_s,
+                       status.detachment_force_n)
+            detachments = [{"pad": int(p), "cycle": int(c), "t_s": float(t),
+                            "load_cell_N": float(f)} for p, c, t, f in rows]
             phases = [{"t_s": float(t), "phase": p}
                       for t, p in zip(status.phase_time_s, status.phase_name)]
             pull = [p["t_s"] for p in phases if p["phase"] == "pull"]

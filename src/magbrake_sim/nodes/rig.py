@@ -161,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
                 nodes.append(watcher.recorder)
             for node in nodes:
                 executor.add_node(node)
-            while not watcher.finished:
+            while not watcher.finished and rclpy.ok():
                 executor.spin_once(timeout_sec=0.2)
                 dead = [c for c in children if c.poll() is not None]
                 if dead:

@@ -9,8 +9,8 @@ from typing import Any
 
 from magbrake_msgs.msg import CircuitState, InstrumentReadings, PadState
 
-from .common import (spin_node, DiagnosticsReporter, ParamSpec, Participant, declare, farray, nparray,
-                     stamp_of)
+from .common import (declare, DiagnosticsReporter, farray, nparray, ParamSpec, Participant,
+                    spin_node, stamp_of)
 from .instruments import Acquisition, Channel
 from .qos import qos_of
 from .topics import CIRCUIT_STATE, INSTRUMENT_READINGS, PAD_STATE, RAIL_FRAME

@@ -20,8 +20,8 @@ from magbrake_msgs.msg import CircuitState, ClockStatus, MagneticState, PadState
 
 from ..circuit import SupplyCircuit
 from .commands import CommandGate, Watchdog
-from .common import (spin_node, DiagnosticsReporter, ParamSpec, Participant, declare, farray,
-                     load_rig_config, nparray, stamp_of, time_ns_of)
+from .common import (declare, DiagnosticsReporter, farray, load_rig_config, nparray, ParamSpec,
+                    Participant, spin_node, stamp_of, time_ns_of)
 from .qos import qos_of
 from .topics import CIRCUIT_STATE, CLOCK_STATUS, MAGNETIC_STATE, PAD_STATE, SUPPLY_COMMAND
 

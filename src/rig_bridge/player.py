@@ -12,12 +12,14 @@ condition variable until then, so pause/resume/stop take effect at once.
 from __future__ import annotations
 
 import argparse
+import collections
 import sys
 import threading
 import time
 from pathlib import Path
 from typing import Iterator, Sequence
 
+import numpy as np
 import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
@@ -36,6 +38,9 @@ from .topics import RIG_TOPIC_TYPES
 __all__ = ["Player", "main", "run", "parse_remaps"]
 
 PROGRESS_PERIOD_S = 0.5  # [s] console progress line
+SWITCH_INTERVAL_S = 0.0005  # [s] GIL hand-over interval while playing
+SPIN_NS = 200_000  # [ns] wait until this close to a message's due time, then spin
+LATENESS_KEPT = 100_000  # [messages] publish lateness samples kept for the timing summary
 _LOOP = object()  # marker between two passes over the bag
 
 
@@ -109,6 +114,8 @@ class Player(Node):
         self._position_ns = self.begin_ns
         self._last_clock_ns = 0
         self.published = 0
+        # publish time - due time [ns] of each timed message: the player's own timing error
+        self.lateness_ns: collections.deque[int] = collections.deque(maxlen=LATENESS_KEPT)
         self.finished = threading.Event()
         self._thread = threading.Thread(target=self._play, name="bag-player", daemon=True)
         if progress:
@@ -117,6 +124,7 @@ class Player(Node):
     # -- playback ------------------------------------------------------------------------
     def start(self) -> None:
         with self._cond:
+            self._peek()  # read the first chunk now, so that it does not delay message one
             self._anchor_wall_ns = time.monotonic_ns()
         self._thread.start()
 
@@ -171,11 +179,14 @@ class Player(Node):
                         break
                     due = self._anchor_wall_ns + int((item[1] - self._anchor_bag_ns) / self.rate)
                     self._publish_clock(now, min(self._bag_now(now), item[1]))
-                    if due > now:
-                        wait_ns = min(due - now, self.clock_period_ns or due - now)
+                    if due - now > SPIN_NS:
+                        wait_ns = min(due - now - SPIN_NS, self.clock_period_ns or due - now)
                         self._cond.wait(wait_ns * 1e-9)
                         continue
+                    while time.monotonic_ns() < due:
+                        pass  # the last stretch: a timed wait wakes up ~0.1 ms late
                     self._publish_pending()
+                    self.lateness_ns.append(time.monotonic_ns() - due)
         finally:
             self.finished.set()
 
@@ -251,6 +262,14 @@ class Player(Node):
         return (f"[{state}] bag time {elapsed_s:9.3f} / {total_s:.3f} s ({pct:5.1f} %)  "
                 f"published {self.published}")
 
+    def timing_summary(self) -> str:
+        """Publish lateness (publish time - due time) p50/p99 of the timed messages."""
+        if not self.lateness_ns:
+            return "timing: no timed message"
+        late_us = np.asarray(self.lateness_ns, dtype=float) * 1e-3
+        return (f"timing: publish lateness p50 {np.percentile(late_us, 50):.0f} us, "
+                f"p99 {np.percentile(late_us, 99):.0f} us over {late_us.size} messages")
+
     def _print_progress(self) -> None:
         end = "\r" if sys.stderr.isatty() else "\n"
         print(self.progress_line(), end=end, file=sys.stderr, flush=True)
@@ -268,6 +287,9 @@ def _wait_for_subscribers(player: Player, executor, timeout_s: float) -> None:
 def run(args: argparse.Namespace, ros_args: Sequence[str] | None = None) -> int:
     from .recorder import make_executor
 
+    # The playback thread must get the GIL back as soon as a message is due: hand it over
+    # every 0.5 ms instead of Python's default 5 ms.
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     rclpy.init(args=ros_args)
     player = None
     executor = make_executor("single")
@@ -289,6 +311,7 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] | None = None) -> int:
             player.stop()
             if not args.quiet:
                 print(("\n" if sys.stderr.isatty() else "") + player.progress_line(), file=sys.stderr)
+                print(player.timing_summary(), file=sys.stderr)
             player.destroy_node()
         executor.shutdown()
         rclpy.try_shutdown()

@@ -219,3 +219,10 @@ def test_player_offset_selection_and_loop(small_bag, procs, listener_factory) ->
     first_pass = listener.seqs[:100]
     assert first_pass == list(range(200, 300))  # offset 2.0 s: readings 200..299
     assert listener.seqs[100:200] == list(range(200, 300))  # and again, looped
+
+
+def test_player_refuses_a_bad_bag_with_a_message(tmp_path, procs) -> None:
+    (tmp_path / "nobag").mkdir()
+    player = procs.start("player", "-m", "magbrake_sim.cli", "bag", "play", str(tmp_path / "nobag"))
+    assert player.wait(MATCH_TIMEOUT_S) == 1
+    assert f"magbrake: error: {tmp_path / 'nobag'}: metadata.yaml is missing" in procs.log(player)

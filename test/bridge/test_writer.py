@@ -72,3 +72,27 @@ def test_abrupt_stop_loses_at_most_the_open_chunk(tmp_path, store) -> None:
     assert report.messages == 300 and not report.complete
     with open_bag(report.destination) as out:
         assert out.topics()[0].count == 300
+
+
+def test_recover_command_line(tmp_path, store, capsys) -> None:
+    from magbrake_sim.cli import main
+
+    bag = BagWriter(tmp_path / "run", typestore=store, chunk_bytes=4096).open()
+    bag.add_topic(READINGS, READINGS_TYPE)
+    for k in range(100):
+        bag.write_message(READINGS, k * 1_000_000, readings(store, k, k * 1_000_000))
+    assert bag.flush_due(time.monotonic_ns() + 10**10)
+    assert main(["bag", "recover", str(tmp_path / "run.partial")]) == 0
+    assert "recovered 100 messages" in capsys.readouterr().out
+    assert main(["bag", "recover", str(tmp_path / "run.partial")]) == 1  # "run" exists now
+    assert "run exists already, not overwriting" in capsys.readouterr().err
+    bag.abort()
+
+
+def test_recover_with_nothing_complete(tmp_path) -> None:
+    from rig_bridge.errors import BagError
+
+    (tmp_path / "x.mcap").write_bytes(b"\x89MCAP0\r\n" + b"\x01\xff\xff")
+    with pytest.raises(BagError, match=r"x\.mcap: no complete message found"):
+        recover(tmp_path / "x.mcap")
+    assert not (tmp_path / "x_recovered").exists()

@@ -1,0 +1,185 @@
+"""Benchmark of the complete (FEM) model: prints the figures kept in benchmarks/results_fem.md.
+
+    python benchmarks/bench_fem.py [--quick] [--largest-min-size 0.0016]
+
+1. One nonlinear solve at about the paper's resolution (~1600 bricks per pad model).
+2. Cost growth with DOFs (nonlinear solve from zero, 10 A, 1 mm) and the fitted exponent.
+3. Sparse direct solvers side by side on the same tangent matrices.
+4. In the loop: FemModel for 10 pads over a 0.35 s detachment-like window, time ratio
+   wall/simulated, and the change that warm starts / chord reuse make against cold solves.
+Benchmarks only: nothing here is asserted by the tests.
+"""
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+
+import numpy as np
+
+from magbrake_sim.fem import MagnetostaticProblem, PadGeometry, build_mesh, pad_geometry
+from magbrake_sim.fem.assembly import assemble_tangent
+from magbrake_sim.fem.models import FemModel
+from magbrake_sim.fem.post import maxwell_force
+from magbrake_sim.fem.solver import factorize
+
+GAP_M = 0.001
+CURRENT_A = 10.0
+
+
+def pad_for_cells(target: int) -> PadGeometry:
+    """The coarse-mesh controls whose quarter model is closest to ``target`` cells."""
+    best = None
+    for ms in (0.006, 0.008, 0.01, 0.012):
+        for g in (1.8, 2.2, 2.6, 3.0):
+            p = PadGeometry(min_size_m=ms, max_size_m=0.06, growth_rate=g)
+            n = build_mesh(pad_geometry(p, GAP_M), p.mesh_controls()).n_cells
+            if best is None or abs(n - target) < abs(best[0] - target):
+                best = (n, p)
+    return best[1]
+
+
+def timed_solve(p: PadGeometry) -> dict:
+    t0 = time.perf_counter()
+    prob = MagnetostaticProblem(pad_geometry(p, GAP_M), p.mesh_controls())
+    t_setup = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sol = prob.solve({"winding": CURRENT_A})
+    t_solve = time.perf_counter() - t0
+    f = maxwell_force(sol, "pad").force_N[1]
+    return {"cells": prob.mesh.n_cells, "dofs": prob.dofs, "setup_s": t_setup,
+            "solve_s": t_solve, "newton": sol.newton.iterations, "force_N": f,
+            "psi_Wb": sol.flux_linkage_Wb("winding"), "prob": prob, "sol": sol}
+
+
+def section_paper_resolution() -> None:
+    p = pad_for_cells(1600)
+    r = timed_solve(p)
+    print("## 1. One nonlinear solve at about the paper's resolution")
+    print(f"controls: min {p.min_size_m} m, max {p.max_size_m} m, growth {p.growth_rate}; "
+          f"quarter model of one pad + rail + air")
+    print(f"cells {r['cells']} (x4 = {4 * r['cells']} for the whole pad model), DOFs "
+          f"{r['dofs']}, Newton iterations {r['newton']}, setup {r['setup_s']:.3f} s, "
+          f"solve {r['solve_s']:.3f} s, F_y {r['force_N']:.1f} N, psi {r['psi_Wb']:.4f} Wb")
+    d = timed_solve(PadGeometry())
+    print(f"default resolution: cells {d['cells']}, DOFs {d['dofs']}, Newton {d['newton']}, "
+          f"setup {d['setup_s']:.3f} s, solve {d['solve_s']:.3f} s, F_y {d['force_N']:.1f} N, "
+          f"psi {d['psi_Wb']:.4f} Wb")
+    print()
+
+
+def section_growth(min_sizes: list[float]) -> None:
+    print("## 2. Cost growth with DOFs (nonlinear, 10 A, 1 mm gap, from zero)")
+    print("| min size [m] | cells | DOFs | Newton | setup [s] | solve [s] | factor [s] | "
+          "F_y [N] | psi [Wb] |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    rows = []
+    for ms in min_sizes:
+        p = PadGeometry(min_size_m=ms, max_size_m=max(0.02, 10 * ms), growth_rate=1.5)
+        r = timed_solve(p)
+        fac = factorize(_tangent(r["sol"]), "superlu", r["prob"].shared.perm)
+        rows.append((r["dofs"], r["solve_s"], fac.factor_time_s, r["setup_s"]))
+        print(f"| {ms} | {r['cells']} | {r['dofs']} | {r['newton']} | {r['setup_s']:.2f} | "
+              f"{r['solve_s']:.2f} | {fac.factor_time_s:.2f} | {r['force_N']:.1f} | "
+              f"{r['psi_Wb']:.5f} |", flush=True)
+    n, ts, tf, tsu = (np.array(c) for c in zip(*rows))
+    print(f"fitted exponents (time ∝ DOFs^k): nonlinear solve k = "
+          f"{np.polyfit(np.log(n), np.log(ts), 1)[0]:.2f}, one factorisation k = "
+          f"{np.polyfit(np.log(n), np.log(tf), 1)[0]:.2f}, setup k = "
+          f"{np.polyfit(np.log(n), np.log(tsu), 1)[0]:.2f}")
+    print()
+
+
+def _tangent(sol):
+    prob = sol.problem
+    return prob.pattern.matrix(assemble_tangent(prob.basis, sol.nu, sol.extra, sol.B))
+
+
+def section_solvers(min_sizes: list[float]) -> None:
+    print("## 3. Sparse direct solvers on the same SPD tangent (one factorisation + solve)")
+    try:
+        import pypardiso  # noqa: F401
+        backends = ["superlu", "pardiso", "superlu_mmd", "superlu_colamd"]
+    except ImportError:
+        backends = ["superlu", "superlu_mmd", "superlu_colamd"]
+        print("(pypardiso not installed: PARDISO not measured)")
+    print("| DOFs | " + " | ".join(backends) + " |")
+    print("|---|" + "---|" * len(backends))
+    for ms in min_sizes:
+        p = PadGeometry(min_size_m=ms, max_size_m=max(0.02, 10 * ms), growth_rate=1.5)
+        prob = MagnetostaticProblem(pad_geometry(p, GAP_M), p.mesh_controls())
+        sol = prob.solve({"winding": CURRENT_A})
+        K = _tangent(sol)
+        b = prob.rhs({"winding": 1.0})
+        cells = []
+        for be in backends:
+            if be in ("superlu_mmd", "superlu_colamd") and prob.dofs > 40000:
+                cells.append("(skipped: > 1 min)")
+                continue
+            t0 = time.perf_counter()
+            F = factorize(K, be, prob.shared.perm)
+            x = F.solve(b)
+            dt = time.perf_counter() - t0
+            res = np.linalg.norm(K @ x - b) / np.linalg.norm(b)
+            cells.append(f"{dt:.2f} s (res {res:.0e})")
+            F.release()
+        print(f"| {prob.dofs} | " + " | ".join(cells) + " |", flush=True)
+    print()
+
+
+def detachment_trajectory(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Synthetic 0.35 s window: in contact, then the gap opens to 6 mm; the current rises
+    to a peak as the pad leaves (flux cannot change at once) and decays back."""
+    t_det = 0.1
+    y = np.where(t < t_det, 0.0, 6e-3 * np.clip((t - t_det) / 0.25, 0, 1) ** 1.5)
+    i = 5.3 + 2.5 * np.where(t < t_det, 0.0, np.exp(-(t - t_det) / 0.03)
+                             * (1 - np.exp(-(t - t_det) / 0.005)))
+    return i, y
+
+
+def section_in_loop(p: PadGeometry, dt_s: float, label: str) -> None:
+    t = np.arange(0.0, 0.35, dt_s)
+    i, y = detachment_trajectory(t)
+    model = FemModel(10, p)
+    pose = np.zeros((10, 6))
+    forces = []
+    t0 = time.perf_counter()
+    for k in range(len(t)):
+        pose[:, 1] = y[k]
+        st = model.evaluate(np.full(10, i[k]), pose)
+        forces.append(st.force_N[0, 1])
+    wall = time.perf_counter() - t0
+    # reference: cold solves (fresh mesh at the exact gap, from zero) at a few steps
+    diffs = []
+    for k in np.linspace(0, len(t) - 1, 5).astype(int):
+        prob = MagnetostaticProblem(pad_geometry(p, max(y[k], p.contact_gap_m)),
+                                    p.mesh_controls())
+        f = maxwell_force(prob.solve({"winding": float(i[k])}), "pad").force_N[1]
+        diffs.append(abs(forces[k] / f - 1))
+    print(f"{label}: {len(t)} steps of {dt_s * 1e3:.0f} ms, 10 pads: wall {wall:.1f} s, "
+          f"ratio wall/simulated {wall / 0.35:.1f}; unique solves {model.stats['solves']}, "
+          f"Newton iterations {model.stats['newton_iterations']}, remeshes "
+          f"{model.stats['remeshes']}; max |F - F_cold|/|F_cold| at 5 sampled steps "
+          f"{max(diffs):.1e}", flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="small sizes only")
+    ap.add_argument("--largest-min-size", type=float, default=0.0016)
+    args = ap.parse_args()
+    print(f"# bench_fem on {platform.processor() or platform.machine()}, "
+          f"{platform.python_version()}, numpy {np.__version__}")
+    print()
+    section_paper_resolution()
+    sizes = [0.008, 0.006, 0.004, 0.003] if args.quick else \
+        [0.008, 0.006, 0.004, 0.003, 0.0022, args.largest_min_size]
+    section_growth(sizes)
+    section_solvers([0.008, 0.004, 0.0025] if not args.quick else [0.008, 0.004])
+    print("## 4. In the loop (FemModel, 10 identical pads, normal problem)")
+    section_in_loop(pad_for_cells(1600), 0.005, "paper-resolution mesh")
+    section_in_loop(PadGeometry(), 0.005, "default mesh")
+
+
+if __name__ == "__main__":
+    main()

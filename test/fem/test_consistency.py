@@ -85,3 +85,17 @@ def test_half_and_quarter_models_equal_full_model(coarse) -> None:
         np.testing.assert_allclose(r[2], full[2], rtol=0, atol=SYMMETRY_RTOL * abs(full[2][1]))
         np.testing.assert_allclose(r[3], full[3], rtol=0, atol=SYMMETRY_RTOL * abs(full[2][1]))
         np.testing.assert_allclose(r[4], full[4], rtol=0, atol=1e-6 * abs(full[2][1]) * 0.1)
+
+
+def test_pitched_pad_moment_matches_virtual_work(coarse) -> None:
+    """Half model (z = 0 plane), pad pitched by γ about z through its face centre: the
+    Maxwell-stress moment M_z equals ∂W'/∂γ; attraction is destabilising: the closer (-x)
+    end is pulled harder, turning the pad further in +γ."""
+    p = PadGeometry(pad_mu_r=1000.0, rail_mu_r=1000.0, symmetry="half", **coarse)
+    prob = MagnetostaticProblem(pad_geometry(p, 0.003), p.mesh_controls())
+    pose = np.array([0, 0, 0, 0, 0, 0.01])  # 10 mrad: the +x end 0.6 mm higher
+    sol = prob.moved("pad", pose).solve({"winding": 10.0})
+    mst = maxwell_force(sol, "pad")
+    vw = virtual_work_force(prob, sol, "pad", 5, delta=1e-5, base_pose=pose)
+    assert mst.moment_Nm[2] > 0
+    assert vw == pytest.approx(mst.moment_Nm[2], rel=FORCE_METHODS_RTOL)

@@ -96,13 +96,14 @@ def body_forces(sol: Solution) -> dict[str, BodyForce]:
 
 
 def virtual_work_force(problem: MagnetostaticProblem, base: Solution, body_name: str,
-                       component: int, delta: float) -> float:
+                       component: int, delta: float, base_pose=None) -> float:
     """∂W'/∂x_component at constant current by central difference (±delta, m or rad) of the
-    co-energy with the body moved by mesh deformation (same mesh topology)."""
+    co-energy with the body moved by mesh deformation (same mesh topology) from
+    ``base_pose`` (default: the reference mesh's pose)."""
     values = []
     for sign in (1.0, -1.0):
-        pose = np.zeros(6)
-        pose[component] = sign * delta
+        pose = np.zeros(6) if base_pose is None else np.array(base_pose, float)
+        pose[component] += sign * delta
         moved = problem.moved(body_name, pose)
         sol = moved.solve(base.currents_A, a0=base.a, rtol=1e-10)
         values.append(sol.coenergy_J())

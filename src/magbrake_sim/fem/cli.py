@@ -107,4 +107,8 @@ def _table(args: argparse.Namespace) -> int:
           f"alpha_fit.json (key {fmap.meta.get('key')})", file=sys.stderr)
     print(f"Eq 15 fit: alpha = {fit['alpha']:.3f}, l = {fit['l_m']:.4g} m, "
           f"L(0) = {fit['L0_H']:.4g} H, RMS relative residual {fit['rms_relative_residual']:.3f}")
+    lk = fit["with_leakage"]
+    print(f"Eq 15 + leakage inductance: alpha = {lk['alpha']:.3f}, l = {lk['l_m']:.4g} m, "
+          f"L_leak = {lk['leakage_inductance_H']:.4g} H, RMS relative residual "
+          f"{lk['rms_relative_residual']:.3f}")
     return 0

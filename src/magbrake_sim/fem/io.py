@@ -165,6 +165,8 @@ def pad_from_rig_file(path: str | Path) -> PadGeometry:
     if "pole_width_m" in mc:
         values["pole_width_m"] = float(mc["pole_width_m"])
         if "pole_offset_m" in mc:
-            values["slot_width_m"] = 2 * (float(mc["pole_offset_m"]) - values["pole_width_m"] / 2)
+            # rounded so that equal geometries hash equal (cache keys)
+            values["slot_width_m"] = round(
+                2 * (float(mc["pole_offset_m"]) - values["pole_width_m"] / 2), 9)
     values.update(fem.get("pad", {}) or {})
     return PadGeometry.from_dict(values, where=f"{path}: electromagnetic.fem.pad")

@@ -140,10 +140,30 @@ def fit_alpha(gap_m: np.ndarray, inductance_H: np.ndarray, y2_m: float = Y2_M) -
     res = least_squares(lambda x: np.log(model(x)) - np.log(L), x0=[1.5, np.log(0.01)],
                         bounds=([0.2, np.log(1e-6)], [10.0, np.log(10.0)]))
     rel = model(res.x) / L - 1
-    return {"alpha": float(res.x[0]), "l_m": float(np.exp(res.x[1])), "L0_H": L0,
-            "mu_N2_Ag_H_m": L0 * float(np.exp(res.x[1])), "y2_m": y2_m,
-            "rms_relative_residual": float(np.sqrt(np.mean(rel ** 2))),
-            "max_relative_residual": float(np.max(np.abs(rel)))}
+    out = {"alpha": float(res.x[0]), "l_m": float(np.exp(res.x[1])), "L0_H": L0,
+           "mu_N2_Ag_H_m": L0 * float(np.exp(res.x[1])), "y2_m": y2_m,
+           "rms_relative_residual": float(np.sqrt(np.mean(rel ** 2))),
+           "max_relative_residual": float(np.max(np.abs(rel)))}
+    # Eq 15 plus a gap-independent leakage inductance (the winding's flux that does not
+    # cross the gap), L = L_leak + (L0 - L_leak) l / (l + y2 (y/y2)^α): Eq 15 alone has no
+    # floor, the FEM L(y) has one.
+    L_inf = float(L[np.argmax(y)])
+
+    def model_leak(x):
+        alpha, log_l, frac = x
+        leak = frac * L_inf
+        l_ = np.exp(log_l)
+        return leak + (L0 - leak) * l_ / (l_ + y2_m * (y / y2_m) ** alpha)
+
+    res2 = least_squares(lambda x: np.log(model_leak(x)) - np.log(L),
+                         x0=[1.0, np.log(0.01), 0.9], bounds=([0.2, np.log(1e-6), 0.0],
+                                                              [10.0, np.log(10.0), 1.0]))
+    rel2 = model_leak(res2.x) / L - 1
+    out["with_leakage"] = {"alpha": float(res2.x[0]), "l_m": float(np.exp(res2.x[1])),
+                           "leakage_inductance_H": float(res2.x[2] * L_inf),
+                           "rms_relative_residual": float(np.sqrt(np.mean(rel2 ** 2))),
+                           "max_relative_residual": float(np.max(np.abs(rel2)))}
+    return out
 
 
 def _cache_dir() -> Path:

@@ -59,8 +59,17 @@ def test_quarter_mesh_materials_and_boundaries() -> None:
     p = PadGeometry()
     mesh = build_mesh(pad_geometry(p, 0.002), p.mesh_controls())
     assert mesh.coords[0][0] == 0.0 and mesh.coords[2][0] == 0.0
+    geo = pad_geometry(p, 0.002)
     iron = mesh.cell_material == mesh.materials.index("pad_steel")
-    # the modelled quarter of the pad iron, from the cell volumes
-    vol = np.prod([np.diff(c) for c in np.meshgrid(*mesh.coords, indexing="ij")], axis=0)
+    # the mesh follows every face: the iron cells' volume is exactly a quarter of the pad's
+    h = [np.diff(c) for c in mesh.coords]
+    vol = (h[0][None, None, :] * h[1][None, :, None] * h[2][:, None, None]).ravel()
+    pad_volume = sum(geo.box(n).volume_m3() for n in ("pole_neg", "pole_pos", "yoke"))
+    assert vol[iron].sum() == pytest.approx(pad_volume / 4, rel=1e-12)
+    # far boundary tangential edges are fixed, the natural z = 0 plane's are not
     assert mesh.dirichlet_edges.any()
-    assert iron.any()
+    nx, ny, nz = mesh.shape
+    on_z0 = mesh.edge_id(0, np.arange(nx), ny // 2, 0)
+    assert not mesh.dirichlet_edges[on_z0].any()
+    on_x0 = mesh.edge_id(2, 0, ny // 2, np.arange(nz))
+    assert mesh.dirichlet_edges[on_x0].all()

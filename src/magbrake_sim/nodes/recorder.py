@@ -162,7 +162,9 @@ class RecorderNode(Participant):
             "phases": phases,
         }
 
-    def write(self, out_dir: str, *, plot: bool = True) -> dict[str, str]:
+    def write(self, out_dir: str, *, plot: bool = True,
+              extra: dict[str, Any] | None = None) -> dict[str, str]:
         from ..outputs import write_outputs
-        return write_outputs(SimpleNamespace(timeseries=self.timeseries(),
-                                             summary=self.summary()), out_dir, plot=plot)
+        summary = {**self.summary(), **(extra or {})}
+        return write_outputs(SimpleNamespace(timeseries=self.timeseries(), summary=summary),
+                             out_dir, plot=plot)

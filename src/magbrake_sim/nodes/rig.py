@@ -193,6 +193,7 @@ class _Watcher:
 
         self.args = args
         self.finished = False
+        self.clock_status: Any = None
         self.node = Node("rig_launcher")
         self._finished_state = ClockStatus.STATE_FINISHED
         self.node.create_subscription(ClockStatus, CLOCK_STATUS.name, self._on_status,
@@ -217,12 +218,18 @@ class _Watcher:
         return None
 
     def _on_status(self, msg: Any) -> None:
+        self.clock_status = msg
         if msg.state == self._finished_state:
             self.finished = True
 
     def write(self) -> None:
         if self.recorder is not None and self.args.out:
-            paths = self.recorder.write(self.args.out, plot=not self.args.no_plot)
+            c = self.clock_status
+            clock = {"mode": "realtime" if c.mode == c.MODE_REALTIME else "lockstep",
+                     "rate_factor": c.rate_factor, "achieved_rate_factor": c.achieved_rate_factor,
+                     "overruns": c.overruns, "ticks": c.tick + 1}
+            paths = self.recorder.write(self.args.out, plot=not self.args.no_plot,
+                                        extra={"clock": clock})
             s = self.recorder.summary()
             print(f"rig: {s['ticks']} ticks, {s['sim_time_s']:.3f} s simulated in "
                   f"{s['wall_time_s']:.1f} s; peak current {s['peak_current_A']:.4g} A; wrote "

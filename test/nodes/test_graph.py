@@ -1,0 +1,247 @@
+"""The rig graph over DDS: lockstep against the in-process simulator, determinism, real-time
+pacing, the example controller in the loop, command validation, the watchdog, clean Ctrl-C.
+
+Every test runs on a ROS domain of its own with discovery limited to localhost, waits with
+deadlines (never fixed sleeps for discovery) and stops its processes with SIGINT to their
+process group, checking that none is left (conftest.Graph).
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+
+TICK_S = 1e-3  # the graph's default tick (config/rig.params.yaml)
+SHORT_RUN_S = 0.3  # covers the first detachment (about 0.2 s) and its current peak
+RUN_TIMEOUT_S = 400.0  # [s] wall-clock bound of one graph run on a loaded 2-core machine
+REL_TOL = 0.01  # issue 3: peak current and detachment force within 1 %
+PACING_TOLERANCE = 0.10  # real time at rate factor 1: achieved rate within 10 %
+SETPOINT_TOL = 0.01  # the example controller holds the set-point within 1 %
+DEADLINE_S = 60.0  # [s] deadline for discovery and for a graph to react
+
+
+def _summary(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text())
+
+
+def _timeseries(out: Path) -> np.ndarray:
+    return np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True)
+
+
+@pytest.mark.slow
+def test_lockstep_graph_matches_the_in_process_simulator_and_repeats_exactly(graph, tmp_path):
+    from magbrake_sim.config import load_config
+    from magbrake_sim.simulate import simulate
+
+    runs = {"processes": [], "one_process": ["--one-process"], "again": ["--one-process"]}
+    for name, extra in runs.items():
+        proc = graph.rig(name, "--duration", str(SHORT_RUN_S), "--out", str(tmp_path / name),
+                         "--no-plot", *extra)
+        graph.wait(proc, RUN_TIMEOUT_S)
+    graph_summary = _summary(tmp_path / "processes")
+
+    cfg = load_config().with_changes(**{"simulation.fixed_step_s": TICK_S})
+    reference = simulate(cfg, duration_s=SHORT_RUN_S, method="fixed").summary
+    assert graph_summary["tick_s"] == TICK_S
+    assert graph_summary["peak_current_A"] == pytest.approx(reference["peak_current_A"],
+                                                            rel=REL_TOL)
+    assert abs(graph_summary["t_peak_current_s"] - reference["t_peak_current_s"]) <= 2 * TICK_S
+    assert graph_summary["detachments"], "no detachment in the graph run"
+    assert graph_summary["detachments"][0]["load_cell_N"] == pytest.approx(
+        reference["detachments"][0]["load_cell_N"], rel=REL_TOL)
+
+    # Deterministic: the same numbers whether the nodes share a process or not, run after run.
+    first = _timeseries(tmp_path / "processes")
+    for name in ("one_process", "again"):
+        other = _timeseries(tmp_path / name)
+        assert other.dtype.names == first.dtype.names
+        for column in first.dtype.names:
+            np.testing.assert_array_equal(other[column], first[column], err_msg=column)
+        assert _summary(tmp_path / name)["peak_current_A"] == graph_summary["peak_current_A"]
+
+
+@pytest.mark.slow
+def test_real_time_mode_paces_at_the_rate_factor(graph, tmp_path):
+    dt, duration = 0.005, 1.5  # 200 Hz: within what this loaded 2-core machine sustains
+    proc = graph.rig("realtime", "--one-process", "--mode", "realtime", "--rate-factor", "1.0",
+                     "--dt", str(dt), "--duration", str(duration), "--out", str(tmp_path / "rt"),
+                     "--no-plot")
+    graph.wait(proc, RUN_TIMEOUT_S)
+    clock = _summary(tmp_path / "rt")["clock"]
+    assert clock["mode"] == "realtime"
+    assert clock["achieved_rate_factor"] == pytest.approx(1.0, abs=PACING_TOLERANCE), clock
+
+
+def _t(msg) -> float:
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def _latest(probe, msg_type, topic, qos_topic=None):
+    """Subscribe; returns a dict whose 'msg' is the newest message."""
+    from magbrake_sim.nodes.qos import qos_of
+
+    box: dict = {"msg": None, "all": []}
+
+    def keep(msg):
+        box["msg"] = msg
+        box["all"].append(msg)
+    probe.create_subscription(msg_type, topic.name, keep, qos_of(qos_topic or topic))
+    return box
+
+
+def _diagnostics(probe):
+    """Newest diagnostics values per node name."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from magbrake_sim.nodes.qos import qos_of
+    from magbrake_sim.nodes.topics import DIAGNOSTICS
+
+    seen: dict[str, dict[str, str]] = {}
+
+    def keep(msg):
+        for status in msg.status:
+            seen[status.name.lstrip("/")] = {kv.key: kv.value for kv in status.values}
+    probe.create_subscription(DiagnosticArray, DIAGNOSTICS.name, keep, qos_of(DIAGNOSTICS))
+    return seen
+
+
+@pytest.mark.slow
+def test_example_controller_holds_its_current_set_point(graph, probe, tmp_path):
+    from magbrake_msgs.msg import InstrumentReadings
+
+    from magbrake_sim.nodes.topics import INSTRUMENT_READINGS
+
+    setpoint_a, duration_s = 30.0, 1.5
+    readings = _latest(probe, InstrumentReadings, INSTRUMENT_READINGS)
+    # A node's own section of a parameter file wins over -p: override in a second file.
+    override = tmp_path / "controller.params.yaml"
+    override.write_text(f"current_controller:\n  ros__parameters:\n    setpoint_a: {setpoint_a}\n")
+    graph.start("controller", "-m", "magbrake_sim.nodes.controller", "--ros-args",
+                "--params-file", str(Path(__file__).resolve().parents[2] / "config" /
+                                     "rig.params.yaml"),
+                "--params-file", str(override), "--log-level", "warn")
+    rig = graph.rig("rig", "--one-process", "--no-sequence", "--dt", "0.002",
+                    "--duration", str(duration_s))
+    probe.spin_until(lambda: readings["msg"] is not None and _t(readings["msg"]) >= 1.4,
+                     RUN_TIMEOUT_S, "readings up to t = 1.4 s")
+    late = [m.ammeter_current_a for m in readings["all"] if _t(m) >= 1.0]
+    assert len(late) > 50
+    assert np.mean(late) == pytest.approx(setpoint_a, rel=SETPOINT_TOL)
+    graph.wait(rig, RUN_TIMEOUT_S)
+
+
+@pytest.mark.slow
+def test_bad_commands_are_rejected_counted_and_the_last_valid_one_held(graph, probe):
+    from magbrake_msgs.msg import ActuatorCommand, CircuitState, SupplyCommand
+
+    from magbrake_sim.nodes.qos import qos_of
+    from magbrake_sim.nodes.topics import ACTUATOR_COMMAND, CIRCUIT_STATE, SUPPLY_COMMAND
+
+    circuit = _latest(probe, CircuitState, CIRCUIT_STATE)
+    diagnostics = _diagnostics(probe)
+    supply_pub = probe.create_publisher(SupplyCommand, SUPPLY_COMMAND.name,
+                                        qos_of(SUPPLY_COMMAND))
+    actuator_pub = probe.create_publisher(ActuatorCommand, ACTUATOR_COMMAND.name,
+                                          qos_of(ACTUATOR_COMMAND))
+    graph.rig("rig", "--one-process", "--no-sequence", "--duration", "100")
+    probe.spin_until(lambda: circuit["msg"] is not None and circuit["msg"].tick > 700 and
+                     supply_pub.get_subscription_count() > 0 and
+                     actuator_pub.get_subscription_count() > 0, DEADLINE_S * 3,
+                     "the graph past t = 0.7 s, matched to our publishers")
+
+    def now_ns():
+        s = circuit["msg"].header.stamp
+        return s.sec * 1_000_000_000 + s.nanosec
+
+    def supply(value, stamp_ns):
+        msg = SupplyCommand(supply_voltage_v=value)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        supply_pub.publish(msg)
+
+    def actuator(values, frame, stamp_ns):
+        msg = ActuatorCommand(force_n=[float(v) for v in values])
+        msg.header.frame_id = frame
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        actuator_pub.publish(msg)
+
+    supply(10.0, now_ns())
+    probe.spin_until(lambda: diagnostics.get("supply_circuit", {}).get(
+        "supply_voltage_accepted", "0") != "0", DEADLINE_S, "a valid command accepted")
+    t = now_ns()
+    for value, stamp in ((math.nan, t), (math.inf, t), (-math.inf, t), (1e6, t),
+                         (5.0, t - 600_000_000), (5.0, t + 10_000_000_000)):
+        supply(value, stamp)
+    actuator([0.0] * 10, "world", t)
+    actuator([0.0] * 3, "rail", t)
+    actuator([math.nan] + [0.0] * 9, "rail", t)
+    actuator([1e9] + [0.0] * 9, "rail", t)
+    expected_supply = {"non_finite": 3, "out_of_range": 1, "stale": 1, "future": 1}
+    expected_actuator = {"wrong_frame": 1, "wrong_length": 1, "non_finite": 1,
+                         "out_of_range": 1}
+
+    def counted() -> bool:
+        s = diagnostics.get("supply_circuit", {})
+        a = diagnostics.get("pad_dynamics", {})
+        return all(int(s.get(f"supply_voltage_rejected_{k}", 0)) >= n
+                   for k, n in expected_supply.items()) and \
+            all(int(a.get(f"actuator_force_rejected_{k}", 0)) >= n
+                for k, n in expected_actuator.items())
+    probe.spin_until(counted, DEADLINE_S, f"rejections counted: {expected_supply}, "
+                     f"{expected_actuator}")
+    assert int(diagnostics["supply_circuit"]["supply_voltage_rejected"]) == 6
+    assert int(diagnostics["pad_dynamics"]["actuator_force_rejected"]) == 4
+    tick = circuit["msg"].tick
+    probe.spin_until(lambda: circuit["msg"].tick > tick + 5, DEADLINE_S, "more ticks")
+    assert circuit["msg"].supply_voltage_v == pytest.approx(10.0)  # the last valid one, held
+
+
+@pytest.mark.slow
+def test_watchdog_puts_the_supply_into_the_safe_state_when_commands_stop(graph, probe):
+    from magbrake_msgs.msg import CircuitState, SupplyCommand
+
+    from magbrake_sim.nodes.qos import qos_of
+    from magbrake_sim.nodes.topics import CIRCUIT_STATE, SUPPLY_COMMAND
+
+    circuit = _latest(probe, CircuitState, CIRCUIT_STATE)
+    diagnostics = _diagnostics(probe)
+    pub = probe.create_publisher(SupplyCommand, SUPPLY_COMMAND.name, qos_of(SUPPLY_COMMAND))
+    graph.rig("rig", "--one-process", "--no-sequence", "--mode", "realtime", "--dt", "0.005",
+              "--duration", "100")
+    probe.spin_until(lambda: circuit["msg"] is not None and pub.get_subscription_count() > 0,
+                     DEADLINE_S, "the real-time graph running")
+
+    def send() -> None:
+        msg = SupplyCommand(supply_voltage_v=12.0)
+        msg.header.stamp = circuit["msg"].header.stamp
+        pub.publish(msg)
+
+    end = time.monotonic() + 1.5  # valid commands at about 50 Hz, then silence
+    while time.monotonic() < end:
+        send()
+        t0 = time.monotonic()
+        probe.spin_until(lambda: time.monotonic() - t0 >= 0.02, 1.0, "20 ms")
+    assert circuit["msg"].supply_voltage_v == pytest.approx(12.0)
+    assert diagnostics.get("supply_circuit", {}).get("watchdog_tripped") != "True"
+    probe.spin_until(lambda: diagnostics.get("supply_circuit", {}).get("watchdog_tripped")
+                     == "True", DEADLINE_S, "the watchdog to trip")
+    probe.spin_until(lambda: circuit["msg"].supply_voltage_v == 0.0, DEADLINE_S,
+                     "the supply at the safe voltage")
+    assert int(diagnostics["supply_circuit"]["watchdog_trips"]) == 1
+
+
+def test_ctrl_c_stops_every_node_process(graph, probe):
+    from magbrake_msgs.msg import ClockStatus
+
+    from magbrake_sim.nodes.topics import CLOCK_STATUS
+
+    status = _latest(probe, ClockStatus, CLOCK_STATUS)
+    rig = graph.rig("rig", "--duration", "100")
+    probe.spin_until(lambda: status["msg"] is not None and status["msg"].tick > 2, DEADLINE_S * 3,
+                     "the multi-process graph ticking")
+    graph.stop(rig)  # SIGINT to the group; fails if any process is left

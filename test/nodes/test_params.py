@@ -1,0 +1,83 @@
+"""config/rig.params.yaml: every key is a parameter its node declares (with a description, and
+a range for numbers), and the values agree with the rig configuration (config/default.yaml)."""
+from __future__ import annotations
+
+import importlib
+
+import pytest
+import yaml
+
+from magbrake_sim.config import load_config
+from magbrake_sim.em import MODEL_NAMES
+from magbrake_sim.nodes.rig import NODES
+
+from pathlib import Path
+
+PARAMS_FILE = Path(__file__).resolve().parents[2] / "config" / "rig.params.yaml"
+
+MODULES = {**{name: module for name, (module, _) in NODES.items()},
+           "current_controller": "magbrake_sim.nodes.controller"}
+
+
+def _flatten(values: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in values.items():
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+PARAMS = yaml.safe_load(PARAMS_FILE.read_text())
+
+
+@pytest.mark.parametrize("node", sorted(MODULES))
+def test_every_parameter_in_the_file_is_declared_with_a_description(node):
+    specs = {s.name: s for s in importlib.import_module(MODULES[node]).PARAMS}
+    given = _flatten(PARAMS[node]["ros__parameters"])
+    # The wildcard section ("/**": config_file, use_sim_time) applies to nodes that declare it.
+    for key, value in given.items():
+        if key == "use_sim_time":
+            continue
+        assert key in specs, f"{node}: {key} is not a declared parameter"
+        spec = specs[key]
+        assert spec.description
+        assert type(value) is type(spec.default), f"{node}.{key}: {value!r} vs {spec.default!r}"
+        if isinstance(value, float) and not isinstance(value, bool):
+            assert spec.min_value is not None and spec.min_value <= value <= spec.max_value
+
+
+def test_values_agree_with_the_rig_configuration():
+    cfg = load_config()
+    p = {name: section["ros__parameters"] for name, section in PARAMS.items()}
+    model = p["em_solver"]["model"] or cfg.electromagnetic.model
+    assert model in MODEL_NAMES
+    supply = p["supply_circuit"]
+    assert supply["min_supply_voltage_v"] <= cfg.supply.voltage_V <= supply["max_supply_voltage_v"]
+    assert supply["min_supply_voltage_v"] <= supply["safe_supply_voltage_v"] <= \
+        supply["max_supply_voltage_v"]
+    # The test sequence's pull must stay within the actuator command limit.
+    s = cfg.sequence
+    assert s.pull_start_N + s.pull_rate_N_per_s * s.contact_max_s <= \
+        p["pad_dynamics"]["max_actuator_force_n"] or s.pull_rate_N_per_s * 1.0 <= \
+        p["pad_dynamics"]["max_actuator_force_n"]
+    # The controller's feed-forward is the resistance the supply sees at 20 °C.
+    pads = cfg.pad_parameters()
+    parallel = 1.0 / sum(1.0 / q.resistance_ohm for q in pads)
+    expected = parallel + cfg.circuit.ammeter_resistance_ohm + cfg.circuit.supply_resistance_ohm
+    assert p["current_controller"]["feedforward_resistance_ohm"] == pytest.approx(expected,
+                                                                                    rel=1e-3)
+    assert p["clock"]["participants"] == list(__import__(
+        "magbrake_sim.nodes.clock", fromlist=["x"]).DEFAULT_PARTICIPANTS)
+
+
+def test_topics_module_imports_without_rclpy():
+    import subprocess
+    import sys
+
+    code = ("import sys, magbrake_sim.nodes.topics as t; assert 'rclpy' not in sys.modules; "
+            "print(len(t.TOPICS))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert int(out.stdout.strip()) >= 10

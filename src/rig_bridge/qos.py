@@ -75,12 +75,15 @@ def to_rclpy_qos(recorded: Sequence[Qos], *, default_depth: int = 10) -> QoSProf
 
 def subscription_qos(offered: Sequence[QoSProfile]) -> QoSProfile:
     """What the recorder requests so that it matches every publisher and loses nothing it can
-    keep: reliable if all publishers are, transient-local if all are, a deep keep-last queue."""
+    keep: reliable (keep all) if all publishers are, transient-local if all are, else best
+    effort with a deep keep-last queue."""
     reliable = bool(offered) and all(p.reliability == ReliabilityPolicy.RELIABLE for p in offered)
     latched = bool(offered) and all(
         p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
+    # Reliable: keep all, so a recorder that falls behind slows the publishers (DDS flow
+    # control) instead of dropping; best effort cannot be slowed, so a deep queue absorbs.
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
+        history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST,
         depth=RECORD_DEPTH,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,

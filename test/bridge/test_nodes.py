@@ -226,3 +226,33 @@ def test_player_refuses_a_bad_bag_with_a_message(tmp_path, procs) -> None:
     player = procs.start("player", "-m", "magbrake_sim.cli", "bag", "play", str(tmp_path / "nobag"))
     assert player.wait(MATCH_TIMEOUT_S) == 1
     assert f"magbrake: error: {tmp_path / 'nobag'}: metadata.yaml is missing" in procs.log(player)
+
+
+def test_player_plays_a_sqlite3_bag_of_another_tool(tmp_path, procs, domain_id, store) -> None:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+    from rosbags.rosbag2 import StoragePlugin
+    from std_msgs.msg import String
+
+    from conftest import write_other_tool_bag
+
+    bag = write_other_tool_bag(tmp_path / "other", store, storage=StoragePlugin.SQLITE3, count=5)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = rclpy.create_node("sqlite_listener", context=ctx)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        got: list[str] = []
+        node.create_subscription(String, "/chatter", lambda m: got.append(m.data), 10)
+        player = procs.start("player", "-m", "rig_bridge.player", str(bag), "--quiet",
+                             "--wait-for-subscribers", str(MATCH_TIMEOUT_S))
+        spin_until(executor, lambda: len(got) == 5, what="five strings")
+        assert player.wait(MATCH_TIMEOUT_S) == 0
+        assert got == [f"hello {k}" for k in range(5)]
+        executor.shutdown()
+        node.destroy_node()
+    finally:
+        ctx.try_shutdown()

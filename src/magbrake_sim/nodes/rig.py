@@ -41,13 +41,14 @@ def default_params_file() -> Path:
     here = Path(__file__).resolve()
     candidates = [here.parents[3] / "config" / "rig.params.yaml",
                   Path(sys.prefix) / "share" / "magbrake_sim" / "config" / "rig.params.yaml"]
+    found = next((c for c in candidates if c.exists()), None)
+    if found is not None:
+        return found
     try:  # a colcon install: <prefix>/share/magbrake_sim found through the ament index
         from ament_index_python.packages import get_package_share_directory
-        candidates.append(Path(get_package_share_directory("magbrake_sim")) / "config" /
-                          "rig.params.yaml")
-    except (ImportError, LookupError, ValueError):
-        pass
-    return next((c for c in candidates if c.exists()), candidates[0])
+        return Path(get_package_share_directory("magbrake_sim")) / "config" / "rig.params.yaml"
+    except (ImportError, LookupError, ValueError, OSError):
+        return candidates[0]
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:

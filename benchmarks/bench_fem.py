@@ -77,7 +77,7 @@ def section_growth(min_sizes: list[float]) -> None:
     for ms in min_sizes:
         p = PadGeometry(min_size_m=ms, max_size_m=max(0.02, 10 * ms), growth_rate=1.5)
         r = timed_solve(p)
-        fac = factorize(_tangent(r["sol"]), "superlu", r["prob"].shared.perm)
+        fac = factorize(_tangent(r["sol"]), "superlu")
         rows.append((r["dofs"], r["solve_s"], fac.factor_time_s, r["setup_s"]))
         print(f"| {ms} | {r['cells']} | {r['dofs']} | {r['newton']} | {r['setup_s']:.2f} | "
               f"{r['solve_s']:.2f} | {fac.factor_time_s:.2f} | {r['force_N']:.1f} | "
@@ -117,7 +117,7 @@ def section_solvers(min_sizes: list[float]) -> None:
                 cells.append("(skipped: > 1 min)")
                 continue
             t0 = time.perf_counter()
-            F = factorize(K, be, prob.shared.perm)
+            F = factorize(K, be)
             x = F.solve(b)
             dt = time.perf_counter() - t0
             res = np.linalg.norm(K @ x - b) / np.linalg.norm(b)

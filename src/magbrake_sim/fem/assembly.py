@@ -29,9 +29,16 @@ class Pattern:
     indptr: np.ndarray
 
     @classmethod
-    def build(cls, dofs: np.ndarray, free: np.ndarray) -> "Pattern":
+    def build(cls, dofs: np.ndarray, free: np.ndarray,
+              order: np.ndarray | None = None) -> "Pattern":
+        """``order``: a fill-reducing order of the free edges (positions among them); the free
+        DOFs are numbered in it, so matrices come out already permuted."""
         free_index = np.full(free.size, -1, dtype=np.int64)
-        free_index[free] = np.arange(int(free.sum()))
+        rank = np.arange(int(free.sum()))
+        if order is not None:
+            rank = np.empty_like(rank)
+            rank[order] = np.arange(order.size)
+        free_index[np.nonzero(free)[0]] = rank
         n = int(free.sum())
         loc = free_index[dofs]  # (ne, 12)
         rows = np.repeat(loc[:, :, None], 12, axis=2).ravel()
@@ -91,7 +98,7 @@ def assemble_tangent(basis: CellBasis, nu: np.ndarray, extra: np.ndarray | None,
                      B: np.ndarray | None) -> np.ndarray:
     """Element tangent matrices (ne, 12, 12): ∫ curl N_a · (ν I + extra b̂ b̂ᵀ) curl N_b."""
     C = basis.curls
-    K = np.einsum("eq,eqai,eqbi->eab", nu * basis.dx, C, C, optimize=True)
+    K = np.matmul(C * (nu * basis.dx)[:, :, None, None], np.swapaxes(C, 2, 3)).sum(axis=1)
     if extra is not None and B is not None:
         cells = np.nonzero(np.any(extra != 0.0, axis=1))[0]
         if cells.size:
@@ -106,7 +113,8 @@ def assemble_tangent(basis: CellBasis, nu: np.ndarray, extra: np.ndarray | None,
 
 def assemble_vector(basis: CellBasis, field_q: np.ndarray) -> np.ndarray:
     """Element vectors (ne, 12): ∫ field · curl N_a (field at the points, (ne, q, 3))."""
-    return np.einsum("eqi,eqai,eq->ea", field_q, basis.curls, basis.dx, optimize=True)
+    weighted = (field_q * basis.dx[:, :, None])[:, :, :, None]  # (ne, q, 3, 1)
+    return np.matmul(basis.curls, weighted)[..., 0].sum(axis=1)
 
 
 def air_reluctivity() -> float:

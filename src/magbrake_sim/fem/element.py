@@ -101,9 +101,10 @@ def physical_curls(corners: np.ndarray, points: np.ndarray) -> tuple[np.ndarray,
     if np.any(det <= 0):
         raise ModelError(f"mesh: {int(np.sum(np.any(det <= 0, axis=1)))} inverted or "
                          f"degenerate cells (the pose moves the mesh too far; remesh)")
-    rc = ref_curls(points)
-    curls = np.einsum("eqij,qaj->eqai", J, rc) / det[:, :, None, None]
-    return curls, det
+    rc = ref_curls(points)  # (q, 12, 3)
+    # J @ curl̂ for every cell and point at once (matmul beats einsum here)
+    curls = np.matmul(J, np.swapaxes(rc, 1, 2)[None]).swapaxes(2, 3) / det[:, :, None, None]
+    return np.ascontiguousarray(curls), det
 
 
 @dataclass
@@ -124,4 +125,5 @@ class CellBasis:
 
     def curl(self, a: np.ndarray) -> np.ndarray:
         """B = curl A at the quadrature points (ne, q, 3) for edge values a (n_edges,)."""
-        return np.einsum("eqai,ea->eqi", self.curls, a[self.dofs])
+        ae = a[self.dofs][:, None, None, :]  # (ne, 1, 1, 12)
+        return np.matmul(ae, self.curls)[:, :, 0, :]

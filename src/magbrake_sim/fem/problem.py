@@ -30,7 +30,6 @@ class _Shared:
     free: np.ndarray
     pattern: Pattern
     law: MaterialLaw
-    perm: np.ndarray  # fill-reducing ordering of the free DOFs
     weights: dict[str, np.ndarray] = field(default_factory=dict)
 
 
@@ -54,10 +53,10 @@ class MagnetostaticProblem:
             free = free_dofs(self.mesh.edge_nodes(), self.mesh.dirichlet_edges,
                              len(self.mesh.nodes))
             materials = [geometry.materials[n] for n in self.mesh.materials]
-            shared = _Shared(free, Pattern.build(self.basis.dofs, free),
+            order = nested_dissection(self.mesh.shape, np.nonzero(free)[0])
+            shared = _Shared(free, Pattern.build(self.basis.dofs, free, order),
                              MaterialLaw(materials, self.mesh.cell_material,
-                                         self.basis.dx.shape[1]),
-                             nested_dissection(self.mesh.shape, np.nonzero(free)[0]))
+                                         self.basis.dx.shape[1]))
         self.shared = shared
         self.pattern = shared.pattern
         self.law = shared.law
@@ -116,7 +115,8 @@ class MagnetostaticProblem:
     # --- solve -----------------------------------------------------------------------------
     def _full(self, a_free: np.ndarray) -> np.ndarray:
         x = np.zeros(self.mesh.n_edges)
-        x[self.shared.free] = a_free
+        free = self.pattern.free_index >= 0
+        x[free] = a_free[self.pattern.free_index[free]]
         return x
 
     def rhs(self, currents_A: dict[str, float]) -> np.ndarray:
@@ -151,8 +151,7 @@ class MagnetostaticProblem:
         start = np.zeros(self.dofs) if a0 is None else np.asarray(a0, float)
         result = newton(residual, tangent, float(np.linalg.norm(f)), start,
                         linear=self.law.is_linear, rtol=rtol, max_iterations=max_iterations,
-                        backend=self.backend, strict=strict, reuse=reuse,
-                        perm=self.shared.perm)
+                        backend=self.backend, strict=strict, reuse=reuse)
         if result.factor is None and self.law.is_linear and reuse is not None:
             result.factor = reuse
         return Solution(self, currents, result, result.state)  # type: ignore[attr-defined]
@@ -202,7 +201,7 @@ class Solution:
         if self._factor is None:
             K = self.problem.pattern.matrix(assemble_tangent(self.problem.basis, self.nu,
                                                              self.extra, self.B))
-            self._factor = factorize(K, self.problem.backend, self.problem.shared.perm)
+            self._factor = factorize(K, self.problem.backend)
         return self._factor
 
     def incremental_inductance_H(self) -> dict[str, dict[str, float]]:

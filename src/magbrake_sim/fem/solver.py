@@ -30,17 +30,14 @@ _MAX_HALVINGS = 12
 class Factor:
     """A factorised SPD matrix: ``solve(b)`` for one or several right-hand sides."""
 
-    def __init__(self, matrix: sp.csr_matrix, backend: str = "superlu",
-                 perm: np.ndarray | None = None) -> None:
+    def __init__(self, matrix: sp.csr_matrix, backend: str = "superlu") -> None:
         self.backend = backend
         self.n = matrix.shape[0]
-        self.perm = perm if backend == "superlu" else None
         t0 = time.perf_counter()
         if backend in ("superlu", "superlu_mmd", "superlu_colamd"):
-            if self.perm is not None:
-                matrix = matrix[self.perm][:, self.perm]
-            spec = {"superlu": "NATURAL" if self.perm is not None else "MMD_AT_PLUS_A",
-                    "superlu_mmd": "MMD_AT_PLUS_A", "superlu_colamd": "COLAMD"}[backend]
+            # "superlu": the DOFs are already numbered in nested-dissection order
+            spec = {"superlu": "NATURAL", "superlu_mmd": "MMD_AT_PLUS_A",
+                    "superlu_colamd": "COLAMD"}[backend]
             symmetric = backend != "superlu_colamd"
             self._lu = spla.splu(matrix.tocsc(), permc_spec=spec,
                                  diag_pivot_thresh=0.0 if symmetric else 1.0,
@@ -64,21 +61,15 @@ class Factor:
     def solve(self, b: np.ndarray) -> np.ndarray:
         if self.backend == "pardiso":
             return self._pardiso.solve(self._upper, np.ascontiguousarray(b))
-        b = np.asarray(b, dtype=float)
-        if self.perm is None:
-            return self._lu.solve(b)
-        x = np.empty_like(b)
-        x[self.perm] = self._lu.solve(b[self.perm])
-        return x
+        return self._lu.solve(np.asarray(b, dtype=float))
 
     def release(self) -> None:
         if self.backend == "pardiso":
             self._pardiso.free_memory(everything=True)
 
 
-def factorize(matrix: sp.csr_matrix, backend: str = "superlu",
-              perm: np.ndarray | None = None) -> Factor:
-    return Factor(matrix, backend, perm)
+def factorize(matrix: sp.csr_matrix, backend: str = "superlu") -> Factor:
+    return Factor(matrix, backend)
 
 
 @dataclass
@@ -95,7 +86,7 @@ def newton(residual: Callable[[np.ndarray], tuple[np.ndarray, float, object]],
            tangent: Callable[[object], sp.csr_matrix],
            rhs_norm: float, a0: np.ndarray, *, linear: bool, rtol: float = DEFAULT_RTOL,
            max_iterations: int = 30, backend: str = "superlu", strict: bool = True,
-           reuse: Factor | None = None, perm: np.ndarray | None = None) -> NewtonResult:
+           reuse: Factor | None = None) -> NewtonResult:
     """Solve R(a) = 0 where R = -∂Π/∂a for a convex energy Π.
 
     ``residual(a)`` returns (R, Π, state); ``tangent(state)`` the exact Jacobian -∂R/∂a.
@@ -122,7 +113,7 @@ def newton(residual: Callable[[np.ndarray], tuple[np.ndarray, float, object]],
         if chord is not None:
             d = chord.solve(R)
         else:
-            factor = factorize(tangent(state), backend, perm)
+            factor = factorize(tangent(state), backend)
             d = factor.solve(R)
             steps += 1
         slope = float(R @ d)

@@ -10,19 +10,34 @@ __all__ = ["register"]
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "validate", help="compare the models with a recording (metrics.json, report, plots)")
-    p.add_argument("--bag", type=Path, required=True, help="recording (rosbag2 folder)")
-    p.add_argument("--models", required=True,
-                   help="comma-separated electromagnetic models, e.g. literature,lumped")
+    p.add_argument("--bag", type=Path, help="recording (rosbag2 folder)")
+    p.add_argument("--models", help="comma-separated electromagnetic models, e.g. literature,lumped")
     p.add_argument("--out", type=Path, required=True, help="output folder (never overwritten)")
     p.add_argument("--drive", choices=["auto", "commands", "sequence"], default="auto",
                    help="what drives the simulation (default: the bag's commands if any)")
     p.add_argument("--config", type=Path, default=None, help="rig configuration YAML")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--progress", action="store_true", help="simulation progress on stderr")
+    live = p.add_argument_group("live comparison (rig_bridge.live_compare), instead of --bag")
+    live.add_argument("--live", action="store_true",
+                      help="compare the player's replayed readings with the running rig graph's")
+    live.add_argument("--measured-topic", default="/magbrake/recorded/readings")
+    live.add_argument("--simulated-topic", default="/magbrake/instruments/readings")
+    live.add_argument("--label", default="rig_graph", help="name of the compared model")
+    live.add_argument("--offset", type=float, default=0.0, help="simulated time shift [s]")
+    live.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     p.set_defaults(func=_validate)
 
 
 def _validate(args: argparse.Namespace) -> int:
+    from .errors import ValidationError
+
+    if args.live:
+        from .live_compare import run
+
+        return run(args)
+    if args.bag is None or not args.models:
+        raise ValidationError("validate needs --bag and --models (or --live).")
     from .validation import validate
 
     models = [m.strip() for m in args.models.split(",") if m.strip()]

@@ -2,6 +2,7 @@
 stopped with SIGINT and waited for, an in-process rclpy context on the test's domain."""
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import signal
@@ -92,3 +93,27 @@ def spin_until(executor, predicate: Callable[[], bool], timeout_s: float = MATCH
         if time.monotonic() > deadline:
             raise AssertionError(f"{what} not reached within {timeout_s} s")
         executor.spin_once(timeout_sec=0.02)
+
+
+@contextlib.contextmanager
+def in_process_node(domain_id: int, name: str):
+    """(node, executor) on the test's domain in a context of its own, without signal
+    handlers (pytest keeps SIGINT); everything is shut down on exit."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = rclpy.create_node(name, context=ctx)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        try:
+            yield node, executor
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+    finally:
+        ctx.try_shutdown()

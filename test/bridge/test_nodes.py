@@ -11,7 +11,7 @@ from rig_bridge.reader import open_bag
 from rig_bridge.recover import recover
 from rig_bridge.topics import SUPPLY_COMMAND
 from rig_bridge.writer import BagWriter
-from rosproc import MATCH_TIMEOUT_S, Processes, new_domain_id, ros_env, spin_until
+from rosproc import MATCH_TIMEOUT_S, Processes, in_process_node, new_domain_id, ros_env, spin_until
 
 pytestmark = pytest.mark.ros
 HERE = __import__("pathlib").Path(__file__).parent
@@ -229,30 +229,55 @@ def test_player_refuses_a_bad_bag_with_a_message(tmp_path, procs) -> None:
 
 
 def test_player_plays_a_sqlite3_bag_of_another_tool(tmp_path, procs, domain_id, store) -> None:
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
     from rosbags.rosbag2 import StoragePlugin
     from std_msgs.msg import String
 
     from conftest import write_other_tool_bag
 
     bag = write_other_tool_bag(tmp_path / "other", store, storage=StoragePlugin.SQLITE3, count=5)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        node = rclpy.create_node("sqlite_listener", context=ctx)
-        executor = SingleThreadedExecutor(context=ctx)
-        executor.add_node(node)
+    with in_process_node(domain_id, "sqlite_listener") as (node, executor):
         got: list[str] = []
         node.create_subscription(String, "/chatter", lambda m: got.append(m.data), 10)
         player = procs.start("player", "-m", "rig_bridge.player", str(bag), "--quiet",
                              "--wait-for-subscribers", str(MATCH_TIMEOUT_S))
         spin_until(executor, lambda: len(got) == 5, what="five strings")
         assert player.wait(MATCH_TIMEOUT_S) == 0
-        assert got == [f"hello {k}" for k in range(5)]
-        executor.shutdown()
-        node.destroy_node()
-    finally:
-        ctx.try_shutdown()
+    assert got == [f"hello {k}" for k in range(5)]
+
+
+def test_live_comparison_of_replayed_and_simulated_readings(tmp_path, procs, domain_id, store) -> None:
+    import json
+
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from magbrake_msgs.msg import InstrumentReadings
+
+    out = tmp_path / "live"
+    live = procs.start("live", "-m", "magbrake_sim.cli", "validate", "--live", "--out", str(out),
+                       "--label", "emulated", "--no-plots")
+    with in_process_node(domain_id, "feeder") as (node, executor):
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
+        measured = node.create_publisher(InstrumentReadings, "/magbrake/recorded/readings", qos)
+        simulated = node.create_publisher(InstrumentReadings, READINGS, qos)
+        spin_until(executor, lambda: measured.get_subscription_count() > 0
+                   and simulated.get_subscription_count() > 0, what="live node matched")
+        time.sleep(0.5)  # discovery is asymmetric: let the live node learn of us too
+        offset_a = 0.5  # [A] the "model" reads this much more than the "measurement"
+        for k in range(300):
+            for pub, extra, t0 in ((measured, 0.0, 1_700_000_000), (simulated, offset_a, 0)):
+                msg = InstrumentReadings()
+                msg.header.stamp.sec, msg.header.stamp.nanosec = t0 + k // 1000, (k % 1000) * 10**6
+                msg.ammeter_current_a = 40.0 + 0.01 * k + extra
+                msg.supply_voltage_v = 24.0
+                msg.load_cell_force_n = [float(k)] * 2
+                msg.displacement_m = [0.0] * 2
+                pub.publish(msg)
+            time.sleep(0.001)
+        procs.wait_for_line(live, "ammeter RMSE so far")
+        time.sleep(1.5)  # let the tail arrive; best effort may drop a sample, RMSE stays exact
+        assert procs.stop(live, signal.SIGINT) == 0, procs.log(live)
+    metrics = json.loads((out / "metrics.json").read_text())
+    cur = metrics["models"]["emulated"]["channels"]["ammeter_current"]
+    assert metrics["drive"] == "live" and metrics["pads"] == 2
+    assert cur["rmse"] == pytest.approx(offset_a, abs=1e-9)
+    assert metrics["models"]["emulated"]["channels"]["load_cell_force_pad1"]["rmse"] == pytest.approx(0.0, abs=1e-9)

@@ -128,7 +128,7 @@ def write_report(path: Path, metrics: dict[str, Any], images: Sequence[str]) -> 
                              f"{_fmt(e.get('peak_error'))} | {_fmt(e.get('peak_time_error_s'), 3)} |")
     lines += ["", "## Run time", "", "| model | wall time [s] | wall / simulated time |", "|---|---|---|"]
     for model, m in metrics["models"].items():
-        if m["status"] == "ok":
+        if m["status"] == "ok" and "wall_time_s" in m:
             lines.append(f"| {model} | {m['wall_time_s']:.2f} | {m['time_ratio']:.2f} |")
     if images:
         lines += ["", "## Plots", ""] + [f"![{name}]({name})" for name in images]

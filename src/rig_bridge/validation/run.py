@@ -28,7 +28,8 @@ from ..errors import BagExistsError, ValidationError
 from .metrics import WINDOW_AFTER_S, WINDOW_BEFORE_S, channel_metrics, find_detachments, peak_in
 from .recording import Recording, load_recording
 
-__all__ = ["validate", "channels_of", "drive_functions", "DRIVES"]
+__all__ = ["validate", "compare", "base_metrics", "write_outputs", "channels_of", "drive_functions",
+           "DRIVES"]
 
 DRIVES = ("auto", "commands", "sequence")
 
@@ -181,19 +182,7 @@ def validate(
                               f"{', '.join(MODEL_NAMES)}.")
     rec = load_recording(bag)
     resolved = drive_functions(rec, drive)[0]
-    detachments = find_detachments(rec.t_s, _first_gap(rec), rec.ammeter_current_A)
-    metrics: dict[str, Any] = {
-        "bag": str(Path(bag)),
-        "synthetic": rec.custom_data.get("synthetic", "false") == "true",
-        "custom_data": rec.custom_data,
-        "drive": resolved,
-        "duration_s": rec.duration_s,
-        "pads": rec.pads,
-        "readings": int(len(rec.t_s)),
-        "measured_detachments_s": detachments,
-        "window_s": [-WINDOW_BEFORE_S, WINDOW_AFTER_S],
-        "models": {},
-    }
+    metrics, detachments = base_metrics(rec, source=str(Path(bag)), drive=resolved)
     series: dict[str, dict[str, np.ndarray]] = {}
     for model in models:
         try:
@@ -209,9 +198,37 @@ def validate(
                 sim["t_s"], sim.get("pad1_gap_m"), sim["ammeter_current_A"]),
             **result,
         }
+    write_outputs(out, rec, metrics, series, detachments, plots=plots)
+    return metrics
+
+
+def base_metrics(rec: Recording, *, source: str, drive: str) -> tuple[dict[str, Any], list[float]]:
+    """The part of metrics.json that describes the recording; and its detachment times [s]."""
+    detachments = find_detachments(rec.t_s, _first_gap(rec), rec.ammeter_current_A)
+    metrics: dict[str, Any] = {
+        "bag": source,
+        "synthetic": rec.custom_data.get("synthetic", "false") == "true",
+        "custom_data": rec.custom_data,
+        "drive": drive,
+        "duration_s": rec.duration_s,
+        "pads": rec.pads,
+        "readings": int(len(rec.t_s)),
+        "measured_detachments_s": detachments,
+        "window_s": [-WINDOW_BEFORE_S, WINDOW_AFTER_S],
+        "models": {},
+    }
+    return metrics, detachments
+
+
+def write_outputs(out: Path, rec: Recording, metrics: dict[str, Any],
+                  series: dict[str, dict[str, np.ndarray]], detachments: Sequence[float], *,
+                  plots: bool = True) -> None:
+    """metrics.json, report.md and plots, written into ``out.partial`` and renamed."""
+    out = Path(out)
     partial = out.with_name(out.name + ".partial")
-    if partial.exists():
-        raise BagExistsError(f"{partial} exists already, not overwriting.")
+    for existing in (out, partial):
+        if existing.exists():
+            raise BagExistsError(f"{existing} exists already, not overwriting.")
     partial.mkdir(parents=True)
     try:
         from .report import write_plots, write_report
@@ -223,7 +240,6 @@ def validate(
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise
-    return metrics
 
 
 def _jsonable(obj: Any) -> Any:

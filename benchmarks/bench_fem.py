@@ -12,6 +12,7 @@ Benchmarks only: nothing here is asserted by the tests.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import time
 
@@ -137,48 +138,64 @@ def detachment_trajectory(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return i, y
 
 
-def section_in_loop(p: PadGeometry, dt_s: float, label: str) -> None:
+def section_in_loop(p: PadGeometry, dt_s: float, label: str, **options) -> None:
     t = np.arange(0.0, 0.35, dt_s)
     i, y = detachment_trajectory(t)
-    model = FemModel(10, p)
+    model = FemModel(10, p, **options)
     pose = np.zeros((10, 6))
-    forces = []
+    out = []
     t0 = time.perf_counter()
     for k in range(len(t)):
         pose[:, 1] = y[k]
         st = model.evaluate(np.full(10, i[k]), pose)
-        forces.append(st.force_N[0, 1])
+        out.append((st.force_N[0, 1], st.flux_linkage_Wb[0], st.incremental_inductance_H[0]))
     wall = time.perf_counter() - t0
-    # reference: cold solves (fresh mesh at the exact gap, from zero) at a few steps
+    # reference: cold solves (fresh mesh at the exact gap, from zero, exact tangent)
     diffs = []
     for k in np.linspace(0, len(t) - 1, 5).astype(int):
         prob = MagnetostaticProblem(pad_geometry(p, max(y[k], p.contact_gap_m)),
                                     p.mesh_controls())
-        f = maxwell_force(prob.solve({"winding": float(i[k])}), "pad").force_N[1]
-        diffs.append(abs(forces[k] / f - 1))
-    print(f"{label}: {len(t)} steps of {dt_s * 1e3:.0f} ms, 10 pads: wall {wall:.1f} s, "
-          f"ratio wall/simulated {wall / 0.35:.1f}; unique solves {model.stats['solves']}, "
-          f"Newton iterations {model.stats['newton_iterations']}, remeshes "
-          f"{model.stats['remeshes']}; max |F - F_cold|/|F_cold| at 5 sampled steps "
-          f"{max(diffs):.1e}", flush=True)
+        sol = prob.solve({"winding": float(i[k])})
+        ref = (maxwell_force(sol, "pad").force_N[1], sol.flux_linkage_Wb("winding"),
+               sol.incremental_inductance_H()["winding"]["winding"])
+        diffs.append([abs(a / b - 1) for a, b in zip(out[k], ref)])
+    d = np.max(diffs, axis=0)
+    print(f"{label} {options or ''}: {len(t)} steps of {dt_s * 1e3:.0f} ms, 10 pads: wall "
+          f"{wall:.1f} s, ratio wall/simulated {wall / 0.35:.1f}; unique solves "
+          f"{model.stats['solves']}, Newton iterations (factorisations) "
+          f"{model.stats['newton_iterations']}, remeshes {model.stats['remeshes']}; max "
+          f"relative change against cold solves at 5 steps: F {d[0]:.1e}, psi {d[1]:.1e}, "
+          f"L_inc {d[2]:.1e}", flush=True)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="small sizes only")
+    ap.add_argument("--only-loop", action="store_true", help="section 4 only")
     ap.add_argument("--largest-min-size", type=float, default=0.0016)
     args = ap.parse_args()
     print(f"# bench_fem on {platform.processor() or platform.machine()}, "
-          f"{platform.python_version()}, numpy {np.__version__}")
+          f"{platform.python_version()}, numpy {np.__version__}; load average at start "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print()
+    if args.only_loop:
+        return in_loop()
     section_paper_resolution()
     sizes = [0.008, 0.006, 0.004, 0.003] if args.quick else \
         [0.008, 0.006, 0.004, 0.003, 0.0022, args.largest_min_size]
     section_growth(sizes)
     section_solvers([0.008, 0.004, 0.0025] if not args.quick else [0.008, 0.004])
+    in_loop()
+
+
+def in_loop() -> None:
     print("## 4. In the loop (FemModel, 10 identical pads, normal problem)")
-    section_in_loop(pad_for_cells(1600), 0.005, "paper-resolution mesh")
-    section_in_loop(PadGeometry(), 0.005, "default mesh")
+    coarse = pad_for_cells(1600)
+    section_in_loop(coarse, 0.005, "paper-resolution mesh")
+    section_in_loop(coarse, 0.005, "paper-resolution mesh", exact_inductance=False)
+    section_in_loop(coarse, 0.005, "paper-resolution mesh", exact_inductance=False,
+                    pose_derivatives=False)
+    section_in_loop(PadGeometry(), 0.005, "default mesh", exact_inductance=False)
 
 
 if __name__ == "__main__":

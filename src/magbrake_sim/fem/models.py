@@ -87,7 +87,7 @@ class FemModel(ElectromagneticModel):
     def __init__(self, pads: int, pad: PadGeometry | None = None, *,
                  remesh_fraction: float = 0.25, reuse_rtol: float = 1e-9,
                  pose_derivatives: bool = True, fd_step_m: float = 2e-6,
-                 rtol: float = 2.5e-6) -> None:
+                 rtol: float = 2.5e-6, exact_inductance: bool = True) -> None:
         super().__init__(pads)
         self.pad = pad or PadGeometry()
         self.remesh_fraction = remesh_fraction
@@ -95,6 +95,10 @@ class FemModel(ElectromagneticModel):
         self.pose_derivatives = pose_derivatives
         self.fd_step_m = fd_step_m
         self.rtol = rtol
+        # False: ∂ψ/∂i from the last factor Newton used (at most one iterate, or one time
+        # step for chord-converged solves, old) instead of a fresh factorisation at the
+        # solution; benchmarks/results_fem.md gives the change
+        self.exact_inductance = exact_inductance
         self._problems: dict[tuple, MagnetostaticProblem] = {}  # reference meshes
         self._last: dict[tuple, Solution] = {}  # previous solution on each reference mesh
         self.stats = {"solves": 0, "newton_iterations": 0, "remeshes": 0}
@@ -140,6 +144,9 @@ class FemModel(ElectromagneticModel):
         sol = prob.solve({"winding": current}, a0=a0, rtol=self.rtol, reuse=reuse)
         self.stats["solves"] += 1
         self.stats["newton_iterations"] += sol.newton.iterations
+        if not self.exact_inductance and sol._factor is None \
+                and sol.newton.last_factor is not None:
+            sol._factor = sol.newton.last_factor
         L = sol.incremental_inductance_H()["winding"]["winding"]
         self._last[key] = sol
         mst = maxwell_force(sol, "pad")

@@ -80,6 +80,7 @@ class NewtonResult:
     residuals: list[float] = field(default_factory=list)  # relative residual at each iterate
     factor: Factor | None = None  # factor of the tangent at the final iterate, when exact
     time_s: float = 0.0
+    last_factor: Factor | None = None  # the factor of the last step (exact or chord)
 
 
 def newton(residual: Callable[[np.ndarray], tuple[np.ndarray, float, object]],
@@ -131,7 +132,8 @@ def newton(residual: Callable[[np.ndarray], tuple[np.ndarray, float, object]],
             chord = None  # not contracting (or too slowly): switch to the exact tangent
     converged = history[-1] <= rtol
     result = NewtonResult(a, converged, steps, history, factor if (linear and factor) else None,
-                          time.perf_counter() - t0)
+                          time.perf_counter() - t0,
+                          factor if factor is not None else reuse)
     result.state = state  # type: ignore[attr-defined]
     if not converged and strict:
         raise SolverError(f"Newton did not converge in {steps} iterations: relative residual "

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from conftest import READINGS, readings
+from bridge_helpers import READINGS, readings
 from rig_bridge.reader import open_bag
 from rig_bridge.recover import recover
 from rig_bridge.topics import SUPPLY_COMMAND
@@ -232,7 +232,7 @@ def test_player_plays_a_sqlite3_bag_of_another_tool(tmp_path, procs, domain_id, 
     from rosbags.rosbag2 import StoragePlugin
     from std_msgs.msg import String
 
-    from conftest import write_other_tool_bag
+    from bridge_helpers import write_other_tool_bag
 
     bag = write_other_tool_bag(tmp_path / "other", store, storage=StoragePlugin.SQLITE3, count=5)
     with in_process_node(domain_id, "sqlite_listener") as (node, executor):

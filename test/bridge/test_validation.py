@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from rosbags.rosbag2 import StoragePlugin
 
-from conftest import write_other_tool_bag
+from bridge_helpers import write_other_tool_bag
 from magbrake_sim.cli import main
 from rig_bridge.csv_import import ColumnMap, CsvMapping, import_csv
 from rig_bridge.errors import BagExistsError, ValidationError

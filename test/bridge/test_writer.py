@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from conftest import READINGS, READINGS_TYPE, readings, write_readings_bag
+from bridge_helpers import READINGS, READINGS_TYPE, readings, write_readings_bag
 from rig_bridge.errors import BagExistsError, BagTypeError
 from rig_bridge.reader import open_bag
 from rig_bridge.recover import recover

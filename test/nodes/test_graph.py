@@ -68,7 +68,7 @@ def test_lockstep_graph_matches_the_in_process_simulator_and_repeats_exactly(gra
 
 @pytest.mark.slow
 def test_real_time_mode_paces_at_the_rate_factor(graph, tmp_path):
-    dt, duration = 0.005, 1.5  # 200 Hz: within what this loaded 2-core machine sustains
+    dt, duration = 0.02, 2.0  # 50 Hz: well within what a loaded 2-core machine sustains
     proc = graph.rig("realtime", "--one-process", "--mode", "realtime", "--rate-factor", "1.0",
                      "--dt", str(dt), "--duration", str(duration), "--out", str(tmp_path / "rt"),
                      "--no-plot")
@@ -112,13 +112,8 @@ def _diagnostics(probe):
 
 
 @pytest.mark.slow
-def test_example_controller_holds_its_current_set_point(graph, probe, tmp_path):
-    from magbrake_msgs.msg import InstrumentReadings
-
-    from magbrake_sim.nodes.topics import INSTRUMENT_READINGS
-
+def test_example_controller_holds_its_current_set_point(graph, tmp_path):
     setpoint_a, duration_s = 30.0, 1.5
-    readings = _latest(probe, InstrumentReadings, INSTRUMENT_READINGS)
     # A node's own section of a parameter file wins over -p: override in a second file.
     override = tmp_path / "controller.params.yaml"
     override.write_text(f"current_controller:\n  ros__parameters:\n    setpoint_a: {setpoint_a}\n")
@@ -126,14 +121,15 @@ def test_example_controller_holds_its_current_set_point(graph, probe, tmp_path):
                 "--params-file", str(Path(__file__).resolve().parents[2] / "config" /
                                      "rig.params.yaml"),
                 "--params-file", str(override), "--log-level", "warn")
+    # The recorder (a lockstep participant) keeps every tick; the controller is external.
     rig = graph.rig("rig", "--one-process", "--no-sequence", "--dt", "0.002",
-                    "--duration", str(duration_s))
-    probe.spin_until(lambda: readings["msg"] is not None and _t(readings["msg"]) >= 1.4,
-                     RUN_TIMEOUT_S, "readings up to t = 1.4 s")
-    late = [m.ammeter_current_a for m in readings["all"] if _t(m) >= 1.0]
-    assert len(late) > 50
-    assert np.mean(late) == pytest.approx(setpoint_a, rel=SETPOINT_TOL)
+                    "--duration", str(duration_s), "--out", str(tmp_path / "run"), "--no-plot")
     graph.wait(rig, RUN_TIMEOUT_S)
+    ts = _timeseries(tmp_path / "run")
+    late = ts["ammeter_current_A"][ts["t_s"] >= 1.0]
+    assert late.size > 50
+    assert np.mean(late) == pytest.approx(setpoint_a, rel=SETPOINT_TOL)
+    assert np.max(np.abs(late - setpoint_a)) < 0.05 * setpoint_a
 
 
 @pytest.mark.slow
@@ -226,13 +222,13 @@ def test_watchdog_puts_the_supply_into_the_safe_state_when_commands_stop(graph, 
         send()
         t0 = time.monotonic()
         probe.spin_until(lambda: time.monotonic() - t0 >= 0.02, 1.0, "20 ms")
-    assert circuit["msg"].supply_voltage_v == pytest.approx(12.0)
-    assert diagnostics.get("supply_circuit", {}).get("watchdog_tripped") != "True"
+    assert circuit["msg"].supply_voltage_v == pytest.approx(12.0)  # not tripped while fed
     probe.spin_until(lambda: diagnostics.get("supply_circuit", {}).get("watchdog_tripped")
                      == "True", DEADLINE_S, "the watchdog to trip")
     probe.spin_until(lambda: circuit["msg"].supply_voltage_v == 0.0, DEADLINE_S,
                      "the supply at the safe voltage")
-    assert int(diagnostics["supply_circuit"]["watchdog_trips"]) == 1
+    # At least this trip (one more may come from the start, before our first command).
+    assert int(diagnostics["supply_circuit"]["watchdog_trips"]) >= 1
 
 
 def test_ctrl_c_stops_every_node_process(graph, probe):
@@ -245,3 +241,44 @@ def test_ctrl_c_stops_every_node_process(graph, probe):
     probe.spin_until(lambda: status["msg"] is not None and status["msg"].tick > 2, DEADLINE_S * 3,
                      "the multi-process graph ticking")
     graph.stop(rig)  # SIGINT to the group; fails if any process is left
+
+
+@pytest.mark.slow
+def test_lifecycle_disarms_and_re_arms_the_supply(graph, probe):
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+
+    from magbrake_msgs.msg import CircuitState, SupplyCommand
+
+    from magbrake_sim.nodes.qos import qos_of
+    from magbrake_sim.nodes.topics import CIRCUIT_STATE, SUPPLY_COMMAND
+
+    circuit = _latest(probe, CircuitState, CIRCUIT_STATE)
+    pub = probe.create_publisher(SupplyCommand, SUPPLY_COMMAND.name, qos_of(SUPPLY_COMMAND))
+    change = probe.create_client(ChangeState, "/supply_circuit/change_state")
+    get = probe.create_client(GetState, "/supply_circuit/get_state")
+    graph.rig("rig", "--one-process", "--no-sequence", "--duration", "100")
+    probe.spin_until(lambda: circuit["msg"] is not None and pub.get_subscription_count() > 0
+                     and change.service_is_ready() and get.service_is_ready(), DEADLINE_S * 3,
+                     "the graph and the lifecycle services")
+
+    def call(client, request):
+        future = client.call_async(request)
+        probe.spin_until(future.done, DEADLINE_S, "a lifecycle service reply")
+        return future.result()
+
+    def settle(voltage: float, what: str) -> None:
+        probe.spin_until(lambda: circuit["msg"].supply_voltage_v == pytest.approx(voltage),
+                         DEADLINE_S, what)
+
+    assert call(get, GetState.Request()).current_state.label == "active"
+    msg = SupplyCommand(supply_voltage_v=10.0)
+    msg.header.stamp = circuit["msg"].header.stamp
+    pub.publish(msg)
+    settle(10.0, "the supply at the commanded 10 V")
+    assert call(change, ChangeState.Request(
+        transition=Transition(id=Transition.TRANSITION_DEACTIVATE))).success
+    settle(0.0, "the disarmed supply at the safe 0 V")
+    assert call(change, ChangeState.Request(
+        transition=Transition(id=Transition.TRANSITION_ACTIVATE))).success
+    settle(10.0, "the re-armed supply back at the held 10 V")

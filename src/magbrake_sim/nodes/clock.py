@@ -20,7 +20,7 @@ from std_srvs.srv import Trigger
 from magbrake_msgs.msg import ClockStatus, StepDone, Tick
 from magbrake_msgs.srv import Step
 
-from .common import (STEADY, declare, DiagnosticsReporter, load_rig_config, ParamSpec, spin_node,
+from .common import (STEADY, DiagnosticsReporter, ParamSpec, declare, load_rig_config, spin_node,
                     stamp_of)
 from .qos import qos_of
 from .topics import (CLOCK, CLOCK_STATUS, SRV_PAUSE, SRV_RESUME, SRV_START, SRV_STEP, STEP_DONE,

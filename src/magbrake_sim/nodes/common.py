@@ -22,6 +22,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.clock import Clock, ClockType
+from rclpy.lifecycle import LifecycleNode
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -33,8 +34,8 @@ from .qos import qos_of
 from .topics import DIAGNOSTICS, STEP_DONE, TICK
 
 __all__ = ["make_executor", "spin_node", "ParamSpec", "declare", "farray", "nparray", "stamp_of",
-           "time_ns_of", "load_rig_config",
-           "magnetic_from_msg", "Participant", "DiagnosticsReporter", "STEADY", "RuntimeStats"]
+           "time_ns_of", "load_rig_config", "magnetic_from_msg", "Participant",
+           "LifecycleParticipant", "DiagnosticsReporter", "STEADY", "RuntimeStats"]
 
 STEADY = ClockType.STEADY_TIME
 DIAGNOSTICS_PERIOD_S = 1.0  # wall-clock period of /diagnostics
@@ -202,7 +203,7 @@ class DiagnosticsReporter:
         self._pub.publish(msg)
 
 
-class Participant(Node):
+class _Participating:
     """Base of the nodes that take part in the lockstep exchange.
 
     Subclasses call :meth:`add_input` for each per-tick input, implement :meth:`ready` and
@@ -211,8 +212,8 @@ class Participant(Node):
     """
 
     def __init__(self, name: str, **kwargs: Any) -> None:
-        super().__init__(name, **kwargs)
-        use_sim_time(self)
+        super().__init__(name, **kwargs)  # type: ignore[call-arg]
+        use_sim_time(self)  # type: ignore[arg-type]
         self.opened_tick = -1  # newest tick the clock opened
         self.done_tick = -1  # newest tick this node completed
         self.dt_ns = 0
@@ -296,3 +297,12 @@ class Participant(Node):
 
     def compute(self, tick: int) -> list[tuple[Any, Any]]:
         raise NotImplementedError
+
+
+class Participant(_Participating, Node):
+    """A lockstep participant (plain node)."""
+
+
+class LifecycleParticipant(_Participating, LifecycleNode):
+    """A lockstep participant that is also a managed (lifecycle) node, for the parts of the rig
+    that are armed and disarmed (standard lifecycle tooling drives them)."""

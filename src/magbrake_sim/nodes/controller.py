@@ -15,7 +15,7 @@ from rclpy.node import Node
 
 from magbrake_msgs.msg import InstrumentReadings, SupplyCommand
 
-from .common import declare, DiagnosticsReporter, ParamSpec, spin_node, time_ns_of, use_sim_time
+from .common import DiagnosticsReporter, ParamSpec, declare, spin_node, time_ns_of, use_sim_time
 from .qos import qos_of
 from .topics import INSTRUMENT_READINGS, SUPPLY_COMMAND
 

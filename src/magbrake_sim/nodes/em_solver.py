@@ -16,8 +16,8 @@ import numpy as np
 from magbrake_msgs.msg import CircuitState, MagneticState, PadState, SolverStats
 
 from ..em import MODEL_NAMES, MagneticState as CoreMagneticState, create_model
-from .common import (declare, DiagnosticsReporter, farray, load_rig_config, nparray, ParamSpec,
-                    Participant, spin_node, stamp_of)
+from .common import (DiagnosticsReporter, ParamSpec, Participant, declare, farray, load_rig_config,
+                    nparray, spin_node, stamp_of)
 from .qos import qos_of
 from .topics import CIRCUIT_STATE, MAGNETIC_LOADS, MAGNETIC_STATE, PAD_STATE, RAIL_FRAME
 

@@ -18,8 +18,8 @@ from magbrake_msgs.msg import ActuatorCommand, MagneticState, PadState
 
 from ..mechanics import PadMechanics
 from .commands import CommandGate
-from .common import (declare, DiagnosticsReporter, farray, load_rig_config, magnetic_from_msg,
-                    ParamSpec, Participant, spin_node, stamp_of)
+from .common import (DiagnosticsReporter, ParamSpec, Participant, declare, farray, load_rig_config,
+                    magnetic_from_msg, spin_node, stamp_of)
 from .qos import qos_of
 from .supply_circuit import COMMAND_PARAMS, CommandInput, validate_command_params
 from .topics import ACTUATOR_COMMAND, MAGNETIC_LOADS, MARKERS, PAD_STATE, RAIL_FRAME, TF, pad_frame

@@ -17,7 +17,7 @@ from magbrake_msgs.msg import (ActuatorCommand, CircuitState, MagneticState, Pad
 
 from ..circuit import SupplyCircuit
 from ..config import RigConfig
-from .common import nparray, Participant, time_ns_of
+from .common import Participant, nparray, time_ns_of
 from .qos import qos_of
 from .topics import (ACTUATOR_COMMAND, CIRCUIT_STATE, MAGNETIC_STATE, PAD_STATE, SEQUENCE_STATUS,
                      SUPPLY_COMMAND)

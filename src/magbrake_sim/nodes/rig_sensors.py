@@ -9,7 +9,7 @@ from typing import Any
 
 from magbrake_msgs.msg import CircuitState, InstrumentReadings, PadState
 
-from .common import (declare, DiagnosticsReporter, farray, nparray, ParamSpec, Participant,
+from .common import (DiagnosticsReporter, ParamSpec, Participant, declare, farray, nparray,
                     spin_node, stamp_of)
 from .instruments import Acquisition, Channel
 from .qos import qos_of

@@ -4,6 +4,11 @@ Tick n: from the circuit state of tick n-1, the supply voltage command of tick n
 magnetic state of tick n-1 (incremental inductance, ∂ψ/∂x) and the pads' twist of tick n-1,
 one ``SupplyCircuit.step`` gives the currents and winding temperatures of tick n.
 
+Managed (lifecycle) node: *active* = armed, the supply follows the commands; *inactive* =
+disarmed, the supply is held at ``safe_supply_voltage_v`` (the currents decay, the graph keeps
+ticking); an error in a transition leaves it disarmed. With ``autostart`` (default) it
+configures and arms itself at start; ``ros2 lifecycle set /supply_circuit deactivate`` disarms.
+
 Commands: ``command_mode: lockstep`` waits for the test sequence's (or a lockstep
 controller's) command stamped t_(n-1); ``latest`` uses the last valid command of an external
 controller. Commands are validated (limits, finiteness, stamps); in real-time mode a watchdog
@@ -15,13 +20,14 @@ import time
 from typing import Any
 
 import numpy as np
+from rclpy.lifecycle import State, TransitionCallbackReturn
 
 from magbrake_msgs.msg import CircuitState, ClockStatus, MagneticState, PadState, SupplyCommand
 
 from ..circuit import SupplyCircuit
 from .commands import CommandGate, Watchdog
-from .common import (declare, DiagnosticsReporter, farray, load_rig_config, nparray, ParamSpec,
-                    Participant, spin_node, stamp_of, time_ns_of)
+from .common import (DiagnosticsReporter, LifecycleParticipant, ParamSpec, Participant, declare,
+                    farray, load_rig_config, nparray, spin_node, stamp_of, time_ns_of)
 from .qos import qos_of
 from .topics import CIRCUIT_STATE, CLOCK_STATUS, MAGNETIC_STATE, PAD_STATE, SUPPLY_COMMAND
 
@@ -49,6 +55,7 @@ PARAMS = [
               -1e4, 1e4),
     ParamSpec("max_supply_voltage_v", 60.0, "highest accepted supply voltage command [V]",
               -1e4, 1e4),
+    ParamSpec("autostart", True, "configure and activate (arm) at start", read_only=True),
     ParamSpec("safe_supply_voltage_v", 0.0, "supply voltage of the safe state (watchdog) and "
               "before the first valid command in latest mode [V]", -1e4, 1e4),
     *COMMAND_PARAMS,
@@ -131,7 +138,7 @@ class CommandInput:
         return out
 
 
-class SupplyCircuitNode(Participant):
+class SupplyCircuitNode(LifecycleParticipant):
     """Adapter over magbrake_sim.circuit.SupplyCircuit."""
 
     def __init__(self, **kwargs: Any) -> None:
@@ -153,14 +160,35 @@ class SupplyCircuitNode(Participant):
         self.add_input("pads", PadState, PAD_STATE)
         self.pub = self.create_publisher(CircuitState, CIRCUIT_STATE.name, qos_of(CIRCUIT_STATE))
         self.diagnostics = DiagnosticsReporter(self, "magbrake supply circuit", self._diagnostics)
+        self.armed = False
         self.join()
+        if self.p["autostart"]:
+            self.trigger_configure()
+            self.trigger_activate()
+
+    # -- lifecycle: arm / disarm ---------------------------------------------------------
+    def on_activate(self, state: State) -> TransitionCallbackReturn:
+        self.armed = True
+        self.get_logger().info("armed: the supply follows the commands")
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+        self.armed = False
+        self.get_logger().info(f"disarmed: supply at {self.safe[0]:g} V")
+        return super().on_deactivate(state)
+
+    def on_error(self, state: State) -> TransitionCallbackReturn:
+        self.armed = False
+        self.get_logger().error(f"fault: disarmed, supply at {self.safe[0]:g} V")
+        return TransitionCallbackReturn.SUCCESS
 
     def ready(self, tick: int) -> bool:
         return tick == 0 or (self.has("magnetic", tick - 1) and self.has("pads", tick - 1)
                              and self.command.ready(tick))
 
     def compute(self, tick: int) -> list[tuple[Any, Any]]:
-        voltage = float(self.command.value(tick, self.safe)[0])
+        voltage = float(self.command.value(tick, self.safe)[0]) if self.armed else \
+            float(self.safe[0])
         if tick > 0:
             mag = self.get("magnetic", tick - 1)
             twist = nparray(self.get("pads", tick - 1).twist, (self.n, 6))
@@ -179,7 +207,10 @@ class SupplyCircuitNode(Participant):
         return [(self.pub, msg)]
 
     def _diagnostics(self) -> tuple[int, str, dict[str, str]]:
-        values = {**self.runtime.report(), **self.command.diagnostics()}
+        values = {**self.runtime.report(), **self.command.diagnostics(),
+                  "armed": str(self.armed)}
+        if not self.armed:
+            return 1, "disarmed: supply in the safe state", values
         if self.command.watchdog.tripped:
             return 2, "watchdog tripped: supply in the safe state", values
         rejected = self.command.gate.rejected_total

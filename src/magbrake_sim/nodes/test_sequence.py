@@ -18,8 +18,8 @@ from magbrake_msgs.msg import (ActuatorCommand, CircuitState, PadState, Sequence
 
 from ..circuit import SupplyProfile
 from ..sequence import Observation, TestSequence
-from .common import (declare, DiagnosticsReporter, farray, load_rig_config, nparray, ParamSpec,
-                    Participant, spin_node, stamp_of)
+from .common import (DiagnosticsReporter, ParamSpec, Participant, declare, farray, load_rig_config,
+                    nparray, spin_node, stamp_of)
 from .qos import qos_of
 from .topics import (ACTUATOR_COMMAND, CIRCUIT_STATE, PAD_STATE, RAIL_FRAME, SEQUENCE_STATUS,
                      SUPPLY_COMMAND)

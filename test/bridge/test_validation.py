@@ -49,6 +49,7 @@ def test_generating_model_is_recovered_within_the_noise(fresh_bag, tmp_path) -> 
     assert cur["rmse"] < CURRENT_RMSE_IN_NOISE * NOISE["ammeter_current_A"]
     assert cur["correlation"] > 0.999
     for det in m["detachments"]:
+        assert det["current"]["window_rmse"] < CURRENT_RMSE_IN_NOISE * NOISE["ammeter_current_A"]
         assert abs(det["current"]["peak_time_error_s"]) <= PEAK_TIME_SAMPLES / RATE_HZ
         assert abs(det["force"]["peak_time_error_s"]) <= PEAK_TIME_SAMPLES / RATE_HZ
     on_disk = json.loads((tmp_path / "out" / "metrics.json").read_text())

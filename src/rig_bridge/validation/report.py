@@ -112,8 +112,9 @@ def write_report(path: Path, metrics: dict[str, Any], images: Sequence[str]) -> 
             lines.append(f"| {model} | {ch} | {c['unit']} | {_fmt(c['rmse'])} | "
                          f"{_fmt(c['max_abs_error'])} | {_fmt(c['correlation'], 3)} |")
     lines += ["", "## Per detachment (peaks in the window)", "",
-              "| model | # | quantity | measured peak | simulated peak | error | time error [s] |",
-              "|---|---|---|---|---|---|---|"]
+              "| model | # | quantity | measured peak | simulated peak | error | time error [s] "
+              "| window RMSE |",
+              "|---|---|---|---|---|---|---|---|"]
     for model, m in metrics["models"].items():
         if m["status"] != "ok":
             continue
@@ -125,7 +126,8 @@ def write_report(path: Path, metrics: dict[str, Any], images: Sequence[str]) -> 
                 meas = e["measured"]["value"] if e["measured"] else None
                 sim = e["simulated"]["value"] if e["simulated"] else None
                 lines.append(f"| {model} | {d['index']} | {q} | {_fmt(meas)} | {_fmt(sim)} | "
-                             f"{_fmt(e.get('peak_error'))} | {_fmt(e.get('peak_time_error_s'), 3)} |")
+                             f"{_fmt(e.get('peak_error'))} | {_fmt(e.get('peak_time_error_s'), 3)} "
+                             f"| {_fmt(e.get('window_rmse'))} |")
     lines += ["", "## Run time", "", "| model | wall time [s] | wall / simulated time |", "|---|---|---|"]
     for model, m in metrics["models"].items():
         if m["status"] == "ok" and "wall_time_s" in m:

@@ -148,12 +148,17 @@ def compare(rec: Recording, sim: dict[str, np.ndarray], detachments: Sequence[fl
     per_det = []
     for j, t_det in enumerate(detachments):
         entry: dict[str, Any] = {"index": j + 1, "t_measured_s": t_det}
-        entry["current"] = _peak_errors(_peaks(rec.t_s, rec.ammeter_current_A, t_det),
-                                        _peaks(rec.t_s, resampled["ammeter_current"], t_det))
+        window = (rec.t_s >= t_det - WINDOW_BEFORE_S) & (rec.t_s <= t_det + WINDOW_AFTER_S)
+        pairs = [("current", rec.ammeter_current_A, resampled["ammeter_current"])]
         if pad is not None:
-            ch = f"load_cell_force_pad{pad + 1}"
-            entry["force"] = _peak_errors(_peaks(rec.t_s, rec.load_cell_N[:, pad], t_det),
-                                          _peaks(rec.t_s, resampled[ch], t_det))
+            pairs.append(("force", rec.load_cell_N[:, pad],
+                          resampled[f"load_cell_force_pad{pad + 1}"]))
+        for quantity, measured, simulated in pairs:
+            entry[quantity] = _peak_errors(_peaks(rec.t_s, measured, t_det),
+                                           _peaks(rec.t_s, simulated, t_det))
+            # the paper's comparison: the error within the window only
+            entry[quantity]["window_rmse"] = channel_metrics(measured[window],
+                                                             simulated[window]).rmse
         per_det.append(entry)
     return {"channels": channels, "detachments": per_det, "resampled": resampled}
 

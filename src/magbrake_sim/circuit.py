@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+import numba
 import numpy as np
 
 from .config import RigConfig
@@ -27,14 +28,76 @@ from .tables import read_csv_table
 __all__ = ["SupplyProfile", "SupplyCircuit", "CURRENT_LIMIT_FOLDBACK_OHM"]
 
 CURRENT_LIMIT_FOLDBACK_OHM = 100.0  # droop resistance above the current limit
+NO_CURRENT_LIMIT = -1.0  # the kernels' encoding of "no current limit"
+PROFILE_HOLD, PROFILE_STEPS, PROFILE_LINEAR = 0, 1, 2  # kinds of tabulated supply profiles
+
+
+@numba.njit(cache=True)
+def profile_value(kind: int, times_s, values_V, t_s: float) -> float:
+    """A tabulated supply profile at t: steps (the value of the last time <= t, the first
+    value before it) or linear interpolation held at both ends (ramp, CSV)."""
+    if kind == PROFILE_LINEAR:
+        return np.interp(t_s, times_s, values_V)
+    k = np.searchsorted(times_s, t_s, side="right") - 1
+    return values_V[max(k, 0)]
+
+
+@numba.njit(cache=True)
+def foldback(set_voltage_V: float, supply_current_A: float, limit_A: float) -> tuple[float, float]:
+    """Effective supply voltage [V] above the current limit (fold-back droop) and its slope
+    −dV/dI_s [Ω] (0 below the limit)."""
+    if limit_A != NO_CURRENT_LIMIT and supply_current_A > limit_A:
+        return (set_voltage_V - CURRENT_LIMIT_FOLDBACK_OHM * (supply_current_A - limit_A),
+                CURRENT_LIMIT_FOLDBACK_OHM)
+    return set_voltage_V, 0.0
+
+
+@numba.njit(cache=True)
+def power_and_loss(set_voltage_V: float, voltage_V: float, supply_current_A: float,
+                   common_resistance_ohm: float, winding_loss_W: float) -> tuple[float, float]:
+    """Supply power V_set I_s and resistive loss [W]; the fold-back droop dissipates inside
+    the supply."""
+    return (set_voltage_V * supply_current_A,
+            common_resistance_ohm * supply_current_A**2 + winding_loss_W
+            + (set_voltage_V - voltage_V) * supply_current_A)
+
+
+@numba.njit(cache=True)
+def parallel_rates(set_voltage_V, supply_current_A, common_resistance_ohm, limit_A, current_A,
+                   temperature_C, incremental_inductance_H, motional_emf_V, r20_ohm, alpha_per_K,
+                   thermal_enabled, heat_capacity_J_per_K, thermal_resistance_K_per_W,
+                   ambient_C, dj_out, dtemp_out) -> tuple[float, float]:
+    """Parallel pads without mutual coupling (diagonal inductance): di_k/dt [A/s] and
+    dT_k/dt [K/s]; returns (supply power V_set I_s, resistive loss) [W] at this state.
+    The supply current is an argument so that a block Jacobian can hold it fixed."""
+    v, _ = foldback(set_voltage_V, supply_current_A, limit_A)
+    common = v - common_resistance_ohm * supply_current_A
+    loss = 0.0
+    for k in range(current_A.shape[0]):
+        i = current_A[k]
+        r = r20_ohm[k] * (1.0 + alpha_per_K[k] * (temperature_C[k] - 20.0))
+        dj_out[k] = (common - r * i - motional_emf_V[k]) / incremental_inductance_H[k]
+        dtemp_out[k] = ((r * i * i - (temperature_C[k] - ambient_C[k]) / thermal_resistance_K_per_W[k])
+                        / heat_capacity_J_per_K[k]) if thermal_enabled[k] else 0.0
+        loss += r * i * i
+    return power_and_loss(set_voltage_V, v, supply_current_A, common_resistance_ohm, loss)
 
 
 class SupplyProfile:
     """Supply voltage set-point V(t) [V]: constant, steps, ramp or a CSV time series."""
 
-    def __init__(self, function: Callable[[float], float], description: str) -> None:
+    def __init__(self, function: Callable[[float], float], description: str,
+                 table: tuple[int, np.ndarray, np.ndarray] | None = None) -> None:
         self._function = function
         self.description = description
+        self.table = table  # (kind, times, values) for compiled integrators, when tabulated
+
+    @classmethod
+    def tabulated(cls, kind: int, times_s, values_V, description: str) -> "SupplyProfile":
+        times = np.ascontiguousarray(times_s, dtype=float)
+        values = np.ascontiguousarray(values_V, dtype=float)
+        return cls(lambda t: profile_value(kind, times, values, t), description,
+                   (kind, times, values))
 
     def __call__(self, t_s: float) -> float:
         return float(self._function(t_s))
@@ -44,23 +107,21 @@ class SupplyProfile:
         s = cfg.supply
         if s.profile == "constant":
             v = s.voltage_V
-            return cls(lambda t: v, f"constant {v:g} V")
+            return cls.tabulated(PROFILE_HOLD, [0.0], [v], f"constant {v:g} V")
         if s.profile == "steps":
             times = np.array([st.t_s for st in s.steps])
             values = np.array([st.voltage_V for st in s.steps])
             v0 = s.voltage_V
-
-            def steps(t: float) -> float:
-                k = np.searchsorted(times, t, side="right") - 1
-                return v0 if k < 0 else values[k]
-            return cls(steps, f"{len(times)} steps from {v0:g} V")
+            # Before the first step the initial value holds: a node at -inf carries it.
+            return cls.tabulated(PROFILE_STEPS, np.r_[-np.inf, times], np.r_[v0, values],
+                                 f"{len(times)} steps from {v0:g} V")
         if s.profile == "ramp":
             t0, t1, v0, v1 = s.ramp_start_s, s.ramp_end_s, s.voltage_V, s.ramp_end_voltage_V
-            return cls(lambda t: float(np.interp(t, [t0, t1], [v0, v1])),
-                       f"ramp {v0:g} V -> {v1:g} V over [{t0:g}, {t1:g}] s")
+            return cls.tabulated(PROFILE_LINEAR, [t0, t1], [v0, v1],
+                                 f"ramp {v0:g} V -> {v1:g} V over [{t0:g}, {t1:g}] s")
         path = cfg.data_path(s.csv_file or "")
         t, v = _read_voltage_csv(path)
-        return cls(lambda x: float(np.interp(x, t, v)), f"CSV {path.name} ({t.size} rows)")
+        return cls.tabulated(PROFILE_LINEAR, t, v, f"CSV {path.name} ({t.size} rows)")
 
 
 def _read_voltage_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -150,11 +211,19 @@ class SupplyCircuit:
         r_eq = 1.0 / np.sum(1.0 / r) if self.topology == "parallel" else np.sum(r)
         return supply_voltage_V / (self.params.common_resistance_ohm + r_eq)
 
-    def effective_supply_voltage(self, set_voltage_V: float, supply_current_A: float) -> float:
+    @property
+    def limit_A(self) -> float:
+        """The current limit as the kernels take it (NO_CURRENT_LIMIT when there is none)."""
         limit = self.params.current_limit_A
-        if limit is not None and supply_current_A > limit:
-            return set_voltage_V - CURRENT_LIMIT_FOLDBACK_OHM * (supply_current_A - limit)
-        return set_voltage_V
+        return NO_CURRENT_LIMIT if limit is None else float(limit)
+
+    @property
+    def diagonal(self) -> bool:
+        """Parallel pads without mutual coupling: the inductance matrix is diagonal."""
+        return self._diagonal
+
+    def effective_supply_voltage(self, set_voltage_V: float, supply_current_A: float) -> float:
+        return foldback(float(set_voltage_V), float(supply_current_A), self.limit_A)[0]
 
     # -- dynamics ------------------------------------------------------------------------
     def branch_inductance(self, incremental_inductance_H: np.ndarray) -> np.ndarray:
@@ -165,16 +234,25 @@ class SupplyCircuit:
                     temperature_C: np.ndarray, incremental_inductance_H: np.ndarray,
                     motional_emf_V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """dj/dt [A/s] and dT/dt [K/s]."""
+        if self._diagonal:  # parallel pads without mutual coupling: L is diagonal
+            p = self.params
+            j = np.ascontiguousarray(branch_currents, dtype=float)
+            dj, dtemp = np.empty(self.pads), np.empty(self.pads)
+            parallel_rates(float(set_voltage_V), float(j.sum()), p.common_resistance_ohm,
+                           self.limit_A, j, np.ascontiguousarray(temperature_C, dtype=float),
+                           np.ascontiguousarray(incremental_inductance_H, dtype=float),
+                           np.ascontiguousarray(motional_emf_V, dtype=float),
+                           p.resistance_20C_ohm, p.alpha_per_K, p.thermal_enabled,
+                           p.heat_capacity_J_per_K, p.thermal_resistance_K_per_W, p.ambient_C,
+                           dj, dtemp)
+            return dj, dtemp
         b, c = self.branch_matrix, self.supply_vector
         i = b @ branch_currents
         supply = float(c @ branch_currents)
         v = self.effective_supply_voltage(set_voltage_V, supply)
         r = self.resistance_ohm(temperature_C)
         rhs = v * c - self.params.common_resistance_ohm * c * supply - b.T @ (r * i + motional_emf_V)
-        if self._diagonal:  # parallel pads without mutual coupling: L is diagonal
-            dj = rhs / incremental_inductance_H
-        else:
-            dj = np.linalg.solve(self.branch_inductance(incremental_inductance_H), rhs)
+        dj = np.linalg.solve(self.branch_inductance(incremental_inductance_H), rhs)
         return dj, self.temperature_rate(temperature_C, r, i)
 
     def temperature_rate(self, temperature_C, resistance_ohm, pad_current_A) -> np.ndarray:

@@ -11,7 +11,6 @@ to the configuration file; ``shared:`` resolves into the project's ``../shared/d
 """
 from __future__ import annotations
 
-import copy
 import difflib
 import warnings
 from pathlib import Path
@@ -259,7 +258,7 @@ class SequenceConfig(Strict):
 class SimulationConfig(Strict):
     duration_s: Optional[Positive] = None  # None: until the sequence ends
     max_duration_s: Positive = 20.0
-    method: Literal["stiff", "fixed"] = "stiff"
+    method: Literal["stiff", "fixed", "compiled"] = "stiff"  # compiled: see compiled.py
     stiff_solver: Literal["Radau", "BDF", "LSODA"] = "Radau"
     rtol: Positive = 1e-5
     atol_current_A: Positive = 1e-6
@@ -290,11 +289,17 @@ class RigConfig(Strict):
     def pad_parameters(self) -> list[PadParameters]:
         """The n pads' parameters: defaults with each override applied."""
         base = self.pads.defaults.model_dump()
-        pads = [copy.deepcopy(base) for _ in range(self.pads.count)]
+        # Validated once: pads without an override get (shallow) copies of the same values,
+        # which keeps building a rig of many pads cheap.
+        default = PadParameters.model_validate(base)
+        pads = [default.model_copy() for _ in range(self.pads.count)]
+        merged: dict[int, dict] = {}
         for override in self.pads.overrides:
             values = override.model_dump(exclude={"pad"})
-            pads[override.pad - 1] = _deep_merge(pads[override.pad - 1], values)
-        return [PadParameters.model_validate(p) for p in pads]
+            merged[override.pad - 1] = _deep_merge(merged.get(override.pad - 1, base), values)
+        for k, values in merged.items():
+            pads[k] = PadParameters.model_validate(values)
+        return pads
 
     def with_changes(self, **changes: Any) -> "RigConfig":
         """A copy with dotted-path changes, validated: ``with_changes(**{"pads.count": 3})``."""

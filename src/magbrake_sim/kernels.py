@@ -13,10 +13,10 @@ _ACTIVE_SET_ITERATIONS = 6
 
 
 @numba.njit(cache=True, inline="always")
-def _rotation(a, b, g):
-    """R = Rz(γ) Ry(β) Rx(α)."""
+def _rotation_into(a, b, g, r):
+    """R = Rz(γ) Ry(β) Rx(α), written into r (3, 3): the pad loops reuse one buffer instead
+    of allocating per pad and call."""
     ca, sa, cb, sb, cg, sg = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(g), np.sin(g)
-    r = np.empty((3, 3))
     r[0, 0] = cg * cb
     r[0, 1] = cg * sb * sa - sg * ca
     r[0, 2] = cg * sb * ca + sg * sa
@@ -26,17 +26,22 @@ def _rotation(a, b, g):
     r[2, 0] = -sb
     r[2, 1] = cb * sa
     r[2, 2] = cb * ca
+
+
+@numba.njit(cache=True, inline="always")
+def _rotation(a, b, g):
+    """R = Rz(γ) Ry(β) Rx(α)."""
+    r = np.empty((3, 3))
+    _rotation_into(a, b, g, r)
     return r
 
 
 @numba.njit(cache=True, inline="always")
-def _face_arm(rot, com_offset_p):
-    """Vector from the CoM to the face centre, in the rail frame: −R c."""
-    arm = np.empty(3)
+def _face_arm_into(rot, com_offset_p, arm):
+    """Vector from the CoM to the face centre, in the rail frame: −R c (into arm (3,))."""
     for i in range(3):
         arm[i] = -(rot[i, 0] * com_offset_p[0] + rot[i, 1] * com_offset_p[1]
                    + rot[i, 2] * com_offset_p[2])
-    return arm
 
 
 @numba.njit(cache=True, inline="always")
@@ -56,9 +61,10 @@ def kinematics(position, angles, velocity, omega, com_offset, points, pose_out, 
     (n, k, 3)."""
     n = position.shape[0]
     k = points.shape[1]
+    rot, arm = np.empty((3, 3)), np.empty(3)
     for p in range(n):
-        rot = _rotation(angles[p, 0], angles[p, 1], angles[p, 2])
-        arm = _face_arm(rot, com_offset[p])
+        _rotation_into(angles[p, 0], angles[p, 1], angles[p, 2], rot)
+        _face_arm_into(rot, com_offset[p], arm)
         w = omega[p]
         pose_out[p, 0] = position[p, 0] + arm[0]
         pose_out[p, 1] = position[p, 1] + arm[1]
@@ -122,9 +128,10 @@ def applied_loads(angles, com_offset, mass, gravity, em_force, em_moment, actuat
     """Magnetic force (at the face centre) and moment, gravity and actuator (+y at the CoM):
     generalised load about the CoM (n, 6)."""
     n = angles.shape[0]
+    rot, arm = np.empty((3, 3)), np.empty(3)
     for p in range(n):
-        rot = _rotation(angles[p, 0], angles[p, 1], angles[p, 2])
-        arm = _face_arm(rot, com_offset[p])
+        _rotation_into(angles[p, 0], angles[p, 1], angles[p, 2], rot)
+        _face_arm_into(rot, com_offset[p], arm)
         f = em_force[p]
         for i in range(3):
             load_out[p, i] = f[i] + mass[p] * gravity[i]

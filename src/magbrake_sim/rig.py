@@ -9,17 +9,52 @@ Two ways to advance the coupled system share every sub-model:
 """
 from __future__ import annotations
 
+import copy
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .circuit import SupplyCircuit
+from .circuit import SupplyCircuit, power_and_loss
 from .config import RigConfig, load_config
 from .em import ElectromagneticModel, MagneticState, create_model
 from .mechanics import MechanicalState, PadMechanics
 from .sequence import Observation, TestSequence
 
 __all__ = ["Rig", "RigState"]
+
+# Built EM models by their inputs, for the analytic models whose construction (B-H and L(y)
+# tables, PCHIP slopes) costs milliseconds, comparable to a short run. Each rig gets a copy.
+_EM_CACHE: dict[tuple, ElectromagneticModel] = {}
+_EM_CACHE_SIZE = 16
+_EM_DATA_FILES = {"literature": (), "lumped": (), "table": ("table.file",),
+                  "magnetic_circuit": ("magnetic_circuit.core_bh_file",
+                                       "magnetic_circuit.rail_bh_file")}
+
+
+def _em_model(cfg: RigConfig) -> ElectromagneticModel:
+    """create_model(cfg's model, cfg), reusing an identical earlier build (same model and
+    pad sections, same data files by modification time) for the analytic models."""
+    name = cfg.electromagnetic.model
+    if name not in _EM_DATA_FILES:
+        return create_model(name, cfg)
+    stamps = []
+    for dotted in _EM_DATA_FILES[name]:
+        section, key = dotted.split(".")
+        path = cfg.data_path(getattr(getattr(cfg.electromagnetic, section), key))
+        try:
+            stamps.append((str(path), os.stat(path).st_mtime_ns))
+        except OSError:
+            return create_model(name, cfg)  # let the model report the missing file
+    key = (name, cfg.electromagnetic.model_dump_json(), cfg.pads.model_dump_json(),
+           str(cfg.base_dir()), tuple(stamps))
+    model = _EM_CACHE.get(key)
+    if model is None:
+        model = create_model(name, cfg)
+        if len(_EM_CACHE) >= _EM_CACHE_SIZE:
+            _EM_CACHE.pop(next(iter(_EM_CACHE)))
+        _EM_CACHE[key] = model
+    return copy.deepcopy(model)
 
 
 @dataclass
@@ -48,7 +83,7 @@ class Rig:
         self.cfg = cfg
         self.pads = cfg.pads.count
         self.circuit = SupplyCircuit(cfg)
-        self.em = em if em is not None else create_model(cfg.electromagnetic.model, cfg)
+        self.em = em if em is not None else _em_model(cfg)
         self.mechanics = PadMechanics(cfg)
         self.sequence = TestSequence(cfg, self.pads)
         n, m = self.pads, self.circuit.branches
@@ -118,11 +153,11 @@ class Rig:
         supply = self.circuit.supply_current(j)
         v = self.circuit.effective_supply_voltage(set_voltage_V, supply)
         r = self.circuit.resistance_ohm(temperature_C)
-        loss = self.circuit.params.common_resistance_ohm * supply**2 + float(np.sum(r * i * i))
-        if v != set_voltage_V:  # fold-back droop dissipates inside the supply
-            loss += (set_voltage_V - v) * supply
+        supply_power, loss = power_and_loss(float(set_voltage_V), v, supply,
+                                            self.circuit.params.common_resistance_ohm,
+                                            float(np.sum(r * i * i)))
         mech_power = float(np.sum(magnetic.generalized_force * rate))
-        return set_voltage_V * supply, loss, mech_power
+        return supply_power, loss, mech_power
 
     def _views(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, MechanicalState]:
         """Branch currents, temperatures and mechanical state as views into y (no copies)."""

@@ -28,13 +28,17 @@ __all__ = ["simulate", "SimulationResult", "Progress"]
 
 _SOLVERS = {"Radau": Radau, "BDF": BDF, "LSODA": LSODA}
 _BISECTIONS = 60  # locate transitions to 1 ns within a step
+_PEAK_RESOLUTION_S = 1e-7  # the peak current's time inside a step
+_GOLDEN_HIGH = (math.sqrt(5.0) - 1.0) / 2.0
+_GOLDEN_LOW = 1.0 - _GOLDEN_HIGH
 
 
 class Progress:
     """Prints simulated-time progress to stderr at most every ``interval_s`` of wall time."""
 
-    def __init__(self, total_s: float, label: str = "simulate", interval_s: float = 1.0,
+    def __init__(self, total_s: float | None, label: str = "simulate", interval_s: float = 1.0,
                  stream=None) -> None:
+        # total_s None: the run ends with the test sequence, whose length is not known ahead.
         self.total_s, self.label, self.interval_s = total_s, label, interval_s
         self.stream = stream if stream is not None else sys.stderr
         self._last = time.perf_counter()
@@ -44,9 +48,10 @@ class Progress:
         now = time.perf_counter()
         if now - self._last >= self.interval_s:
             self._last = now
-            frac = min(t_s / self.total_s, 1.0) if self.total_s > 0 else 1.0
-            print(f"{self.label}: t = {t_s:.3f} s of {self.total_s:.3f} s ({frac:4.0%}) "
-                  f"{phase} [{now - self._start:.1f} s]", file=self.stream, flush=True)
+            of = (f" of {self.total_s:.3f} s ({min(t_s / self.total_s, 1.0):4.0%})"
+                  if self.total_s else "")
+            print(f"{self.label}: t = {t_s:.3f} s{of}, {phase or 'running'} "
+                  f"[{now - self._start:.1f} s wall]", file=self.stream, flush=True)
 
 
 @dataclass
@@ -102,7 +107,8 @@ class _Recorder:
         self.next_t += self.interval_s
 
     def table(self) -> dict[str, np.ndarray]:
-        data = np.array(self.rows) if self.rows else np.zeros((0, len(self.columns)))
+        # Rows are single samples or blocks of them (the compiled integrator's).
+        data = np.vstack(self.rows) if self.rows else np.zeros((0, len(self.columns)))
         return {name: data[:, k] for k, name in enumerate(self.columns)}
 
 
@@ -131,7 +137,8 @@ def simulate(cfg: RigConfig | str | None = None, *, model: str | None = None,
     external = actuator_force_N
     t_end = duration_s or sim.duration_s or sim.max_duration_s
     stop_when_done = duration_s is None and sim.duration_s is None and external is None
-    reporter = progress if callable(progress) else (Progress(t_end) if progress else None)
+    reporter = progress if callable(progress) else (
+        Progress(None if stop_when_done else t_end) if progress else None)
     recorder = _Recorder(rig, sim.output_interval_s)
     tracker = _Tracker(rig)
     state = rig.initial_state() if initial_state is None else initial_state.copy()
@@ -148,8 +155,13 @@ def simulate(cfg: RigConfig | str | None = None, *, model: str | None = None,
     elif method == "stiff":
         state, stats = _run_stiff(rig, state, t_end, voltage, external, recorder, tracker,
                                   stop_when_done, reporter)
+    elif method == "compiled":
+        from .compiled import run_compiled
+        state, stats = run_compiled(rig, state, t_end, voltage, external, recorder, tracker,
+                                    stop_when_done, reporter)
     else:
-        raise SolverError(f"unknown integration method '{method}' (available: stiff, fixed)")
+        raise SolverError(f"unknown integration method '{method}' (available: stiff, fixed, "
+                          f"compiled)")
     recorder.sample(state, voltage(state.t_s), None if external is None else
                     np.asarray(external(state.t_s), float))
     wall = time.perf_counter() - wall_start
@@ -179,6 +191,30 @@ class _Tracker:
         if self.steady_current_A is None and phase_before == "contact" and \
                 self.rig.sequence.phase != "contact":
             self.steady_current_A = supply
+
+    def see_peak(self, supply_current_A: float, t_s: float) -> None:
+        if supply_current_A > self.peak_current_A:
+            self.peak_current_A, self.t_peak_s = supply_current_A, t_s
+
+    def see_peak_inside(self, supply_current, t0_s: float, t1_s: float) -> None:
+        """A maximum of the supply current strictly inside a step, located on its dense output
+        by golden-section search (step ends alone quantise the peak time by the step)."""
+        width = t1_s - t0_s
+        a, b = t0_s + _GOLDEN_LOW * width, t0_s + _GOLDEN_HIGH * width
+        fa, fb = supply_current(a), supply_current(b)
+        if max(fa, fb) <= max(supply_current(t0_s), supply_current(t1_s)):
+            return  # no interior maximum (monotone or minimum inside the step)
+        lo, hi = t0_s, t1_s
+        while hi - lo > _PEAK_RESOLUTION_S:
+            if fa >= fb:
+                hi, b, fb = b, a, fa
+                a = lo + _GOLDEN_LOW * (hi - lo)
+                fa = supply_current(a)
+            else:
+                lo, a, fa = a, b, fb
+                b = lo + _GOLDEN_HIGH * (hi - lo)
+                fb = supply_current(b)
+        self.see_peak(max(fa, fb), a if fa >= fb else b)
 
 
 def _voltage_and_force(rig: Rig, t: float, voltage, external):
@@ -274,6 +310,9 @@ def _run_stiff(rig, state, t_end, voltage, external, recorder, tracker, stop_whe
             load = float(rig.sequence.actuator_force(t_new, obs.gap_m, obs.gap_rate_m_s)[0]
                          if external is None else force_fn(t_new)[0])
             tracker.see(rig.unpack(t_new, np.r_[y_new, energy]), load, phase)
+            supply_vector, j_slice = rig.circuit.supply_vector, s["j"]
+            tracker.see_peak_inside(lambda tt: float(supply_vector @ dense(tt)[j_slice]),
+                                    t_old, t_new)
             if reporter:
                 reporter(t_new, rig.sequence.phase)
             if restart:

@@ -35,6 +35,7 @@ __all__ = ["MagneticCircuitModel"]
 _NEWTON_MAX_ITERATIONS = 60
 _NEWTON_TOLERANCE_AT = 1e-9  # MMF residual tolerance [A-turns]
 _MIN_LOCAL_GAP_FRACTION = 0.05  # local gap floor as a fraction of g_0, for deep penetration
+OUT_COLUMNS = 21  # the compiled EM kernels' output layout (see _circuit_kernel)
 
 
 @numba.njit(cache=True)
@@ -55,11 +56,16 @@ MU0_ = MU0
 @numba.njit(cache=True)
 def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width, pole_offset,
                     fringing, core_length, core_area, rail_length, rail_area, leakage,
-                    core_b, core_h, core_s, core_w, rail_b, rail_h, rail_s, rail_w, out):
-    """Evaluate n pads; writes per pad into ``out`` (n, 20):
+                    core_b, core_h, core_s, core_w, rail_b, rail_h, rail_s, rail_w, guess, out):
+    """Evaluate n pads; writes per pad into ``out`` (n, OUT_COLUMNS):
     0 ψ, 1 ∂ψ/∂i, 2:8 ∂ψ/∂pose, 8:14 generalised force, 14 W, 15 W', 16 iterations,
-    17 residual, 18 B_core, 19 B_gap."""
+    17 residual, 18 B_core, 19 B_gap, 20 Φ_g (|MMF| convention). ``guess`` (n,): a Φ_g to
+    start Newton from (e.g. the last call's column 20; <= 0 for none): near the solution it
+    converges in one or two iterations instead of a dozen from the bracket's middle."""
     n = current.shape[0]
+    dpa = np.empty(3)  # ∂P/∂(y, α, γ) for each pole (buffers shared by the pad loop)
+    dpb = np.empty(3)
+    dr_gap = np.empty(3)
     for p in range(n):
         i = current[p]
         y, alpha, gamma = pose[p, 1], pose[p, 3], pose[p, 5]
@@ -72,8 +78,8 @@ def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width,
         inv_pb = 0.0
         pa = 0.0
         pb = 0.0
-        dpa = np.zeros(3)  # ∂P/∂(y, α, γ) for each pole
-        dpb = np.zeros(3)
+        dpa[:] = 0.0
+        dpb[:] = 0.0
         g0 = residual_gap[p]
         for pole in range(2):
             z = pole_offset[p] if pole == 0 else -pole_offset[p]
@@ -101,7 +107,6 @@ def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width,
         inv_pa = 1.0 / pa
         inv_pb = 1.0 / pb
         r_gap = inv_pa + inv_pb
-        dr_gap = np.empty(3)
         for q in range(3):
             dr_gap[q] = -dpa[q] * inv_pa * inv_pa - dpb[q] * inv_pb * inv_pb
 
@@ -113,7 +118,7 @@ def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width,
         # Newton on Φ_g >= 0 for |MMF|; the residual is monotone increasing in Φ_g.
         lo = 0.0
         hi = mmf / r_gap  # with no iron and no leakage drop, Φ_g would be this large
-        phi = 0.5 * hi
+        phi = guess[p] if 0.0 < guess[p] < hi else 0.5 * hi
         residual = 0.0
         derivative = 1.0
         it = 0
@@ -171,6 +176,38 @@ def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width,
         out[p, 17] = abs(residual)
         out[p, 18] = sign * phi_c / core_area[p]
         out[p, 19] = sign * phi / (2.0 * half_len * pole_width[p])
+        out[p, 20] = phi
+
+
+@numba.njit(cache=True)
+def circuit_packed(current, pose, params, tables, guess, out):
+    """:func:`_circuit_kernel` with the parameters packed as :meth:`MagneticCircuitModel.packed`
+    lays them out (the common signature of the compiled EM kernels)."""
+    nc = int(tables[0])
+    nr = int(tables[1])
+    c0 = 2
+    r0 = 2 + 4 * nc
+    _circuit_kernel(current, pose, params[:, 0], params[:, 1], params[:, 2], params[:, 3],
+                    params[:, 4], params[0, 10], params[:, 5], params[:, 6], params[:, 7],
+                    params[:, 8], params[:, 9],
+                    tables[c0:c0 + nc], tables[c0 + nc:c0 + 2 * nc], tables[c0 + 2 * nc:c0 + 3 * nc],
+                    tables[c0 + 3 * nc:c0 + 4 * nc],
+                    tables[r0:r0 + nr], tables[r0 + nr:r0 + 2 * nr], tables[r0 + 2 * nr:r0 + 3 * nr],
+                    tables[r0 + 3 * nr:r0 + 4 * nr], guess, out)
+
+
+def state_from_packed(out: np.ndarray, stats: dict[str, Any] | None = None) -> MagneticState:
+    """A MagneticState from the compiled EM kernels' output layout (copies)."""
+    return MagneticState(
+        flux_linkage_Wb=out[:, 0].copy(),
+        incremental_inductance_H=out[:, 1].copy(),
+        dflux_dpose=out[:, 2:8].copy(),
+        force_N=out[:, 8:11].copy(),
+        moment_Nm=out[:, 11:14].copy(),
+        energy_J=out[:, 14].copy(),
+        coenergy_J=out[:, 15].copy(),
+        stats=stats or {},
+    )
 
 
 class MagneticCircuitModel(ElectromagneticModel):
@@ -196,7 +233,8 @@ class MagneticCircuitModel(ElectromagneticModel):
         self.fringing = float(fringing_factor)
         self.core_bh = core_bh
         self.rail_bh = rail_bh
-        self._out = np.empty((pads, 20))
+        self._out = np.zeros((pads, OUT_COLUMNS))
+        self._guess = np.zeros(pads)  # Φ_g of the last call: Newton's warm start
 
     def evaluate(self, current_A, pose) -> MagneticState:
         i, x = self._as_inputs(current_A, pose, self.pads)
@@ -206,7 +244,8 @@ class MagneticCircuitModel(ElectromagneticModel):
                         p["residual_gap"], p["pole_length"], p["pole_width"], p["pole_offset"],
                         self.fringing, p["core_length"], p["core_area"], p["rail_length"],
                         p["rail_area"], p["leakage"], *self.core_bh.tables(),
-                        *self.rail_bh.tables(), out)
+                        *self.rail_bh.tables(), self._guess, out)
+        self._guess[:] = out[:, 20]
         if not np.all(np.isfinite(out[:, :16])):
             raise SolverError("magnetic_circuit: non-finite result (check the pad parameters)")
         unconverged = out[:, 16] >= _NEWTON_MAX_ITERATIONS
@@ -214,18 +253,19 @@ class MagneticCircuitModel(ElectromagneticModel):
             raise SolverError(
                 f"magnetic_circuit: MMF balance did not converge for pads "
                 f"{(np.nonzero(unconverged)[0] + 1).tolist()} (residual {out[:, 17].max():.3g} A)")
-        return MagneticState(
-            flux_linkage_Wb=out[:, 0].copy(),
-            incremental_inductance_H=out[:, 1].copy(),
-            dflux_dpose=out[:, 2:8].copy(),
-            force_N=out[:, 8:11].copy(),
-            moment_Nm=out[:, 11:14].copy(),
-            energy_J=out[:, 14].copy(),
-            coenergy_J=out[:, 15].copy(),
-            stats={"iterations": int(out[:, 16].max()), "residual_At": float(out[:, 17].max()),
-                   "core_flux_density_T": out[:, 18].copy(),
-                   "gap_flux_density_T": out[:, 19].copy()},
-        )
+        return state_from_packed(out, {
+            "iterations": int(out[:, 16].max()), "residual_At": float(out[:, 17].max()),
+            "core_flux_density_T": out[:, 18].copy(), "gap_flux_density_T": out[:, 19].copy()})
+
+    def packed(self) -> tuple[np.ndarray, np.ndarray]:
+        """(parameters (n, 11), tables) as :func:`circuit_packed` takes them."""
+        p = self.params
+        columns = ["turns", "residual_gap", "pole_length", "pole_width", "pole_offset",
+                   "core_length", "core_area", "rail_length", "rail_area", "leakage"]
+        params = np.column_stack([p[c] for c in columns] + [np.full(self.pads, self.fringing)])
+        core, rail = self.core_bh.tables(), self.rail_bh.tables()
+        tables = np.concatenate([[core[0].size, rail[0].size], *core, *rail]).astype(float)
+        return np.ascontiguousarray(params), tables
 
     def describe(self) -> dict[str, Any]:
         p = self.params

@@ -1,0 +1,725 @@
+"""``method="compiled"``: the coupled rig (circuit, EM model, 6-DOF pads, actuator law)
+integrated in numba, for EM models that provide a compiled kernel.
+
+Method: the Rosenbrock-W triple of Shampine and Reichelt (MATLAB's ode23s): L-stable,
+second order for *any* Jacobian approximation W (so a Jacobian may be reused over many
+steps), an embedded third-order error estimate, first-same-as-last (two right-hand sides per
+step) and a C1-accurate dense output. Per step it solves three linear systems with
+W = I − h d J, d = 1/(2 + √2). The Jacobian is the per-pad block (14 × 14: current,
+temperature, 12 mechanical states) by finite differences, every pad at once, plus the only
+coupling between pads, the rank-1 common-resistance term −R_c/L_k of the parallel circuit,
+handled exactly by Sherman–Morrison: the cost is linear in the number of pads.
+
+Why this and not a compiled copy of the fixed-step partitioned scheme with step doubling:
+that scheme is first order (sequence transitions aside), so at the stiff integrator's
+accuracy it needs ~10⁴ steps on the 0.35 s window, against a few hundred here (see
+benchmarks/results_core.md).
+
+Every physics formula comes from the shared kernels (EM models' packed kernels, circuit
+``parallel_rates``, mechanics ``kinematics``/``applied_loads``/``contact_loads``); this module
+holds the integrator, the event location and the output sampling. The sequence's state
+machine stays in Python (:class:`magbrake_sim.sequence.TestSequence`): the compiled segment
+stops at the first instant (bisection on the dense output, to ``EVENT_RESOLUTION_S``) at which
+a watched observable could trigger a transition (force-mode pad gap above the detachment
+gap, steady current in the contact phase, a contact change while lowering); the driver then
+asks the sequence (``probe``/``update``) and restarts. Contact loss instants (the detachment
+time) are located per pad inside the segment without stopping.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .circuit import foldback, parallel_rates, profile_value
+from .em.analytic import LumpedModel, TableModel, lumped_packed, table_packed
+from .em.magnetic_circuit import OUT_COLUMNS, MagneticCircuitModel, circuit_packed
+from .errors import ModelError, SolverError
+from .kernels import applied_loads, contact_loads, kinematics
+from .sequence import MODE_FORCE, MODE_SERVO
+
+__all__ = ["run_compiled", "compiled_em", "EVENT_RESOLUTION_S"]
+
+EVENT_RESOLUTION_S = 1e-9  # transitions and contact losses are located to this
+_NL = 14  # local states per pad: j, T, r (3), θ (3), v (3), ω (3)
+_D = 1.0 / (2.0 + math.sqrt(2.0))
+_E32 = 6.0 + math.sqrt(2.0)
+_MAX_STEPS_PER_CALL = 200000
+_CHAINED_TRANSITIONS = 8  # sequence transitions applied at one instant, at most
+_JACOBIAN_MAX_AGE = 40  # accepted steps before a fresh Jacobian (it is a W-method: any J works)
+_EM_CODES = {MagneticCircuitModel: (0, "magnetic_circuit"), LumpedModel: (1, "lumped"),
+             TableModel: (2, "table")}
+# Statuses of a compiled segment.
+_REACHED, _EVENT, _CONTINUE = 0, 1, 2
+# Indices of the integer statistics.
+_ST_STEPS, _ST_REJECTED, _ST_RHS, _ST_JAC, _ST_EVENTS, _ST_ROWS = range(6)
+
+
+def compiled_em(model) -> tuple[int, np.ndarray, np.ndarray]:
+    """(kernel code, packed parameters, tables) of an EM model with a compiled kernel."""
+    entry = _EM_CODES.get(type(model))
+    if entry is None:
+        raise ModelError(f"method 'compiled' needs an EM model with a compiled kernel "
+                         f"({', '.join(name for _, name in _EM_CODES.values())}); "
+                         f"'{model.name}' has none: use method 'stiff' or 'fixed'")
+    params, tables = model.packed()
+    return entry[0], np.ascontiguousarray(params, float), np.ascontiguousarray(tables, float)
+
+
+# -- the right-hand side ---------------------------------------------------------------------
+@numba.njit(cache=True)
+def _em(code, current, pose, params, tables, guess, out):
+    if code == 0:
+        circuit_packed(current, pose, params, tables, guess, out)
+    elif code == 1:
+        lumped_packed(current, pose, params, tables, guess, out)
+    else:
+        table_packed(current, pose, params, tables, guess, out)
+
+
+@numba.njit(cache=True, inline="always")
+def _g(n, k, l):
+    """Global index of pad k's local state l in Rig's packed layout (parallel: m = n)."""
+    if l < 2:
+        return l * n + k
+    return 2 * n + 3 * n * ((l - 2) // 3) + 3 * k + (l - 2) % 3
+
+
+@numba.njit(cache=True)
+def _actuator(t, gap, gap_rate, seq, sc, out):
+    """The sequence's actuator law (TestSequence.actuator_force) for the segment's modes:
+    seq (n, 7) = mode, ramp start force, ramp rate, mode start, servo goal, A, B."""
+    omega, stiffness, damping = sc[5], sc[6], sc[7]
+    for k in range(gap.shape[0]):
+        mode = int(seq[k, 0])
+        if mode == MODE_FORCE:
+            out[k] = seq[k, 1] + seq[k, 2] * (t - seq[k, 3])
+        elif mode == MODE_SERVO:
+            tau = max(t - seq[k, 3], 0.0)
+            decay = math.exp(-omega * tau)
+            a, b = seq[k, 5], seq[k, 6]
+            target = seq[k, 4] + (a + b * tau) * decay
+            rate = (b - omega * (a + b * tau)) * decay
+            out[k] = stiffness * (target - gap[k]) + damping * (rate - gap_rate[k])
+        else:
+            out[k] = 0.0
+
+
+@numba.njit(cache=True)
+def _geometry(y, model, ws):
+    """State -> pose, rate and contact loads in ``ws`` (no EM); returns Σ j."""
+    com, points, sc, fric_s, fric_c = model[3], model[4], model[10], model[11], model[12]
+    (r2, th2, v2, w2, pose, rate, arms, pvel, emout, guess, act, load, cforce, cmom, normal,
+     current) = ws[:16]
+    n = pose.shape[0]
+    supply = 0.0
+    for k in range(n):
+        current[k] = y[k]
+        supply += y[k]
+        for a in range(3):
+            r2[k, a] = y[2 * n + 3 * k + a]
+            th2[k, a] = y[5 * n + 3 * k + a]
+            v2[k, a] = y[8 * n + 3 * k + a]
+            w2[k, a] = y[11 * n + 3 * k + a]
+    kinematics(r2, th2, v2, w2, com, points, pose, rate, arms, pvel)
+    contact_loads(r2, arms, pvel, sc[3], sc[4], fric_s, fric_c, cforce, cmom, normal)
+    return supply
+
+
+@numba.njit(cache=True)
+def _loads(t, y, model, ws):
+    """Pose, rate, contact loads, EM output and actuator force at (t, y) in ``ws``."""
+    supply = _geometry(y, model, ws)
+    pose, rate, emout, guess, act, current = ws[4], ws[5], ws[8], ws[9], ws[10], ws[15]
+    _em(model[0], current, pose, model[1], model[2], guess, emout)
+    for k in range(pose.shape[0]):
+        guess[k] = emout[k, 20]
+    _actuator(t, pose[:, 1], rate[:, 1], model[9], model[10], act)
+    return supply
+
+
+@numba.njit(cache=True)
+def _rhs(t, y, frozen_supply, model, ws, dy, power):
+    """dy/dt (ODE part) and (supply power, loss, field's mechanical power) at (t, y). With a
+    finite ``frozen_supply`` the common-resistance drop uses it instead of Σ j (block
+    Jacobian). Leaves pose, rate, EM output, actuator and contact loads in ``ws``."""
+    mass, gravity, gen_mass, circ, sc, prof_t, prof_v, thermal = (
+        model[5], model[6], model[7], model[8], model[10], model[13], model[14], model[15])
+    (r2, th2, v2, w2, pose, rate, arms, pvel, emout, guess, act, load, cforce, cmom, normal,
+     current, emf, dj, dtemp, fy, mom) = ws
+    n = pose.shape[0]
+    supply = _loads(t, y, model, ws)
+    if not math.isnan(frozen_supply):
+        supply = frozen_supply
+    mech_power = 0.0
+    for k in range(n):
+        e = 0.0
+        for q in range(6):
+            e += emout[k, 2 + q] * rate[k, q]
+            mech_power += emout[k, 8 + q] * rate[k, q]
+        emf[k] = e
+        for a in range(3):
+            fy[k, a] = emout[k, 8 + a]
+            mom[k, a] = emout[k, 11 + a]
+    set_v = profile_value(int(sc[8]), prof_t, prof_v, t)
+    supply_power, loss = parallel_rates(
+        set_v, supply, sc[0], sc[1], current, y[n:2 * n], emout[:, 1], emf, circ[:, 0],
+        circ[:, 1], thermal, circ[:, 3], circ[:, 4], circ[:, 5], dj, dtemp)
+    applied_loads(th2, model[3], mass, gravity, fy, mom, act, load)
+    for k in range(n):
+        dy[k] = dj[k]
+        dy[n + k] = dtemp[k]
+        for a in range(3):
+            dy[2 * n + 3 * k + a] = v2[k, a]
+            dy[5 * n + 3 * k + a] = w2[k, a]
+            dy[8 * n + 3 * k + a] = (load[k, a] + cforce[k, a]) / gen_mass[k, a]
+            dy[11 * n + 3 * k + a] = (load[k, 3 + a] + cmom[k, a]) / gen_mass[k, 3 + a]
+    power[0] = supply_power
+    power[1] = loss
+    power[2] = mech_power
+
+
+# -- linear algebra: per-pad LU plus the rank-1 circuit coupling ----------------------------
+@numba.njit(cache=True)
+def _lu_factor(a, piv):
+    m = a.shape[0]
+    for c in range(m):
+        p = c
+        big = abs(a[c, c])
+        for r in range(c + 1, m):
+            if abs(a[r, c]) > big:
+                big = abs(a[r, c])
+                p = r
+        piv[c] = p
+        if p != c:
+            for q in range(m):
+                a[c, q], a[p, q] = a[p, q], a[c, q]
+        inv = 1.0 / a[c, c]
+        for r in range(c + 1, m):
+            a[r, c] *= inv
+            f = a[r, c]
+            if f != 0.0:
+                for q in range(c + 1, m):
+                    a[r, q] -= f * a[c, q]
+
+
+@numba.njit(cache=True)
+def _lu_solve(a, piv, x):
+    m = a.shape[0]
+    for c in range(m):
+        p = piv[c]
+        if p != c:
+            x[c], x[p] = x[p], x[c]
+    for r in range(1, m):
+        s = x[r]
+        for q in range(r):
+            s -= a[r, q] * x[q]
+        x[r] = s
+    for r in range(m - 1, -1, -1):
+        s = x[r]
+        for q in range(r + 1, m):
+            s -= a[r, q] * x[q]
+        x[r] = s / a[r, r]
+
+
+@numba.njit(cache=True)
+def _block_solve(lu, piv, b, local):
+    n = lu.shape[0]
+    for k in range(n):
+        for l in range(_NL):
+            local[l] = b[_g(n, k, l)]
+        _lu_solve(lu[k], piv[k], local)
+        for l in range(_NL):
+            b[_g(n, k, l)] = local[l]
+
+
+@numba.njit(cache=True)
+def _factor(jac, coupling, h, lu, piv, z, local):
+    """LU of each pad's I − h d J_k, and z = D⁻¹u for the rank-1 term u 1ᵀ (u_k = h d R/L_k
+    in pad k's current row). Returns 1 + Σ z_j (Sherman–Morrison denominator)."""
+    n = jac.shape[0]
+    hd = h * _D
+    for k in range(n):
+        for r in range(_NL):
+            for c in range(_NL):
+                lu[k, r, c] = -hd * jac[k, r, c]
+            lu[k, r, r] += 1.0
+        _lu_factor(lu[k], piv[k])
+    z[:] = 0.0
+    for k in range(n):
+        z[k] = hd * coupling[k]
+    _block_solve(lu, piv, z, local)
+    total = 1.0
+    for k in range(n):
+        total += z[k]
+    return total
+
+
+@numba.njit(cache=True)
+def _solve(lu, piv, z, denominator, b, local):
+    """b <- W⁻¹ b (Sherman–Morrison on the block-diagonal LU)."""
+    n = lu.shape[0]
+    _block_solve(lu, piv, b, local)
+    s = 0.0
+    for k in range(n):
+        s += b[k]
+    f = s / denominator
+    for i in range(b.shape[0]):
+        b[i] -= f * z[i]
+
+
+@numba.njit(cache=True)
+def _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power, stats):
+    """Per-pad block Jacobian by forward differences (each local column perturbed on every
+    pad at once: pads are coupled only through Σ j, held fixed here and restored exactly as
+    the rank-1 ``coupling`` −∂ḋj_k/∂I_s·… = (R_c + fold-back slope)/L_k), and ∂f/∂t."""
+    n = jac.shape[0]
+    sc = model[10]
+    supply = 0.0
+    for k in range(n):
+        supply += y[k]
+    eps = math.sqrt(np.finfo(np.float64).eps)
+    for l in range(_NL):
+        scratch[:] = y
+        for k in range(n):
+            i = _g(n, k, l)
+            step = eps * max(abs(y[i]), atol[i] * 1e3)
+            scratch[i] = y[i] + step
+        _rhs(t, scratch, supply, model, ws, fs, power)
+        stats[_ST_RHS] += 1
+        for k in range(n):
+            i = _g(n, k, l)
+            step = scratch[i] - y[i]  # the representable step
+            for r in range(_NL):
+                jac[k, r, l] = (fs[_g(n, k, r)] - f0[_g(n, k, r)]) / step
+    slope = sc[0] + foldback(0.0, supply, sc[1])[1]
+    # Base evaluation again: leaves ws (inductance, warm start) at (t, y).
+    dt = eps * max(abs(t), 1e-3)
+    _rhs(t + dt, y, np.nan, model, ws, fs, power)
+    _rhs(t, y, np.nan, model, ws, f0, power)
+    stats[_ST_RHS] += 2
+    for i in range(y.shape[0]):
+        dfdt[i] = (fs[i] - f0[i]) / dt
+    emout = ws[8]
+    for k in range(n):
+        coupling[k] = slope / emout[k, 1]
+    stats[_ST_JAC] += 1
+
+
+@numba.njit(cache=True)
+def _interpolate(y0, k1, k2, h, s, out):
+    """ode23s dense output at t0 + s h."""
+    a = s * (1.0 - s) / (1.0 - 2.0 * _D)
+    b = s * (s - 2.0 * _D) / (1.0 - 2.0 * _D)
+    for i in range(y0.shape[0]):
+        out[i] = y0[i] + h * (a * k1[i] + b * k2[i])
+
+
+@numba.njit(cache=True)
+def _in_contact(normal, out):
+    for k in range(normal.shape[0]):
+        c = False
+        for p in range(normal.shape[1]):
+            if normal[k, p] > 0.0:
+                c = True
+        out[k] = c
+
+
+@numba.njit(cache=True)
+def _watched(t, y, dy, ws, watch, gap_threshold, contact_ref, contact_now):
+    """Whether a watched observable is set at a state whose RHS has just been evaluated:
+    watch = (steady-current flag, its earliest time, its tolerance, contact flag)."""
+    pose, normal = ws[4], ws[14]
+    n = pose.shape[0]
+    for k in range(n):
+        if pose[k, 1] > gap_threshold[k]:
+            return True
+    if watch[3] > 0.5:
+        _in_contact(normal, contact_now)
+        for k in range(n):
+            if contact_now[k] != contact_ref[k]:
+                return True
+    if watch[0] > 0.5 and t >= watch[1] - 1e-12:
+        supply = 0.0
+        rate = 0.0
+        for k in range(n):
+            supply += y[k]
+            rate += dy[k]
+        if abs(rate) <= watch[2] * max(abs(supply), 1e-9):
+            return True
+    return False
+
+
+@numba.njit(cache=True)
+def _sample(t, y, model, ws, row, thermal):
+    """One output row (the columns of simulate's _Recorder) at (t, y)."""
+    supply = _loads(t, y, model, ws)
+    pose, emout, act, cforce = ws[4], ws[8], ws[10], ws[12]
+    sc, prof_t, prof_v = model[10], model[13], model[14]
+    n = pose.shape[0]
+    row[0] = t
+    row[1] = foldback(profile_value(int(sc[8]), prof_t, prof_v, t), supply, sc[1])[0]
+    row[2] = supply
+    row[3] = act[0]
+    row[4] = pose[0, 1]
+    for k in range(n):
+        row[5 + 5 * k] = y[k]
+        row[6 + 5 * k] = pose[k, 1]
+        row[7 + 5 * k] = emout[k, 9]
+        row[8 + 5 * k] = cforce[k, 1]
+        row[9 + 5 * k] = act[k]
+        if thermal:
+            row[5 + 5 * n + k] = y[n + k]
+    return supply, act[0]
+
+
+@numba.njit(cache=True)
+def _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, z, local, k1, k2, k3, y1, f1,
+          ynew, f2, power, stats):
+    """One Rosenbrock-W step: ynew, f2 = f(t + h, ynew), the error estimate in k3 and the
+    power at ynew in ``power``."""
+    denominator = _factor(jac, coupling, h, lu, piv, z, local)
+    m = y.shape[0]
+    hd = h * _D
+    for i in range(m):
+        k1[i] = f0[i] + hd * dfdt[i]
+    _solve(lu, piv, z, denominator, k1, local)
+    for i in range(m):
+        y1[i] = y[i] + 0.5 * h * k1[i]
+    _rhs(t + 0.5 * h, y1, np.nan, model, ws, f1, power)
+    for i in range(m):
+        k2[i] = f1[i] - k1[i]
+    _solve(lu, piv, z, denominator, k2, local)
+    for i in range(m):
+        k2[i] += k1[i]
+        ynew[i] = y[i] + h * k2[i]
+    _rhs(t + h, ynew, np.nan, model, ws, f2, power)
+    for i in range(m):
+        k3[i] = f2[i] - _E32 * (k2[i] - f1[i]) - 2.0 * (k1[i] - f0[i]) + hd * dfdt[i]
+    _solve(lu, piv, z, denominator, k3, local)
+    for i in range(m):
+        k3[i] = h / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i])
+    stats[_ST_RHS] += 2
+
+
+@numba.njit(cache=True)
+def _workspace(n, k):
+    """Buffers of the RHS for n pads with k contact points each (see _rhs for the order)."""
+    return (np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
+            np.empty((n, 6)), np.empty((n, 6)), np.empty((n, k, 3)), np.empty((n, k, 3)),
+            np.zeros((n, OUT_COLUMNS)), np.zeros(n), np.empty(n), np.empty((n, 6)),
+            np.empty((n, 3)), np.empty((n, 3)), np.empty((n, k)), np.empty(n), np.empty(n),
+            np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 3)))
+
+
+@numba.njit(cache=True)
+def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_threshold,
+             contact_ref, last_contact, next_output_t, output_interval, rows, thermal, peaks,
+             stats):
+    """Integrate from t towards t_bound; stop early at a watched event. Returns (status, t, h,
+    next output time); y, energy, last_contact, rows, peaks and stats are updated in place.
+    peaks = (peak supply current, its time, peak pad-1 actuator force, its time)."""
+    m = y.shape[0]
+    n = contact_ref.shape[0]
+    ws = _workspace(n, model[4].shape[1])
+    f0, dfdt, fs, scratch = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    k1, k2, k3, y1, f1, ynew, f2 = (np.empty(m), np.empty(m), np.empty(m), np.empty(m),
+                                    np.empty(m), np.empty(m), np.empty(m))
+    yprobe = np.empty(m)
+    jac = np.empty((n, _NL, _NL))
+    coupling, lu, piv, z = np.empty(n), np.empty((n, _NL, _NL)), np.empty((n, _NL), np.int64), \
+        np.empty(m)
+    local = np.empty(_NL)
+    power = np.empty(3)
+    contact_prev, contact_now, contact_tmp = (np.empty(n, np.bool_), np.empty(n, np.bool_),
+                                              np.empty(n, np.bool_))
+    row_count = 0
+    _rhs(t, y, np.nan, model, ws, f0, power)
+    power_start = power.copy()
+    stats[_ST_RHS] += 1
+    _in_contact(ws[14], contact_prev)
+    _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power, stats)
+    jac_age = 0
+    jac_fresh = True
+    if h <= 0.0:
+        h = 1e-5
+    status = _REACHED
+    # A step holds at most max_step / output_interval + 1 samples: keep room for them.
+    room = int(max_step / output_interval) + 2
+    for _ in range(_MAX_STEPS_PER_CALL):
+        if t >= t_bound - 1e-12:
+            status = _REACHED
+            break
+        if row_count + room > rows.shape[0]:
+            status = _CONTINUE
+            break
+        h = min(h, max_step)
+        last = False
+        if t + h >= t_bound - 1e-12 or t + 1.05 * h >= t_bound:
+            h = t_bound - t
+            last = True
+        _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, z, local, k1, k2, k3, y1, f1,
+              ynew, f2, power, stats)
+        err = 0.0
+        for i in range(m):
+            scale = atol[i] + rtol * max(abs(y[i]), abs(ynew[i]))
+            err += (k3[i] / scale) ** 2
+        err = math.sqrt(err / m)
+        if not (err <= 1.0):  # also catches NaN
+            stats[_ST_REJECTED] += 1
+            if not jac_fresh:
+                _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power,
+                          stats)
+                jac_fresh = True
+                jac_age = 0
+            elif math.isnan(err):
+                h *= 0.2
+            else:
+                h *= max(0.2, 0.8 * err ** (-1.0 / 3.0))
+            if h < 1e-14:
+                raise RuntimeError("step size underflow")
+            continue
+        # Accepted: a watched event inside the step? Locate it and redo the step up to it.
+        event = _watched(t + h, ynew, f2, ws, watch, gap_threshold, contact_ref, contact_tmp)
+        if event:
+            lo, hi = 0.0, 1.0
+            while (hi - lo) * h > EVENT_RESOLUTION_S:
+                mid = 0.5 * (lo + hi)
+                _interpolate(y, k1, k2, h, mid, yprobe)
+                _rhs(t + mid * h, yprobe, np.nan, model, ws, fs, power)
+                stats[_ST_RHS] += 1
+                if _watched(t + mid * h, yprobe, fs, ws, watch, gap_threshold, contact_ref,
+                            contact_tmp):
+                    hi = mid
+                else:
+                    lo = mid
+            h = hi * h
+            _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, z, local, k1, k2, k3, y1,
+                  f1, ynew, f2, power, stats)
+            stats[_ST_EVENTS] += 1
+        t_new = t + h
+        # Energies: trapezoidal rule on the accepted states (both powers are by-products).
+        for q in range(3):
+            energy[q] += 0.5 * h * (power_start[q] + power[q])
+            power_start[q] = power[q]
+        # Peaks at the step end (as the stiff driver's tracker), from the f2 evaluation.
+        _in_contact(ws[14], contact_now)
+        supply = 0.0
+        for p in range(n):
+            supply += ynew[p]
+        if supply > peaks[0]:
+            peaks[0], peaks[1] = supply, t_new
+        # A maximum inside the step: the dense output is quadratic in s, so it is explicit.
+        c1, c2, supply0 = 0.0, 0.0, 0.0
+        for p in range(n):
+            c1 += k1[p]
+            c2 += k2[p]
+            supply0 += y[p]
+        if c1 != c2:
+            s_max = (c1 - 2.0 * _D * c2) / (2.0 * (c1 - c2))
+            if 0.0 < s_max < 1.0:
+                inside = supply0 + h * ((s_max - s_max * s_max) * c1
+                                        + (s_max * s_max - 2.0 * _D * s_max) * c2) / (1.0 - 2.0 * _D)
+                if inside > peaks[0]:
+                    peaks[0], peaks[1] = inside, t + s_max * h
+        if ws[10][0] > peaks[2]:
+            peaks[2], peaks[3] = ws[10][0], t_new
+        # Contact losses inside the step, per pad, on the dense output (the detachment time).
+        jac_stale = False
+        for p in range(n):
+            if contact_now[p] != contact_prev[p]:
+                jac_stale = True  # the contact law switched: refresh the Jacobian
+            if contact_now[p]:
+                last_contact[p] = t_new
+            elif contact_prev[p]:
+                lo, hi = 0.0, 1.0
+                while (hi - lo) * h > EVENT_RESOLUTION_S:
+                    mid = 0.5 * (lo + hi)
+                    _interpolate(y, k1, k2, h, mid, yprobe)
+                    _geometry(yprobe, model, ws)  # contact needs no EM evaluation
+                    _in_contact(ws[14], contact_tmp)
+                    if contact_tmp[p]:
+                        lo = mid
+                    else:
+                        hi = mid
+                last_contact[p] = t + lo * h
+        while next_output_t <= t_new + 1e-12:
+            _interpolate(y, k1, k2, h, (next_output_t - t) / h, yprobe)
+            supply, load = _sample(next_output_t, yprobe, model, ws, rows[row_count], thermal)
+            stats[_ST_RHS] += 1
+            if supply > peaks[0]:
+                peaks[0], peaks[1] = supply, next_output_t
+            if load > peaks[2]:
+                peaks[2], peaks[3] = load, next_output_t
+            row_count += 1
+            next_output_t += output_interval
+        t = t_new
+        y[:] = ynew
+        f0[:] = f2
+        contact_prev[:] = contact_now
+        stats[_ST_STEPS] += 1
+        jac_age += 1
+        jac_fresh = False
+        if event:
+            status = _EVENT
+            break
+        if last:
+            status = _REACHED
+            break
+        if jac_stale or jac_age >= _JACOBIAN_MAX_AGE:
+            # ws must describe (t, y) for the coupling term: re-evaluate inside _jacobian.
+            _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power, stats)
+            jac_age = 0
+            jac_fresh = True
+        factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.8 * err ** (-1.0 / 3.0)))
+        h *= factor
+    else:
+        status = _CONTINUE
+    stats[_ST_ROWS] = row_count
+    return status, t, h, next_output_t
+
+
+# -- the Python driver ---------------------------------------------------------------------
+def _check_supported(rig, voltage, external) -> None:
+    circuit = rig.circuit
+    if external is not None or voltage is not circuit.profile:
+        raise SolverError("method 'compiled' runs the configured supply profile and test "
+                          "sequence only; for external commands use method 'stiff' or 'fixed'")
+    if not circuit.diagonal:
+        raise SolverError("method 'compiled' supports pads in parallel without mutual "
+                          "inductance; for series or coupled pads use method 'stiff'")
+    if circuit.profile.table is None:
+        raise SolverError("method 'compiled' needs a tabulated supply profile")
+
+
+def _model_tuple(rig, em: tuple[int, np.ndarray, np.ndarray]):
+    """Everything the compiled RHS reads, as one typed tuple; the sequence columns are
+    refreshed per segment (see _sequence_columns)."""
+    mech, circuit, seq = rig.mechanics, rig.circuit, rig.sequence
+    p = circuit.params
+    circ = np.ascontiguousarray(np.column_stack([
+        p.resistance_20C_ohm, p.alpha_per_K, p.thermal_enabled.astype(float),
+        p.heat_capacity_J_per_K, p.thermal_resistance_K_per_W, p.ambient_C]))
+    kind, times, values = circuit.profile.table
+    s = seq.s
+    sc = np.array([p.common_resistance_ohm, circuit.limit_A, 0.0, mech.stiffness, mech.damping,
+                   s.servo_bandwidth_rad_s, s.lift_stiffness_N_per_m, s.lift_damping_N_s_per_m,
+                   float(kind)])
+    code, params, tables = em
+    # Indices: 0 code, 1-2 EM params/tables, 3 com, 4 contact points, 5 mass, 6 gravity,
+    # 7 generalised mass, 8 circuit columns, 9 sequence columns, 10 scalars, 11-12 friction
+    # table, 13-14 supply profile, 15 thermal flags.
+    return (code, params, tables, np.ascontiguousarray(mech.com_offset, float),
+            np.ascontiguousarray(mech.contact_points, float), np.ascontiguousarray(mech.mass, float),
+            np.ascontiguousarray(mech.gravity, float),
+            np.ascontiguousarray(mech.generalized_mass, float), circ,
+            _sequence_columns(seq), sc, np.ascontiguousarray(mech.friction_speed, float),
+            np.ascontiguousarray(mech.friction_coefficient, float), times, values,
+            np.ascontiguousarray(p.thermal_enabled, dtype=np.bool_))
+
+
+def _sequence_columns(seq) -> np.ndarray:
+    return np.ascontiguousarray(np.column_stack([
+        seq.mode.astype(float), seq.force_start_N, seq.force_rate_N_s, seq.mode_start_s,
+        seq.target_goal_m, seq.target_a_m, seq.target_b_m_s]))
+
+
+def _watch(seq, t_s: float, in_contact: np.ndarray):
+    """What may trigger the sequence's next transition (it confirms with probe)."""
+    s = seq.s
+    n = seq.pads
+    threshold = np.full(n, np.inf)
+    watch = np.zeros(4)
+    if seq.phase == "contact":
+        watch[:3] = 1.0, seq.phase_start_s + s.contact_min_s, s.steady_current_tolerance_per_s
+    elif seq.phase == "pull":
+        threshold[seq.mode == MODE_FORCE] = s.detachment_gap_m
+    elif seq.phase == "lower":
+        watch[3] = 1.0
+    return watch, threshold, np.ascontiguousarray(in_contact, dtype=np.bool_)
+
+
+def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_when_done,
+                 reporter):
+    """The compiled counterpart of simulate's _run_stiff (same arguments and results)."""
+    from .simulate import _observe  # the stiff driver's observation (RHS-based current rate)
+    _check_supported(rig, voltage, external)
+    em = compiled_em(rig.em)
+    sim = rig.cfg.simulation
+    s, n = rig.slices, rig.pads
+    atol = np.empty(rig.ode_size)
+    atol[s["j"]] = sim.atol_current_A
+    atol[s["T"]] = 1e-4
+    atol[s["r"]] = sim.atol_position_m
+    atol[s["theta"]] = sim.atol_position_m
+    atol[s["v"]] = sim.atol_position_m * 1e3
+    atol[s["omega"]] = sim.atol_position_m * 1e3
+    seq = rig.sequence
+    model = _model_tuple(rig, em)
+    full = rig.pack(state)
+    y = np.ascontiguousarray(full[:rig.ode_size])
+    energy = full[rig.ode_size:].copy()
+    t = state.t_s
+    h = 0.0
+    max_step = max(sim.output_interval_s * 20, 1e-3)
+    stats = np.zeros(6, np.int64)
+    totals = np.zeros(6, np.int64)
+    peaks = np.array([-np.inf, 0.0, -np.inf, 0.0])
+    thermal = bool(recorder.thermal)
+    columns = len(recorder.columns)
+    room = int(max_step / recorder.interval_s) + 2
+    rows_capacity = int(min(max((t_end - t) / recorder.interval_s, 1.0), 4000)) + 2 * room
+    last_contact = seq.last_contact_s.astype(float).copy()
+
+    def rhs(tt, yy):
+        return rig.derivatives(tt, yy, voltage(tt))
+
+    segments = 0
+    while t < t_end - 1e-12 and not (stop_when_done and seq.finished):
+        # Transitions due now (scheduled times, conditions already met at a restart).
+        seq.last_contact_s[:] = last_contact
+        obs = _observe(rig, rhs, t, y)
+        for _ in range(_CHAINED_TRANSITIONS):  # e.g. dwell of 0 s: dwell, then done at once
+            if not seq.probe(obs):
+                break
+            phase = seq.phase
+            seq.update(obs)
+            current = rig.unpack(t, np.r_[y, energy])
+            tracker.see(current, float(seq.actuator_force(t, obs.gap_m, obs.gap_rate_m_s)[0]),
+                        phase)
+        if stop_when_done and seq.finished:
+            break
+        last_contact[:] = seq.last_contact_s
+        t_bound = min(t_end, seq.next_scheduled_time())
+        if t_bound <= t + 1e-12:
+            t_bound = t_end
+        model = model[:9] + (_sequence_columns(seq),) + model[10:]
+        watch, threshold, contact_ref = _watch(seq, t, obs.in_contact)
+        rows = np.empty((rows_capacity, columns))
+        stats[:] = 0
+        try:
+            status, t, h, recorder.next_t = _segment(
+                t, y, t_bound, h, energy, model, atol, sim.rtol, max_step, watch, threshold,
+                contact_ref, last_contact, recorder.next_t, recorder.interval_s, rows, thermal,
+                peaks, stats)
+        except (RuntimeError, ZeroDivisionError) as exc:
+            raise SolverError(f"compiled integrator failed after t = {t:.6g} s: {exc}") from None
+        totals += stats
+        segments += 1
+        if stats[_ST_ROWS]:
+            recorder.rows.append(rows[:stats[_ST_ROWS]])
+        if status == _EVENT:
+            h = min(h, 1e-5)  # the loads may jump at the transition
+        if reporter:
+            reporter(t, seq.phase)
+    seq.last_contact_s[:] = last_contact
+    tracker.see_peak(float(peaks[0]), float(peaks[1]))
+    if peaks[2] > tracker.peak_load_cell_N:
+        tracker.peak_load_cell_N, tracker.t_peak_load_s = float(peaks[2]), float(peaks[3])
+    stats_out = {"integrator": "rosenbrock-w (ode23s), compiled", "steps": int(totals[_ST_STEPS]),
+                 "rejected_steps": int(totals[_ST_REJECTED]),
+                 "rhs_evaluations": int(totals[_ST_RHS]),
+                 "jacobian_evaluations": int(totals[_ST_JAC]), "events": int(totals[_ST_EVENTS]),
+                 "segments": segments}
+    return rig.unpack(t, np.r_[y, energy]), stats_out

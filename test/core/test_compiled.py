@@ -1,0 +1,130 @@
+"""method="compiled" (the numba Rosenbrock-W integrator) against the stiff integrator on the
+whole detachment test (contact until steady current, pull ramp, detachment, lift, lower).
+
+The reference is the stiff integrator at rtol 1e-8; the compiled run uses the default
+rtol 1e-5. Tolerances below are about 2-3 times the differences measured when they were
+set (magnetic_circuit, table, lumped; 1 and 10 pads), listed next to each. Absolute times
+are compared from the start of the pull: the end of the contact phase (|dI/dt| <= 2 %/s of
+I) is ill-conditioned, an rtol-sized current error moves it by ~1 ms.
+"""
+import functools
+
+import numpy as np
+import pytest
+
+from magbrake_sim import Rig, load_config, simulate
+from magbrake_sim import compiled
+from magbrake_sim.errors import ModelError, SolverError
+from magbrake_sim.sequence import MODE_FORCE, MODE_FREE, MODE_SERVO
+
+DURATION_S = 0.45
+STEADY_REL = 2e-5  # measured <= 7e-6
+PEAK_REL = 2.5e-3  # measured <= 1.0e-3 (table, 1 pad)
+PEAK_TIME_S = 5e-4  # peak time after detachment; measured <= 1.9e-4 s (table, 1 pad)
+DETACH_TIME_S = 1.5e-5  # detachment time after the pull start; measured <= 5 µs (table)
+DETACH_LOAD_REL = 5e-4  # measured <= 1.9e-4 (lumped)
+ENERGY_RESIDUAL = 2e-3  # |residual| / energy moved; measured <= 6.8e-4 (stiff 1e-3 bound)
+WORK_REL = 4e-3  # mechanical work; measured <= 1.8e-3 (table, 10 pads)
+
+
+def _case(model: str, pads: int):
+    return load_config(None).with_changes(**{
+        "pads.count": pads, "electromagnetic.model": model,
+        "pads.defaults.thermal.enabled": False, "sequence.detachments": 1,
+        "sequence.lift_time_s": 0.05, "sequence.dwell_s": 0.0})
+
+
+@functools.lru_cache(maxsize=None)
+def _runs(model: str, pads: int):
+    cfg = _case(model, pads)
+    reference = simulate(cfg.with_changes(**{"simulation.rtol": 1e-8}), duration_s=DURATION_S)
+    return reference, simulate(cfg, method="compiled", duration_s=DURATION_S)
+
+
+def _pull_start(summary) -> float:
+    return next(p["t_s"] for p in summary["phases"] if p["phase"] == "pull")
+
+
+@pytest.mark.parametrize("pads", [1, 10])
+@pytest.mark.parametrize("model", ["magnetic_circuit", "table", "lumped"])
+def test_compiled_matches_stiff_on_the_detachment_test(model, pads):
+    reference, result = _runs(model, pads)
+    ref, got = reference.summary, result.summary
+    assert got["method"] == "compiled" and got["integrator"]["steps"] > 50
+    assert [p["phase"] for p in got["phases"]] == [p["phase"] for p in ref["phases"]]
+    assert got["steady_current_A"] == pytest.approx(ref["steady_current_A"], rel=STEADY_REL)
+    assert got["peak_current_A"] == pytest.approx(ref["peak_current_A"], rel=PEAK_REL)
+    assert len(got["pad_detachments"]) == len(ref["pad_detachments"]) == pads
+    d_got, d_ref = got["detachments"][0], ref["detachments"][0]
+    assert d_got["load_cell_N"] == pytest.approx(d_ref["load_cell_N"], rel=DETACH_LOAD_REL)
+    assert abs((d_got["t_s"] - _pull_start(got)) - (d_ref["t_s"] - _pull_start(ref))) < DETACH_TIME_S
+    if model != "lumped":  # Eq 15 holds nothing at contact: the current has no peak to time
+        assert abs((got["t_peak_current_s"] - d_got["t_s"])
+                   - (ref["t_peak_current_s"] - d_ref["t_s"])) < PEAK_TIME_S
+    e_got, e_ref = got["energy_balance"], ref["energy_balance"]
+    moved = abs(e_ref["mechanical_work_J"]) + abs(e_ref["magnetic_energy_J"])
+    assert abs(e_got["residual_J"]) < ENERGY_RESIDUAL * moved
+    assert abs(e_got["mechanical_work_J"] - e_ref["mechanical_work_J"]) < WORK_REL * moved
+    assert e_got["supply_J"] == pytest.approx(e_ref["supply_J"], rel=WORK_REL)
+
+
+@pytest.mark.parametrize("pads", [1, 10])
+def test_compiled_timeseries_follow_stiff(pads):
+    """The output grid: same columns and times; the current and the gap agree away from the
+    transitions (which the two runs place within the tolerances above)."""
+    reference, result = _runs("magnetic_circuit", pads)
+    ts, tr = result.timeseries, reference.timeseries
+    assert list(ts) == list(tr)
+    np.testing.assert_allclose(ts["t_s"], tr["t_s"], atol=1e-12)
+    t_pull = _pull_start(result.summary)
+    t_detach = result.summary["detachments"][0]["t_s"]
+    quiet = (ts["t_s"] > t_pull + 0.01) & (ts["t_s"] < t_detach - 0.005)
+    assert quiet.sum() > 100
+    peak = np.abs(tr["ammeter_current_A"]).max()
+    assert np.abs(ts["ammeter_current_A"] - tr["ammeter_current_A"])[quiet].max() < 1e-3 * peak
+    np.testing.assert_allclose(ts["pad1_em_force_N"][quiet], tr["pad1_em_force_N"][quiet], rtol=2e-3)
+    np.testing.assert_allclose(ts["gap_m"][quiet], tr["gap_m"][quiet], atol=1e-7)
+
+
+def test_compiled_rhs_is_the_rigs():
+    """The compiled right-hand side equals Rig.derivatives (the stiff path) at a perturbed
+    state with pads in every actuator mode: circuit, EM, mechanics and actuator law agree."""
+    cfg = _case("magnetic_circuit", 3).with_changes(**{"pads.defaults.thermal.enabled": True})
+    rig = Rig(cfg)
+    seq = rig.sequence
+    seq.mode[:] = [MODE_FREE, MODE_FORCE, MODE_SERVO]
+    seq.force_start_N[:] = 4000.0
+    seq.force_rate_N_s[:] = 3.0e4
+    seq.mode_start_s[:] = 0.01
+    seq.target_goal_m[:], seq.target_a_m[:], seq.target_b_m_s[:] = 0.01, -0.009, 0.2
+    state = rig.initial_state()
+    state.branch_current_A[:] = [4.0, 4.5, 5.0]
+    state.temperature_C[:] = [20.0, 35.0, 60.0]
+    state.mech.position_m[:, 1] += [0.0, 2e-6, 3e-4]
+    state.mech.velocity_m_s[:] = [[1e-3, -2e-3, 0.0], [0.0, 1e-3, 0.0], [0.0, 0.05, 1e-3]]
+    state.mech.angles_rad[:, 0] = [1e-4, -2e-4, 0.0]
+    state.mech.angular_velocity_rad_s[:, 2] = [1e-2, 0.0, -1e-2]
+    y = rig.pack(state)[:rig.ode_size]
+    t = 0.02
+    expected = rig.derivatives(t, y, rig.circuit.profile(t))
+    model = compiled._model_tuple(rig, compiled.compiled_em(rig.em))
+    ws = compiled._workspace(rig.pads, rig.mechanics.contact_points.shape[1])
+    dy, power = np.empty_like(y), np.empty(3)
+    compiled._rhs(t, y, np.nan, model, ws, dy, power)
+    np.testing.assert_allclose(dy, expected, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(power, rig.power(t, np.r_[y, np.zeros(3)], rig.circuit.profile(t)),
+                               rtol=1e-12)
+    np.testing.assert_allclose(ws[10], seq.actuator_force(t, ws[4][:, 1], ws[5][:, 1]),
+                               rtol=1e-12)
+
+
+def test_compiled_refuses_what_it_cannot_run(default_cfg):
+    cfg = default_cfg.with_changes(**{"pads.count": 2})
+    with pytest.raises(ModelError, match="compiled kernel"):
+        simulate(cfg, model="literature", method="compiled", duration_s=0.01)
+    with pytest.raises(SolverError, match="parallel"):
+        simulate(cfg.with_changes(**{"circuit.topology": "series"}), method="compiled",
+                 duration_s=0.01)
+    with pytest.raises(SolverError, match="external commands"):
+        simulate(cfg, method="compiled", duration_s=0.01,
+                 actuator_force_N=lambda t: np.zeros(2))

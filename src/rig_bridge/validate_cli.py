@@ -16,6 +16,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--drive", choices=["auto", "commands", "sequence"], default="auto",
                    help="what drives the simulation (default: the bag's commands if any)")
     p.add_argument("--config", type=Path, default=None, help="rig configuration YAML")
+    p.add_argument("--preroll", type=float, default=0.0, metavar="S",
+                   help="settle S seconds under the first commands before t = 0 (for "
+                        "recordings that start energised, in steady state; commands drive)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--progress", action="store_true", help="simulation progress on stderr")
     live = p.add_argument_group("live comparison (rig_bridge.live_compare), instead of --bag")
@@ -42,7 +45,8 @@ def _validate(args: argparse.Namespace) -> int:
 
     models = [m.strip() for m in args.models.split(",") if m.strip()]
     metrics = validate(args.bag, models, args.out, drive=args.drive, config=args.config,
-                       plots=not args.no_plots, progress=args.progress)
+                       plots=not args.no_plots, progress=args.progress,
+                       preroll_s=args.preroll)
     failed = [m for m, r in metrics["models"].items() if r["status"] != "ok"]
     for model, result in metrics["models"].items():
         if result["status"] != "ok":

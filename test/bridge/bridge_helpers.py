@@ -43,3 +43,16 @@ def write_other_tool_bag(path: Path, store, *, storage: StoragePlugin, version: 
             msg = store.types[msgtype](data=f"hello {k}") if msgtype.endswith("String") else None
             w.write(conn, 1_000 + k * 100_000_000, store.serialize_cdr(msg, msgtype))
     return path
+
+
+def slice_bag(src: Path, dst: Path, start_ns: int) -> Path:
+    """Copy the messages of ``src`` received at or after ``start_ns`` [ns] into ``dst``."""
+    from rig_bridge.reader import open_bag
+
+    with open_bag(src) as bag, BagWriter(dst, typestore=bag.typestore,
+                                         custom_data=bag.custom_data) as out:
+        for conn in bag.connections:
+            out.add_topic(conn.topic, conn.msgtype, msgdef=conn.msgdef.data, rihs01=conn.digest)
+        for conn, t_ns, raw in bag.messages(start_ns=start_ns):
+            out.write(conn.topic, t_ns, raw)
+    return dst

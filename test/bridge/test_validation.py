@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from rosbags.rosbag2 import StoragePlugin
 
-from bridge_helpers import write_other_tool_bag
+from bridge_helpers import slice_bag, write_other_tool_bag
 from magbrake_sim.cli import main
 from rig_bridge.csv_import import ColumnMap, CsvMapping, import_csv
 from rig_bridge.errors import BagExistsError, ValidationError
@@ -103,3 +103,25 @@ def test_commands_drive_needs_actuator_commands(tmp_path) -> None:
     import_csv(csv, tmp_path / "bag", mapping)
     with pytest.raises(ValidationError, match=r"bag: drive 'commands' needs actuator commands"):
         validate(tmp_path / "bag", ["literature"], tmp_path / "out", drive="commands")
+
+
+def test_preroll_starts_a_steady_recording_in_steady_state(tmp_path) -> None:
+    """A recording that starts energised (here: the reference bag from 0.1 s on): without a
+    pre-roll the simulated current rises from zero; with it the first window fits."""
+    from rig_bridge.reader import open_bag
+
+    with open_bag(REFERENCE_BAG) as bag:
+        start_ns = bag.start_ns + 100_000_000
+    sliced = slice_bag(REFERENCE_BAG, tmp_path / "steady", start_ns)
+    cold = validate(sliced, ["magnetic_circuit"], tmp_path / "cold", plots=False)
+    warm = validate(sliced, ["magnetic_circuit"], tmp_path / "warm", plots=False, preroll_s=0.3)
+    first = [m["models"]["magnetic_circuit"]["detachments"][0]["current"]["window_rmse"]
+             for m in (cold, warm)]
+    assert warm["preroll_s"] == 0.3
+    assert first[1] < 0.25 * first[0]
+    assert first[1] < 1.0  # [A] a steady start reproduces the first detachment window
+
+
+def test_preroll_needs_the_commands_drive(tmp_path) -> None:
+    with pytest.raises(ValidationError, match=r"--preroll needs the commands drive"):
+        validate(REFERENCE_BAG, ["literature"], tmp_path / "out", drive="sequence", preroll_s=0.1)

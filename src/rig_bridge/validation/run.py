@@ -119,15 +119,38 @@ def _peak_errors(measured: dict | None, simulated: dict | None) -> dict[str, Any
 
 
 def _simulate_model(rec: Recording, model: str, config: Path | None, drive: str,
-                    progress: bool) -> tuple[dict[str, np.ndarray], dict[str, Any], float]:
+                    progress: bool, preroll_s: float = 0.0,
+                    ) -> tuple[dict[str, np.ndarray], dict[str, Any], float]:
+    """Simulate the recording's span. ``preroll_s`` > 0 first settles the rig for that long
+    under the recording's first commands (winding energised, current steady), for recordings
+    that start in that state; the run then starts from the settled state at recording t = 0."""
     from magbrake_sim.simulate import simulate
 
     resolved, voltage, force = drive_functions(rec, drive)
+    cfg = str(config) if config else None
     t = time.perf_counter()
-    result = simulate(str(config) if config else None, model=model, pads=rec.pads,
-                      duration_s=rec.duration_s, supply_voltage_V=voltage,
-                      actuator_force_N=force, progress=progress)
-    return result.timeseries, result.summary, time.perf_counter() - t
+    initial, shift_s = None, 0.0
+    if preroll_s > 0:
+        if force is None:
+            raise ValidationError("--preroll needs the commands drive (the test sequence would "
+                                  "start pulling during the settling run).")
+        v0, f0 = voltage(0.0), force(0.0)
+
+        def settling_force(tt: float) -> np.ndarray:
+            # none while the current builds up (first half), then a ramp to the first command,
+            # so that no pad is pulled off before its holding force exists
+            return f0 * float(np.clip(2.0 * tt / preroll_s - 1.0, 0.0, 1.0))
+
+        settled = simulate(cfg, model=model, pads=rec.pads, duration_s=preroll_s,
+                           supply_voltage_V=lambda _t: v0, actuator_force_N=settling_force)
+        initial, shift_s = settled.final_state, settled.final_state.t_s
+    run_force = None if force is None else (lambda tt: force(tt - shift_s))
+    result = simulate(cfg, model=model, pads=rec.pads, duration_s=rec.duration_s,
+                      supply_voltage_V=lambda tt: voltage(tt - shift_s),
+                      actuator_force_N=run_force, initial_state=initial, progress=progress)
+    series = dict(result.timeseries)
+    series["t_s"] = series["t_s"] - shift_s  # back on the recording's time base
+    return series, result.summary, time.perf_counter() - t
 
 
 def compare(rec: Recording, sim: dict[str, np.ndarray], detachments: Sequence[float]) -> dict:
@@ -172,9 +195,11 @@ def validate(
     config: Path | None = None,
     plots: bool = True,
     progress: bool = False,
+    preroll_s: float = 0.0,
 ) -> dict[str, Any]:
     """Run every model, write ``metrics.json``, ``report.md`` and plots into ``out`` (created;
-    never overwritten). Returns the metrics. A model that fails is reported, not fatal."""
+    never overwritten). Returns the metrics. A model that fails is reported, not fatal.
+    ``preroll_s``: see :func:`_simulate_model` (for recordings starting in steady state)."""
     from magbrake_sim.em.registry import MODEL_NAMES
 
     out = Path(out)
@@ -187,11 +212,16 @@ def validate(
                               f"{', '.join(MODEL_NAMES)}.")
     rec = load_recording(bag)
     resolved = drive_functions(rec, drive)[0]
+    if preroll_s > 0 and resolved != "commands":
+        raise ValidationError("--preroll needs the commands drive (the test sequence would "
+                              "start pulling during the settling run).")
     metrics, detachments = base_metrics(rec, source=str(Path(bag)), drive=resolved)
+    metrics["preroll_s"] = preroll_s
     series: dict[str, dict[str, np.ndarray]] = {}
     for model in models:
         try:
-            sim, summary, wall = _simulate_model(rec, model, config, resolved, progress)
+            sim, summary, wall = _simulate_model(rec, model, config, resolved, progress,
+                                                 preroll_s)
             result = compare(rec, sim, detachments)
         except MagbrakeError as exc:
             metrics["models"][model] = {"status": "failed", "error": str(exc)}

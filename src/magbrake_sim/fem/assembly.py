@@ -98,16 +98,19 @@ def assemble_tangent(basis: CellBasis, nu: np.ndarray, extra: np.ndarray | None,
                      B: np.ndarray | None) -> np.ndarray:
     """Element tangent matrices (ne, 12, 12): ∫ curl N_a · (ν I + extra b̂ b̂ᵀ) curl N_b."""
     C = basis.curls
-    K = np.matmul(C * (nu * basis.dx)[:, :, None, None], np.swapaxes(C, 2, 3)).sum(axis=1)
+    ne, nq = C.shape[:2]
+    # K_e = Xᵀ X with X the (q·3, 12) stack of √(ν dx) curl N: one small matmul per cell
+    X = (C * np.sqrt(nu * basis.dx)[:, :, None, None]).transpose(0, 2, 1, 3).reshape(ne, 12, -1)
+    K = np.matmul(X, X.transpose(0, 2, 1))
     if extra is not None and B is not None:
         cells = np.nonzero(np.any(extra != 0.0, axis=1))[0]
         if cells.size:
             b = B[cells]
             bn = np.linalg.norm(b, axis=2, keepdims=True)
             bhat = b / np.where(bn > 0, bn, 1.0)
-            Cb = np.einsum("eqai,eqi->eqa", C[cells], bhat)
-            K[cells] += np.einsum("eq,eqa,eqb->eab", extra[cells] * basis.dx[cells], Cb, Cb,
-                                  optimize=True)
+            Cb = np.matmul(C[cells], bhat[..., None])[..., 0]  # (nc, q, 12): curl N · b̂
+            w = extra[cells] * basis.dx[cells]
+            K[cells] += np.matmul(Cb.transpose(0, 2, 1) * w[:, None, :], Cb)
     return K
 
 

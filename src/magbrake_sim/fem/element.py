@@ -117,11 +117,20 @@ class CellBasis:
     dofs: np.ndarray  # (ne, 12) global edge ids
 
     @classmethod
-    def from_mesh(cls, mesh) -> "CellBasis":
+    def from_mesh(cls, mesh, reference: "CellBasis | None" = None,
+                  changed: np.ndarray | None = None) -> "CellBasis":
+        """Basis of ``mesh``; with ``reference`` (same topology), only the ``changed`` cells'
+        curls and volumes are recomputed (cells translated rigidly keep theirs)."""
         corners = mesh.nodes[mesh.cell_nodes()]
         pts, w = gauss_points()
-        curls, det = physical_curls(corners, pts)
-        return cls(curls, det * w[None, :], map_points(corners, pts), mesh.cell_edges())
+        if reference is None or changed is None:
+            curls, det = physical_curls(corners, pts)
+            return cls(curls, det * w[None, :], map_points(corners, pts), mesh.cell_edges())
+        curls, dx = reference.curls.copy(), reference.dx.copy()
+        if changed.size:
+            c, det = physical_curls(corners[changed], pts)
+            curls[changed], dx[changed] = c, det * w[None, :]
+        return cls(curls, dx, map_points(corners, pts), reference.dofs)
 
     def curl(self, a: np.ndarray) -> np.ndarray:
         """B = curl A at the quadrature points (ne, q, 3) for edge values a (n_edges,)."""

@@ -156,11 +156,15 @@ class FemModel(ElectromagneticModel):
                "residual": sol.newton.residuals[-1]}
         if self.pose_derivatives and current != 0.0:
             # ∂ψ/∂y at constant current: one more (chord, warm-started) solve, gap + δ
+            # the step scales with the gap; the difference needs a residual far below the
+            # relative change it measures, hence the tight tolerance (cheap: chord steps)
+            step = max(self.fd_step_m, 1e-3 * float(pose[1]))
             rel2 = rel.copy()
-            rel2[1] += self.fd_step_m
-            up = ref.moved("pad", rel2).solve({"winding": current}, a0=sol.a, rtol=self.rtol,
+            rel2[1] += step
+            up = ref.moved("pad", rel2).solve({"winding": current}, a0=sol.a,
+                                              rtol=min(self.rtol, 1e-10),
                                               reuse=sol.tangent_factor())
-            out["dpsi"][1] = (up.flux_linkage_Wb("winding") - out["psi"]) / self.fd_step_m
+            out["dpsi"][1] = (up.flux_linkage_Wb("winding") - out["psi"]) / step
         return out
 
     def evaluate(self, current_A, pose) -> MagneticState:

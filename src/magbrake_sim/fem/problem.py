@@ -40,7 +40,9 @@ class MagnetostaticProblem:
     def __init__(self, geometry: Geometry, controls: MeshControls | None = None, *,
                  mesh: HexMesh | None = None, backend: str = "superlu",
                  shared: _Shared | None = None, pose: dict[str, np.ndarray] | None = None,
-                 reference_mesh: HexMesh | None = None) -> None:
+                 reference_mesh: HexMesh | None = None,
+                 reference_basis: CellBasis | None = None,
+                 changed_cells: np.ndarray | None = None) -> None:
         self.geometry = geometry
         self.controls = controls or MeshControls()
         self.mesh = mesh if mesh is not None else build_mesh(geometry, self.controls)
@@ -48,7 +50,7 @@ class MagnetostaticProblem:
         self.backend = backend
         self.pose = pose or {}
         self.copies = 2 ** len(self.mesh.symmetry)
-        self.basis = CellBasis.from_mesh(self.mesh)
+        self.basis = CellBasis.from_mesh(self.mesh, reference_basis, changed_cells)
         if shared is None:
             free = free_dofs(self.mesh.edge_nodes(), self.mesh.dirichlet_edges,
                              len(self.mesh.nodes))
@@ -104,13 +106,23 @@ class MagnetostaticProblem:
             self.shared.weights[body_name] = body_weights(self.reference_mesh, self.geometry,
                                                           body)
         centre = self.geometry.reference_point(body)
-        nodes = moved_nodes(self.reference_mesh, self.shared.weights[body_name],
-                            np.asarray(pose, float), centre)
+        pose = np.asarray(pose, float)
+        weights = self.shared.weights[body_name]
+        nodes = moved_nodes(self.reference_mesh, weights, pose, centre)
+        # a translation leaves the cells that move rigidly (all weights 1) or not at all
+        # (all 0) with their reference curls; only the stretched ones are recomputed
+        w_cells = weights[self.reference_mesh.cell_nodes()]
+        stretched = np.any(w_cells != w_cells[:, :1], axis=1)
+        if np.any(pose[3:]):
+            stretched |= np.any(w_cells > 0, axis=1)
+        base = self if self.mesh is self.reference_mesh else None
         return MagnetostaticProblem(self.geometry, self.controls,
                                     mesh=self.reference_mesh.with_nodes(nodes),
                                     backend=self.backend, shared=self.shared,
-                                    pose={body_name: np.asarray(pose, float)},
-                                    reference_mesh=self.reference_mesh)
+                                    pose={body_name: pose},
+                                    reference_mesh=self.reference_mesh,
+                                    reference_basis=None if base is None else base.basis,
+                                    changed_cells=np.nonzero(stretched)[0])
 
     # --- solve -----------------------------------------------------------------------------
     def _full(self, a_free: np.ndarray) -> np.ndarray:

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import warnings
 from pathlib import Path
 
 import pytest
@@ -22,19 +21,10 @@ PEAK_TIME_SAMPLES = 2  # [samples] peak time error allowed at the acquisition ra
 RATE_HZ = 500.0  # [Hz] of the freshly synthesised bag (half the rig's rate: faster tests)
 
 
-@pytest.fixture(autouse=True)
-def _quiet_solver():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # scipy's numerical Jacobian overflows
-        yield
-
-
 @pytest.fixture(scope="module")
 def fresh_bag(tmp_path_factory):
     path = tmp_path_factory.mktemp("synth") / "bag"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        meta = synthesise(path, model="magnetic_circuit", rate_hz=RATE_HZ, seed=7)
+    meta = synthesise(path, model="magnetic_circuit", rate_hz=RATE_HZ, seed=7)
     return path, meta
 
 

@@ -67,6 +67,29 @@ def test_lockstep_graph_matches_the_in_process_simulator_and_repeats_exactly(gra
 
 
 @pytest.mark.slow
+def test_graph_converges_to_the_stiff_in_process_simulator_as_the_tick_shrinks(graph, tmp_path):
+    """At the core's fixed step (simulation.fixed_step_s, 50 µs) the graph meets the issue's
+    criteria against the default (stiff, adaptive) in-process simulator; at the 1 ms real-time
+    tick the partitioned scheme's first-order error shows in the sharp detachment peak (about
+    15 % low, docs/nodes.md), which is why the test above compares at equal steps."""
+    from magbrake_sim.config import load_config
+    from magbrake_sim.simulate import simulate
+
+    cfg = load_config()
+    tick = cfg.simulation.fixed_step_s
+    proc = graph.rig("fine", "--one-process", "--dt", repr(tick), "--duration", str(SHORT_RUN_S),
+                     "--out", str(tmp_path / "fine"), "--no-plot")
+    graph.wait(proc, RUN_TIMEOUT_S)
+    fine = _summary(tmp_path / "fine")
+    reference = simulate(cfg, duration_s=SHORT_RUN_S).summary  # stiff, the default method
+    assert reference["method"] == "stiff"
+    assert fine["peak_current_A"] == pytest.approx(reference["peak_current_A"], rel=REL_TOL)
+    assert abs(fine["t_peak_current_s"] - reference["t_peak_current_s"]) <= 2 * tick
+    assert fine["detachments"][0]["load_cell_N"] == pytest.approx(
+        reference["detachments"][0]["load_cell_N"], rel=REL_TOL)
+
+
+@pytest.mark.slow
 def test_real_time_mode_paces_at_the_rate_factor(graph, tmp_path):
     dt, duration = 0.02, 2.0  # 50 Hz: well within what a loaded 2-core machine sustains
     proc = graph.rig("realtime", "--one-process", "--mode", "realtime", "--rate-factor", "1.0",

@@ -2,12 +2,17 @@
 window around a detachment, per EM model and integrator, and its growth with pad count.
 
     .venv/bin/python benchmarks/bench_core.py [--pads 1,10,100] [--repeat 3] [--markdown FILE]
+        [--methods stiff,compiled,fixed] [--models lumped,table,magnetic_circuit]
 
 Each case: the rig is first settled in contact at steady current (not timed), then the timed
 run starts a force ramp that detaches every pad about 0.1 s into the 0.35 s window (ramp from
-80 % of the pad's holding force plus weight, 20 % more in 0.1 s). Every configuration runs in
+80 % of the pad's breakaway force plus weight, 20 % more in 0.1 s). Every configuration runs in
 the same process, side by side; the figure is the best of --repeat runs (the machine is shared
-and noisy). Compilation (numba) is warmed up before timing.
+and noisy). Compilation (numba) is warmed up before timing. The wall time is that of the whole
+simulate() call (rig set-up, integration, outputs, summary). Methods: ``stiff`` (scipy Radau,
+the default), ``compiled`` (numba Rosenbrock-W, models with a compiled kernel only) and
+``fixed`` (the nodes' partitioned step, 10 pads at most). The scaling exponent is the slope of
+log(wall) against log(pads) between consecutive pad counts.
 """
 from __future__ import annotations
 
@@ -19,7 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from magbrake_sim import load_config, simulate
+from magbrake_sim.compiled import compiled_em
 from magbrake_sim.em import create_model
+from magbrake_sim.errors import ModelError
 
 WINDOW_S = 0.35
 MODELS = ["literature", "lumped", "table", "magnetic_circuit"]
@@ -32,8 +39,15 @@ def window_case(model: str, pads: int, method: str):
     settled = simulate(cfg.with_changes(**{"sequence.enabled": False}), duration_s=0.4)
     state = settled.final_state
     current = settled.timeseries["pad1_current_A"][-1]
-    hold = -create_model(model, cfg.with_changes(**{"pads.count": 1})).evaluate(
-        [current], np.zeros((1, 6))).force_N[0, 1] + 30.0 * 9.81
+    # The breakaway force: the largest pull over the gap (at contact for the magnetic
+    # circuit; near 0.1 mm for the table, whose L'(y) is steepest there), plus the weight.
+    em = create_model(model, cfg.with_changes(**{"pads.count": 1}))
+    poses = np.zeros((1, 6))
+    pull = []
+    for gap in np.linspace(0.0, 1e-3, 101):
+        poses[0, 1] = gap
+        pull.append(-em.evaluate([current], poses).force_N[0, 1])
+    hold = max(pull) + 30.0 * 9.81
     run_cfg = cfg.with_changes(**{
         "sequence.detachments": 1, "sequence.contact_min_s": 0.0,
         "sequence.pull_start_N": 0.8 * hold, "sequence.pull_rate_N_per_s": 0.2 * hold / 0.1,
@@ -50,16 +64,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pads", default="1,10,100")
     parser.add_argument("--models", default=",".join(MODELS))
-    parser.add_argument("--methods", default="stiff,fixed")
+    parser.add_argument("--methods", default="stiff,compiled,fixed")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--markdown", type=Path, default=None, help="append a results table")
     args = parser.parse_args()
     pads_list = [int(p) for p in args.pads.split(",")]
     rows = []
-    print(f"{'model':18s} {'method':6s} {'pads':>5s} {'wall_s':>9s} {'ratio':>9s} "
+    print(f"{'model':18s} {'method':8s} {'pads':>5s} {'wall_s':>9s} {'ratio':>9s} "
           f"{'steps':>7s} {'detached':>9s}")
-    for method in args.methods.split(","):
-        for model in args.models.split(","):
+    for model in args.models.split(","):
+        for method in args.methods.split(","):
+            if method == "compiled":
+                try:
+                    compiled_em(create_model(model, load_config(None).with_changes(
+                        **{"pads.count": 1})))
+                except ModelError:
+                    continue  # no compiled kernel for this model
             for pads in pads_list:
                 if method == "fixed" and pads > 10:
                     continue  # the fixed-step scheme is the nodes' tick, not a batch tool
@@ -70,8 +90,12 @@ def main() -> None:
                 steps = result.summary["integrator"]["steps"]
                 detached = len(result.summary["pad_detachments"])
                 rows.append((model, method, pads, best, ratio, steps, detached))
-                print(f"{model:18s} {method:6s} {pads:5d} {best:9.4f} {ratio:9.4f} {steps:7d} "
+                print(f"{model:18s} {method:8s} {pads:5d} {best:9.4f} {ratio:9.4f} {steps:7d} "
                       f"{detached:9d}", flush=True)
+    exponents = _scaling(rows)
+    for (model, method), slopes in exponents.items():
+        print(f"scaling {model} {method}: " + ", ".join(
+            f"{a}->{b} pads: {e:.2f}" for a, b, e in slopes))
     if args.markdown:
         with args.markdown.open("a") as f:
             f.write(f"\n### {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
@@ -81,6 +105,23 @@ def main() -> None:
             for model, method, pads, best, ratio, steps, detached in rows:
                 f.write(f"| {model} | {method} | {pads} | {best:.4f} | {ratio:.4f} | {steps} | "
                         f"{detached} |\n")
+            f.write("\nScaling exponent (d log wall / d log pads):\n\n")
+            for (model, method), slopes in exponents.items():
+                f.write(f"- {model}, {method}: " + ", ".join(
+                    f"{a}→{b} pads {e:.2f}" for a, b, e in slopes) + "\n")
+
+
+def _scaling(rows) -> dict[tuple[str, str], list[tuple[int, int, float]]]:
+    """Slope of log(wall) against log(pads) between consecutive pad counts."""
+    by_case: dict[tuple[str, str], list[tuple[int, float]]] = {}
+    for model, method, pads, best, *_ in rows:
+        by_case.setdefault((model, method), []).append((pads, best))
+    out = {}
+    for key, points in by_case.items():
+        points.sort()
+        out[key] = [(a, b, float(np.log(wb / wa) / np.log(b / a)))
+                    for (a, wa), (b, wb) in zip(points, points[1:])]
+    return {k: v for k, v in out.items() if v}
 
 
 if __name__ == "__main__":

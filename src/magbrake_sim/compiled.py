@@ -46,6 +46,8 @@ _NL = 14  # local states per pad: j, T, r (3), θ (3), v (3), ω (3)
 _D = 1.0 / (2.0 + math.sqrt(2.0))
 _E32 = 6.0 + math.sqrt(2.0)
 _MAX_STEPS_PER_CALL = 200000
+_REJECTION_JACOBIAN_AGE = 4  # accepted steps before a rejection refreshes the Jacobian
+_KEEP_STEP_FACTOR = 1.2  # step growth below this keeps the step (no refactorisation)
 _CHAINED_TRANSITIONS = 8  # sequence transitions applied at one instant, at most
 _JACOBIAN_MAX_AGE = 40  # accepted steps before a fresh Jacobian (it is a W-method: any J works)
 _EM_CODES = {MagneticCircuitModel: (0, "magnetic_circuit"), LumpedModel: (1, "lumped"),
@@ -317,6 +319,35 @@ def _interpolate(y0, k1, k2, h, s, out):
 
 
 @numba.njit(cache=True)
+def _pad_in_contact_at(y0, k1, k2, h, s, model, ws, p):
+    """Whether pad p is in contact at t0 + s h on the step's dense output, evaluating pad p
+    only (a contact-loss search per pad then costs O(1), not O(n))."""
+    r2, th2, v2, w2, pose, rate, arms, pvel = ws[:8]
+    cforce, cmom, normal = ws[12], ws[13], ws[14]
+    com, points, sc = model[3], model[4], model[10]
+    n = pose.shape[0]
+    a = s * (1.0 - s) / (1.0 - 2.0 * _D)
+    b = s * (s - 2.0 * _D) / (1.0 - 2.0 * _D)
+    for c in range(3):
+        i = 2 * n + 3 * p + c
+        r2[p, c] = y0[i] + h * (a * k1[i] + b * k2[i])
+        i += 3 * n
+        th2[p, c] = y0[i] + h * (a * k1[i] + b * k2[i])
+        i += 3 * n
+        v2[p, c] = y0[i] + h * (a * k1[i] + b * k2[i])
+        i += 3 * n
+        w2[p, c] = y0[i] + h * (a * k1[i] + b * k2[i])
+    q = slice(p, p + 1)
+    kinematics(r2[q], th2[q], v2[q], w2[q], com[q], points[q], pose[q], rate[q], arms[q], pvel[q])
+    contact_loads(r2[q], arms[q], pvel[q], sc[3], sc[4], model[11], model[12], cforce[q], cmom[q],
+                  normal[q])
+    for c in range(normal.shape[1]):
+        if normal[p, c] > 0.0:
+            return True
+    return False
+
+
+@numba.njit(cache=True)
 def _in_contact(normal, out):
     for k in range(normal.shape[0]):
         c = False
@@ -376,10 +407,16 @@ def _sample(t, y, model, ws, row, thermal):
 
 @numba.njit(cache=True)
 def _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, z, local, k1, k2, k3, y1, f1,
-          ynew, f2, power, stats):
+          ynew, f2, power, stats, factored):
     """One Rosenbrock-W step: ynew, f2 = f(t + h, ynew), the error estimate in k3 and the
     power at ynew in ``power``."""
-    denominator = _factor(jac, coupling, h, lu, piv, z, local)
+    # W is refactored only for a new step size or Jacobian: factored = (h, Jacobian count,
+    # Sherman–Morrison denominator) of the LU in lu/piv/z.
+    if factored[0] != h or factored[1] != stats[_ST_JAC]:
+        factored[2] = _factor(jac, coupling, h, lu, piv, z, local)
+        factored[0] = h
+        factored[1] = stats[_ST_JAC]
+    denominator = factored[2]
     m = y.shape[0]
     hd = h * _D
     for i in range(m):
@@ -431,6 +468,7 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
     coupling, lu, piv, z = np.empty(n), np.empty((n, _NL, _NL)), np.empty((n, _NL), np.int64), \
         np.empty(m)
     local = np.empty(_NL)
+    factored = np.array([-1.0, -1.0, 0.0])
     power = np.empty(3)
     contact_prev, contact_now, contact_tmp = (np.empty(n, np.bool_), np.empty(n, np.bool_),
                                               np.empty(n, np.bool_))
@@ -460,7 +498,7 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
             h = t_bound - t
             last = True
         _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, z, local, k1, k2, k3, y1, f1,
-              ynew, f2, power, stats)
+              ynew, f2, power, stats, factored)
         err = 0.0
         for i in range(m):
             scale = atol[i] + rtol * max(abs(y[i]), abs(ynew[i]))
@@ -468,7 +506,9 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
         err = math.sqrt(err / m)
         if not (err <= 1.0):  # also catches NaN
             stats[_ST_REJECTED] += 1
-            if not jac_fresh:
+            # A fresh Jacobian only if the current one has served a few steps: rejections at
+            # kinks of the model (PCHIP tables, contact switches) are not cured by a new J.
+            if not jac_fresh and jac_age >= _REJECTION_JACOBIAN_AGE:
                 _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power,
                           stats)
                 jac_fresh = True
@@ -496,7 +536,7 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
                     lo = mid
             h = hi * h
             _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, z, local, k1, k2, k3, y1,
-                  f1, ynew, f2, power, stats)
+                  f1, ynew, f2, power, stats, factored)
             stats[_ST_EVENTS] += 1
         t_new = t + h
         # Energies: trapezoidal rule on the accepted states (both powers are by-products).
@@ -536,10 +576,7 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
                 lo, hi = 0.0, 1.0
                 while (hi - lo) * h > EVENT_RESOLUTION_S:
                     mid = 0.5 * (lo + hi)
-                    _interpolate(y, k1, k2, h, mid, yprobe)
-                    _geometry(yprobe, model, ws)  # contact needs no EM evaluation
-                    _in_contact(ws[14], contact_tmp)
-                    if contact_tmp[p]:
+                    if _pad_in_contact_at(y, k1, k2, h, mid, model, ws, p):
                         lo = mid
                     else:
                         hi = mid
@@ -573,6 +610,8 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
             jac_age = 0
             jac_fresh = True
         factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.8 * err ** (-1.0 / 3.0)))
+        if 1.0 <= factor <= _KEEP_STEP_FACTOR:
+            factor = 1.0  # keep h (and the LU of W) rather than grow it a little
         h *= factor
     else:
         status = _CONTINUE

@@ -304,7 +304,8 @@ def _run_stiff(rig, state, t_end, voltage, external, recorder, tracker, stop_whe
                     lambda tt: not rig.mechanics.in_contact(rig._views(dense(tt))[2])[k], t_old, t_new)
             in_contact = now_contact
             phase = rig.sequence.phase
-            obs = _observe(rig, rhs, t_new, y_new)
+            if external is not None or restart:  # else the probe's observation is this one
+                obs = _observe(rig, rhs, t_new, y_new)
             if external is None:
                 rig.sequence.update(obs)
             load = float(rig.sequence.actuator_force(t_new, obs.gap_m, obs.gap_rate_m_s)[0]

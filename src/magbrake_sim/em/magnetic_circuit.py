@@ -235,16 +235,15 @@ class MagneticCircuitModel(ElectromagneticModel):
         self.rail_bh = rail_bh
         self._out = np.zeros((pads, OUT_COLUMNS))
         self._guess = np.zeros(pads)  # Φ_g of the last call: Newton's warm start
+        self._packed: tuple[np.ndarray, np.ndarray] | None = None
 
     def evaluate(self, current_A, pose) -> MagneticState:
         i, x = self._as_inputs(current_A, pose, self.pads)
-        p = self.params
         out = self._out
-        _circuit_kernel(np.ascontiguousarray(i), np.ascontiguousarray(x), p["turns"],
-                        p["residual_gap"], p["pole_length"], p["pole_width"], p["pole_offset"],
-                        self.fringing, p["core_length"], p["core_area"], p["rail_length"],
-                        p["rail_area"], p["leakage"], *self.core_bh.tables(),
-                        *self.rail_bh.tables(), self._guess, out)
+        if self._packed is None:  # the parameters are fixed once the model is used
+            self._packed = self.packed()
+        circuit_packed(np.ascontiguousarray(i), np.ascontiguousarray(x), *self._packed,
+                       self._guess, out)
         self._guess[:] = out[:, 20]
         if not np.all(np.isfinite(out[:, :16])):
             raise SolverError("magnetic_circuit: non-finite result (check the pad parameters)")

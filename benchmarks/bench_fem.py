@@ -192,10 +192,10 @@ def in_loop() -> None:
     print("## 4. In the loop (FemModel, 10 identical pads, normal problem)")
     coarse = pad_for_cells(1600)
     section_in_loop(coarse, 0.005, "paper-resolution mesh")
+    section_in_loop(coarse, 0.005, "paper-resolution mesh", pose_derivatives="difference")
     section_in_loop(coarse, 0.005, "paper-resolution mesh", exact_inductance=False)
-    section_in_loop(coarse, 0.005, "paper-resolution mesh", exact_inductance=False,
-                    pose_derivatives=False)
-    section_in_loop(PadGeometry(), 0.005, "default mesh", exact_inductance=False)
+    section_in_loop(coarse, 0.01, "paper-resolution mesh")
+    section_in_loop(PadGeometry(), 0.005, "default mesh")
 
 
 if __name__ == "__main__":

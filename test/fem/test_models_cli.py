@@ -95,3 +95,14 @@ def test_cli_reports_bad_geometry(tmp_path, capsys) -> None:
         "hi: [0.01, 0.01, 0.01], material: bar_iron}", 1))
     assert main(["fem", "solve", str(bad)]) == 1
     assert "overlap" in capsys.readouterr().err
+
+
+def test_fem_model_reciprocity_matches_difference_of_flux(coarse) -> None:
+    """∂ψ/∂y from the linearised stress along ∂A/∂i equals a difference of ψ in the gap."""
+    pad = PadGeometry(**coarse)
+    pose = np.zeros((1, 6))
+    pose[0, 1] = 0.002
+    recip = FemModel(1, pad).evaluate(np.array([12.0]), pose)
+    diff = FemModel(1, pad, pose_derivatives="difference").evaluate(np.array([12.0]), pose)
+    assert recip.dflux_dpose[0, 1] == pytest.approx(diff.dflux_dpose[0, 1], rel=0.02)
+    assert abs(recip.dflux_dpose[0, 0]) < 1e-6 * abs(recip.dflux_dpose[0, 1])

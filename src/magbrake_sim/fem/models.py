@@ -11,6 +11,8 @@ Normal problem only: x, z, and the angles do not enter; force x, z and moments a
 pose within ``reuse_rtol``) are solved once; each pose keeps a reference mesh that is
 deformed for nearby poses (warm start from the previous solution, chord iterations with the
 previous tangent factor) and remeshed when the gap changes by more than ``remesh_fraction``.
+∂ψ/∂x comes from reciprocity, ∂(F, M)/∂i of the linearised Maxwell stress along ∂A/∂i
+(``pose_derivatives="difference"``: a difference of ψ over a second solve instead).
 """
 from __future__ import annotations
 
@@ -86,7 +88,7 @@ class FemModel(ElectromagneticModel):
 
     def __init__(self, pads: int, pad: PadGeometry | None = None, *,
                  remesh_fraction: float = 0.25, reuse_rtol: float = 1e-9,
-                 pose_derivatives: bool = True, fd_step_m: float = 2e-6,
+                 pose_derivatives: bool | str = True, fd_step_m: float = 2e-6,
                  rtol: float = 2.5e-6, exact_inductance: bool = True) -> None:
         super().__init__(pads)
         self.pad = pad or PadGeometry()
@@ -154,10 +156,9 @@ class FemModel(ElectromagneticModel):
                "moment": mst.moment_Nm, "W": sol.energy_J(), "Wc": sol.coenergy_J(),
                "dpsi": np.zeros(6), "iterations": sol.newton.iterations,
                "residual": sol.newton.residuals[-1]}
-        if self.pose_derivatives and current != 0.0:
-            # ∂ψ/∂y at constant current: one more (chord, warm-started) solve, gap + δ
-            # the step scales with the gap; the difference needs a residual far below the
-            # relative change it measures, hence the tight tolerance (cheap: chord steps)
+        if self.pose_derivatives == "difference" and current != 0.0:
+            # ∂ψ/∂y by a one-sided difference (a second, chord-iterated solve); the step
+            # scales with the gap and the residual must be far below the change it measures
             step = max(self.fd_step_m, 1e-3 * float(pose[1]))
             rel2 = rel.copy()
             rel2[1] += step
@@ -165,6 +166,11 @@ class FemModel(ElectromagneticModel):
                                               rtol=min(self.rtol, 1e-10),
                                               reuse=sol.tangent_factor())
             out["dpsi"][1] = (up.flux_linkage_Wb("winding") - out["psi"]) / step
+        elif self.pose_derivatives:
+            # reciprocity ∂ψ/∂x = ∂(F, M)/∂i: linearised Maxwell stress along ∂A/∂i, which
+            # the inductance solve already gave (one back-substitution, no second solve)
+            dF = maxwell_force(sol, "pad", d_edges=sol.dflux_dcurrent_solution("winding"))
+            out["dpsi"] = np.concatenate([dF.force_N, dF.moment_Nm])
         return out
 
     def evaluate(self, current_A, pose) -> MagneticState:

@@ -27,13 +27,14 @@ class BodyForce:
     moment_Nm: np.ndarray  # (3,) about the body's reference point (moved with it)
 
 
-def _face_samples(sol: Solution, axis: int, index: int, ranges, outward: float):
-    """Points, B and n dA at 2x2 Gauss points of the faces of plane ``index`` along ``axis``."""
+def _face_samples(sol: Solution, axis: int, index: int, ranges, outward: float,
+                  edges: np.ndarray):
+    """Points, B and n dA at 2x2 Gauss points of the faces of plane ``index`` along ``axis``
+    (B = curl of the edge values ``edges``)."""
     mesh = sol.problem.mesh
     t1, t2 = _TANGENTS[axis]
     g2, w2 = gauss_points(2)
     Bs, pts, nda = [], None, None
-    edges = sol.edge_values()
     for side, xi in ((index - 1, 1.0), (index, 0.0)):
         ijk = [None, None, None]
         ijk[axis] = np.array([side])
@@ -64,12 +65,19 @@ def _mirror(points, vectors, symmetry):
     return points, vectors
 
 
-def maxwell_force(sol: Solution, body_name: str) -> BodyForce:
-    """Force [N] and moment [N m] on a body from the stress tensor on its enclosure."""
+def maxwell_force(sol: Solution, body_name: str,
+                  d_edges: np.ndarray | None = None) -> BodyForce:
+    """Force [N] and moment [N m] on a body from the stress tensor on its enclosure.
+
+    With ``d_edges`` (a field increment δA, e.g. ∂A/∂i), the linearised stress gives the
+    derivative of force and moment along it (for reciprocity: ∂F/∂i = ∂ψ/∂x)."""
     prob = sol.problem
     geo, mesh = prob.geometry, prob.reference_mesh
     body = prob.body(body_name)
     elo, ehi = geo.enclosure(body)
+    edges = sol.edge_values()
+    if d_edges is not None:
+        d_edges = prob._full(d_edges)
     on_plane = {s.axis for s in mesh.symmetry}
     # on a symmetry axis the enclosure's lower half is the mirror image: start at the plane
     lo_idx = [0 if a in on_plane and elo[a] <= mesh.coords[a][0] else
@@ -81,9 +89,16 @@ def maxwell_force(sol: Solution, body_name: str) -> BodyForce:
         for idx, outward in ((lo_idx[a], -1.0), (hi_idx[a], 1.0)):
             if idx == 0 and a in on_plane:
                 continue  # a symmetry plane is not part of the closed surface
-            pts, B, nda = _face_samples(sol, a, idx, ranges, outward)
+            pts, B, nda = _face_samples(sol, a, idx, ranges, outward, edges)
             bn = np.einsum("ni,ni->n", B, nda)
-            traction = (B * bn[:, None] - 0.5 * np.einsum("ni,ni->n", B, B)[:, None] * nda) / MU0
+            if d_edges is None:
+                traction = (B * bn[:, None]
+                            - 0.5 * np.einsum("ni,ni->n", B, B)[:, None] * nda) / MU0
+            else:
+                _, dB, _ = _face_samples(sol, a, idx, ranges, outward, d_edges)
+                dbn = np.einsum("ni,ni->n", dB, nda)
+                traction = (dB * bn[:, None] + B * dbn[:, None]
+                            - np.einsum("ni,ni->n", B, dB)[:, None] * nda) / MU0
             P.append(pts)
             T.append(traction)
     pts, tr = _mirror(np.concatenate(P), np.concatenate(T), mesh.symmetry)

@@ -192,9 +192,12 @@ class ClockNode(Node):
                 now - self._opened_wall > self.p["resend_timeout_s"]:
             self.resends += 1
             waiting = sorted(set(self.participants) - self.acked)
-            self.get_logger().warn(f"tick {self.tick} not acknowledged by {', '.join(waiting)}"
-                                   f" within {self.p['resend_timeout_s']:g} s: re-sending",
-                                   throttle_duration_sec=5.0)
+            text = (f"tick {self.tick} not acknowledged by {', '.join(waiting)} within "
+                    f"{self.p['resend_timeout_s']:g} s: re-sending")
+            if self.tick == 0:  # endpoints still being discovered: expected at start
+                self.get_logger().info(text, throttle_duration_sec=5.0)
+            else:
+                self.get_logger().warning(text, throttle_duration_sec=5.0)
             self._reopen()
         if now - self._last_status_wall >= STATUS_PERIOD_S:
             self._publish_status()

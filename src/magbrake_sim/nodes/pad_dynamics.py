@@ -81,7 +81,7 @@ class PadDynamicsNode(Participant):
         self._publish_markers()
         self.diagnostics = DiagnosticsReporter(self, "magbrake pad dynamics", self._diagnostics)
         if TFMessage is None:
-            self.get_logger().warn("tf2_msgs is not installed: no /tf")
+            self.get_logger().warning("tf2_msgs is not installed: no /tf")
         self.join()
 
     def ready(self, tick: int) -> bool:

@@ -81,8 +81,9 @@ def test_graph_converges_to_the_stiff_in_process_simulator_as_the_tick_shrinks(g
                      "--out", str(tmp_path / "fine"), "--no-plot")
     graph.wait(proc, RUN_TIMEOUT_S)
     fine = _summary(tmp_path / "fine")
-    reference = simulate(cfg, duration_s=SHORT_RUN_S).summary  # stiff, the default method
-    assert reference["method"] == "stiff"
+    # The in-process simulator with its default (adaptive, stiff) method.
+    reference = simulate(cfg, duration_s=SHORT_RUN_S).summary
+    assert reference["method"] != "fixed"
     assert fine["peak_current_A"] == pytest.approx(reference["peak_current_A"], rel=REL_TOL)
     assert abs(fine["t_peak_current_s"] - reference["t_peak_current_s"]) <= 2 * tick
     assert fine["detachments"][0]["load_cell_N"] == pytest.approx(

@@ -11,7 +11,7 @@ PIP := $(VENV)/bin/pip
 OUT ?= out/default
 PYTEST_ARGS ?=
 
-.PHONY: setup run test bench clean
+.PHONY: setup run simulate test bench clean
 
 setup: $(VENV)/.stamp-install $(VENV)/.stamp-msgs
 
@@ -36,8 +36,16 @@ $(VENV)/.stamp-msgs: $(VENV)/.stamp-reqs requirements-build.txt $(MSGS)/setup.py
 	$(PIP) install --quiet --no-deps --no-build-isolation --force-reinstall ./$(MSGS)
 	touch $@
 
+# The main job: the emulated rig as a ROS 2 graph in lockstep on the default configuration
+# (all nodes in one process; a 0.2 ms tick keeps the detachment current peak within 2 % of the
+# in-process stiff simulator, see docs/nodes.md). `magbrake rig` alone runs one process per node.
+RIG_ARGS ?= --one-process --dt 2e-4
 run: setup
-	$(VENV)/bin/magbrake simulate --out $(OUT)
+	$(VENV)/bin/magbrake rig $(RIG_ARGS) --out $(OUT)
+
+# The same test in process, without ROS.
+simulate: setup
+	$(VENV)/bin/magbrake simulate --out out/simulate
 
 test: setup
 	$(PY) -m pytest $(PYTEST_ARGS)

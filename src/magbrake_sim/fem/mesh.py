@@ -77,9 +77,9 @@ def estimate_memory_bytes(cells: int) -> int:
     """Peak memory of assembling and factorising a mesh of ``cells`` bricks.
 
     Per cell: curl basis at 8 points (2.3 kB), element matrices and COO indices (3.5 kB),
-    B, H, tangents at the points (1 kB). The sparse factor of ~3 edge DOFs per cell grows like
-    n^(4/3) for 3D nested-dissection-like orderings; the constant was measured with SuperLU
-    (benchmarks/results_fem.md).
+    B, H, tangents at the points (1 kB). The sparse factor of ~2 free DOFs per cell grows like
+    n^(4/3) for 3D nested-dissection orderings; the constant is conservative: SuperLU's
+    factor in our ordering held 23.7 M entries (0.3 GB) at 55 k DOFs, the formula says 1.6 GB.
     """
     dofs = 3.0 * cells
     return int(cells * 7000 + 12.0 * 60.0 * dofs ** (4.0 / 3.0))

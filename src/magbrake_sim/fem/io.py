@@ -147,7 +147,11 @@ def pad_from_rig_file(path: str | Path) -> PadGeometry:
     ``pads.defaults.turns``, ``electromagnetic.magnetic_circuit.{pole_length_m, pole_width_m,
     pole_offset_m}`` and ``electromagnetic.fem.pad`` (PadGeometry keys, which win).
     A file with a top-level ``pad`` mapping (a parametric geometry file) is accepted too."""
-    data = read_yaml(path)
+    return pad_from_rig_dict(read_yaml(path), str(path))
+
+
+def pad_from_rig_dict(data: dict[str, Any], path: str = "<configuration>") -> PadGeometry:
+    """:func:`pad_from_rig_file` for a configuration already read (e.g. a RigConfig dump)."""
     if "pad" in data and isinstance(data["pad"], dict):
         spec = {k: v for k, v in data["pad"].items() if k not in ("gap_m", "current_A")}
         return PadGeometry.from_dict(spec, where=f"{path}: pad")

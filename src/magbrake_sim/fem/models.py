@@ -27,7 +27,7 @@ from .post import maxwell_force
 from .problem import MagnetostaticProblem, Solution
 from .tables import DEFAULT_GRID, FluxForceMap, TableGrid, cached_map
 
-__all__ = ["FluxMapModel", "FemModel"]
+__all__ = ["FluxMapModel", "FemModel", "flux_map_from_config", "fem_from_config"]
 
 _LOG_SHIFT_M = 2e-4  # y_s in s = log(y + y_s): resolves the sub-millimetre range
 
@@ -197,3 +197,23 @@ class FemModel(ElectromagneticModel):
         return MagneticState(psi, L, dflux, force, moment, W, Wc,
                              {"model": self.name, "unique_solves": len(done),
                               "newton_iterations": iterations})
+
+
+def _pad_of(cfg) -> PadGeometry:
+    from .io import pad_from_rig_dict
+    return pad_from_rig_dict(cfg.model_dump(), str(cfg.source or "<configuration>"))
+
+
+def flux_map_from_config(cfg) -> FluxMapModel:
+    """The ``flux_map`` model for a rig configuration (the registry's factory): the pad built
+    from the configuration, its maps from the cache or the shipped tables (computed, with
+    progress on stderr, on first use for another pad)."""
+    from .tables import _progress  # the maps are computed with progress on stderr
+    return FluxMapModel(cfg.pads.count, _pad_of(cfg), progress=_progress)
+
+
+def fem_from_config(cfg) -> FemModel:
+    """The ``fem`` model for a rig configuration; ``electromagnetic.fem`` keys other than
+    ``pad`` are FemModel options (remesh_fraction, reuse_rtol, rtol, ...)."""
+    options = {k: v for k, v in (cfg.electromagnetic.fem or {}).items() if k != "pad"}
+    return FemModel(cfg.pads.count, _pad_of(cfg), **options)

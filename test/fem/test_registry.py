@@ -1,0 +1,32 @@
+"""The complete model's EM models are reachable by name from a rig configuration."""
+import numpy as np
+import pytest
+
+from magbrake_sim import load_config, simulate
+from magbrake_sim.em import create_model
+
+
+def test_flux_map_from_the_default_rig_runs_the_detachment_test():
+    cfg = load_config(None).with_changes(**{"pads.count": 2, "sequence.detachments": 1,
+                                            "pads.defaults.thermal.enabled": False})
+    result = simulate(cfg, model="flux_map")
+    s = result.summary
+    assert s["model"] == "flux_map"
+    assert s["steady_current_A"] == pytest.approx(s["steady_current_expected_A"], rel=1e-4)
+    # The FEM pad holds kilonewtons at contact and the current rises at detachment.
+    assert s["detachments"][0]["load_cell_N"] > 3000.0
+    assert s["peak_current_A"] > 1.5 * s["steady_current_A"]
+    e = s["energy_balance"]
+    assert abs(e["residual_J"]) < 1e-3 * (abs(e["mechanical_work_J"]) + abs(e["magnetic_energy_J"]))
+
+
+def test_fem_model_is_built_from_the_rig_configuration():
+    cfg = load_config(None).with_changes(**{"pads.count": 3})
+    model = create_model("fem", cfg)
+    assert model.name == "fem" and model.pads == 3
+    assert model.pad.turns == cfg.pads.defaults.turns
+    flux_map = create_model("flux_map", cfg)
+    pose = np.zeros((3, 6))
+    pose[:, 1] = 1e-3
+    state = flux_map.evaluate(np.full(3, 4.0), pose)
+    assert np.all(state.force_N[:, 1] < 0)  # attracting

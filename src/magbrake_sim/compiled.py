@@ -47,7 +47,6 @@ _D = 1.0 / (2.0 + math.sqrt(2.0))
 _E32 = 6.0 + math.sqrt(2.0)
 _MAX_STEPS_PER_CALL = 200000
 _REJECTION_JACOBIAN_AGE = 4  # accepted steps before a rejection refreshes the Jacobian
-_KEEP_STEP_FACTOR = 1.2  # step growth below this keeps the step (no refactorisation)
 _CHAINED_TRANSITIONS = 8  # sequence transitions applied at one instant, at most
 _JACOBIAN_MAX_AGE = 40  # accepted steps before a fresh Jacobian (it is a W-method: any J works)
 _EM_CODES = {MagneticCircuitModel: (0, "magnetic_circuit"), LumpedModel: (1, "lumped"),
@@ -610,8 +609,6 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
             jac_age = 0
             jac_fresh = True
         factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.8 * err ** (-1.0 / 3.0)))
-        if 1.0 <= factor <= _KEEP_STEP_FACTOR:
-            factor = 1.0  # keep h (and the LU of W) rather than grow it a little
         h *= factor
     else:
         status = _CONTINUE

@@ -70,8 +70,9 @@ def test_compiled_matches_stiff_on_the_detachment_test(model, pads):
 
 @pytest.mark.parametrize("pads", [1, 10])
 def test_compiled_timeseries_follow_stiff(pads):
-    """The output grid: same columns and times; the current and the gap agree away from the
-    transitions (which the two runs place within the tolerances above)."""
+    """The output grid: same columns and times; current, gap and EM force agree during the
+    pull, before the detachment (measured: current <= 7e-7 of its peak, gap <= 4e-11 m, EM
+    force <= 4e-7 of its largest value)."""
     reference, result = _runs("magnetic_circuit", pads)
     ts, tr = result.timeseries, reference.timeseries
     assert list(ts) == list(tr)
@@ -80,10 +81,13 @@ def test_compiled_timeseries_follow_stiff(pads):
     t_detach = result.summary["detachments"][0]["t_s"]
     quiet = (ts["t_s"] > t_pull + 0.01) & (ts["t_s"] < t_detach - 0.005)
     assert quiet.sum() > 100
+    # Compare at the same time since the pull start (the end of contact is ill-conditioned).
+    shifted = ts["t_s"][quiet] - t_pull + _pull_start(reference.summary)
     peak = np.abs(tr["ammeter_current_A"]).max()
-    assert np.abs(ts["ammeter_current_A"] - tr["ammeter_current_A"])[quiet].max() < 1e-3 * peak
-    np.testing.assert_allclose(ts["pad1_em_force_N"][quiet], tr["pad1_em_force_N"][quiet], rtol=2e-3)
-    np.testing.assert_allclose(ts["gap_m"][quiet], tr["gap_m"][quiet], atol=1e-7)
+    for column, tolerance in (("ammeter_current_A", 1e-5 * peak), ("gap_m", 1e-9),
+                              ("pad1_em_force_N", 1e-5 * np.abs(tr["pad1_em_force_N"]).max())):
+        expected = np.interp(shifted, tr["t_s"], tr[column])
+        assert np.abs(ts[column][quiet] - expected).max() < tolerance, column
 
 
 def test_compiled_rhs_is_the_rigs():

@@ -71,6 +71,13 @@ class FluxMapModel(ElectromagneticModel):
         L = ev(ic, s, dx=2)
         fy = ev(ic, s, dy=1) * ds_dy
         dpsi_dy = ev(ic, s, dx=1, dy=1) * ds_dy
+        # Below the map (contact penetration) W' continues linearly in y with the edge force,
+        # so F = ∂W'/∂y and ψ = ∂W'/∂i still hold there (clipping alone would keep F and
+        # freeze W', and the energy balance would leak).
+        below = np.minimum(x[:, 1] - self.y_range[0], 0.0)
+        coenergy = coenergy + fy * below
+        psi = psi + dpsi_dy * below
+        L = L + ev(ic, s, dx=2, dy=1) * ds_dy * below
         n = self.pads
         force = np.zeros((n, 3))
         force[:, 1] = fy

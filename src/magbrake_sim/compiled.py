@@ -36,7 +36,7 @@ from .circuit import foldback, parallel_rates, profile_value
 from .em.analytic import LumpedModel, TableModel, lumped_packed, table_packed
 from .em.magnetic_circuit import OUT_COLUMNS, MagneticCircuitModel, circuit_packed
 from .errors import ModelError, SolverError
-from .kernels import applied_loads, contact_loads, kinematics
+from .kernels import actuator_law, applied_loads, contact_loads, kinematics
 from .sequence import MODE_FORCE, MODE_SERVO
 
 __all__ = ["run_compiled", "compiled_em", "EVENT_RESOLUTION_S"]
@@ -89,22 +89,8 @@ def _g(n, k, l):
 
 @numba.njit(cache=True)
 def _actuator(t, gap, gap_rate, seq, sc, out):
-    """The sequence's actuator law (TestSequence.actuator_force) for the segment's modes:
-    seq (n, 7) = mode, ramp start force, ramp rate, mode start, servo goal, A, B."""
-    omega, stiffness, damping = sc[5], sc[6], sc[7]
-    for k in range(gap.shape[0]):
-        mode = int(seq[k, 0])
-        if mode == MODE_FORCE:
-            out[k] = seq[k, 1] + seq[k, 2] * (t - seq[k, 3])
-        elif mode == MODE_SERVO:
-            tau = max(t - seq[k, 3], 0.0)
-            decay = math.exp(-omega * tau)
-            a, b = seq[k, 5], seq[k, 6]
-            target = seq[k, 4] + (a + b * tau) * decay
-            rate = (b - omega * (a + b * tau)) * decay
-            out[k] = stiffness * (target - gap[k]) + damping * (rate - gap_rate[k])
-        else:
-            out[k] = 0.0
+    """The sequence's actuator law for the segment's modes (the one kernel both use)."""
+    actuator_law(t, gap, gap_rate, seq, sc[5], sc[6], sc[7], out)
 
 
 @numba.njit(cache=True)
@@ -631,7 +617,7 @@ def _check_supported(rig, voltage, external) -> None:
 
 def _model_tuple(rig, em: tuple[int, np.ndarray, np.ndarray]):
     """Everything the compiled RHS reads, as one typed tuple; the sequence columns are
-    refreshed per segment (see _sequence_columns)."""
+    refreshed per segment (see TestSequence.actuator_columns)."""
     mech, circuit, seq = rig.mechanics, rig.circuit, rig.sequence
     p = circuit.params
     circ = np.ascontiguousarray(np.column_stack([
@@ -650,15 +636,9 @@ def _model_tuple(rig, em: tuple[int, np.ndarray, np.ndarray]):
             np.ascontiguousarray(mech.contact_points, float), np.ascontiguousarray(mech.mass, float),
             np.ascontiguousarray(mech.gravity, float),
             np.ascontiguousarray(mech.generalized_mass, float), circ,
-            _sequence_columns(seq), sc, np.ascontiguousarray(mech.friction_speed, float),
+            seq.actuator_columns(), sc, np.ascontiguousarray(mech.friction_speed, float),
             np.ascontiguousarray(mech.friction_coefficient, float), times, values,
             np.ascontiguousarray(p.thermal_enabled, dtype=np.bool_))
-
-
-def _sequence_columns(seq) -> np.ndarray:
-    return np.ascontiguousarray(np.column_stack([
-        seq.mode.astype(float), seq.force_start_N, seq.force_rate_N_s, seq.mode_start_s,
-        seq.target_goal_m, seq.target_a_m, seq.target_b_m_s]))
 
 
 def _watch(seq, t_s: float, in_contact: np.ndarray):
@@ -730,7 +710,7 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
         t_bound = min(t_end, seq.next_scheduled_time())
         if t_bound <= t + 1e-12:
             t_bound = t_end
-        model = model[:9] + (_sequence_columns(seq),) + model[10:]
+        model = model[:9] + (seq.actuator_columns(),) + model[10:]
         watch, threshold, contact_ref = _watch(seq, t, obs.in_contact)
         rows = np.empty((rows_capacity, columns))
         stats[:] = 0

@@ -11,6 +11,9 @@ import numpy as np
 
 _ACTIVE_SET_ITERATIONS = 6
 
+# Actuator modes of the test sequence (see sequence.py).
+MODE_FREE, MODE_FORCE, MODE_SERVO = 0, 1, 2
+
 
 @numba.njit(cache=True, inline="always")
 def _rotation_into(a, b, g, r):
@@ -217,3 +220,24 @@ def semi_implicit_step(dt, position, angles, velocity, omega, arms, point_veloci
             out_omega[p, i] = u_new[3 + i]
             out_position[p, i] = position[p, i] + dt * u_new[i]
             out_angles[p, i] = angles[p, i] + dt * u_new[3 + i]
+
+
+@numba.njit(cache=True)
+def actuator_law(t, gap, gap_rate, columns, omega, stiffness, damping, out):
+    """The test sequence's actuator force along +y [N] per pad. ``columns`` (n, 7): mode, ramp
+    start force, ramp rate, mode start time, servo goal, A, B. Servo reference: a critically
+    damped approach y_t = goal + (A + B τ) e^(−ωτ) from the pad's own gap and velocity
+    (bumpless), followed by a spring-damper of the actuator."""
+    for k in range(gap.shape[0]):
+        mode = int(columns[k, 0])
+        if mode == MODE_FORCE:
+            out[k] = columns[k, 1] + columns[k, 2] * (t - columns[k, 3])
+        elif mode == MODE_SERVO:
+            tau = max(t - columns[k, 3], 0.0)
+            decay = np.exp(-omega * tau)
+            a, b = columns[k, 5], columns[k, 6]
+            target = columns[k, 4] + (a + b * tau) * decay
+            rate = (b - omega * (a + b * tau)) * decay
+            out[k] = stiffness * (target - gap[k]) + damping * (rate - gap_rate[k])
+        else:
+            out[k] = 0.0

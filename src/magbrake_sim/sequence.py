@@ -25,7 +25,7 @@ from .config import RigConfig
 
 __all__ = ["TestSequence", "Observation", "Detachment", "MODE_FREE", "MODE_FORCE", "MODE_SERVO"]
 
-MODE_FREE, MODE_FORCE, MODE_SERVO = 0, 1, 2
+from .kernels import MODE_FORCE, MODE_FREE, MODE_SERVO, actuator_law
 
 
 @dataclass
@@ -89,18 +89,6 @@ class TestSequence:
         return self.phase == "done"
 
     # -- actuator law --------------------------------------------------------------------
-    def servo_target(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Position reference of the servo and its rate: a critically damped approach to the
-        goal, y_t = goal + (A + B τ) e^(−ωτ), that starts at the pad's own gap and velocity
-        (bumpless: no force step when the servo takes over)."""
-        omega = self.s.servo_bandwidth_rad_s
-        tau = np.maximum(t_s - self.mode_start_s, 0.0)
-        decay = np.exp(-omega * tau)
-        a, b = self.target_a_m, self.target_b_m_s
-        target = self.target_goal_m + (a + b * tau) * decay
-        rate = (b - omega * (a + b * tau)) * decay
-        return target, rate
-
     def _start_servo(self, pads: np.ndarray, t_s: float, gap_m, gap_rate_m_s, goal_m: float) -> None:
         self.mode[pads] = MODE_SERVO
         self.mode_start_s[pads] = t_s
@@ -109,14 +97,20 @@ class TestSequence:
         self.target_b_m_s[pads] = gap_rate_m_s[pads] + self.s.servo_bandwidth_rad_s * (
             gap_m[pads] - goal_m)
 
+    def actuator_columns(self) -> np.ndarray:
+        """The per-pad actuator modes packed for :func:`kernels.actuator_law` (n, 7)."""
+        return np.ascontiguousarray(np.column_stack([
+            self.mode.astype(float), self.force_start_N, self.force_rate_N_s, self.mode_start_s,
+            self.target_goal_m, self.target_a_m, self.target_b_m_s]))
+
     def actuator_force(self, t_s: float, gap_m: np.ndarray, gap_rate_m_s: np.ndarray) -> np.ndarray:
         """Actuator force along +y [N] on each pad (what each load cell reads)."""
-        force = self.force_start_N + self.force_rate_N_s * (t_s - self.mode_start_s)
-        target, rate = self.servo_target(t_s)
-        servo = (self.s.lift_stiffness_N_per_m * (target - gap_m)
-                 + self.s.lift_damping_N_s_per_m * (rate - gap_rate_m_s))
-        return np.where(self.mode == MODE_FORCE, force,
-                        np.where(self.mode == MODE_SERVO, servo, 0.0))
+        out = np.empty(self.pads)
+        actuator_law(float(t_s), np.ascontiguousarray(gap_m, dtype=float),
+                     np.ascontiguousarray(gap_rate_m_s, dtype=float), self.actuator_columns(),
+                     self.s.servo_bandwidth_rad_s, self.s.lift_stiffness_N_per_m,
+                     self.s.lift_damping_N_s_per_m, out)
+        return out
 
     # -- transitions ---------------------------------------------------------------------
     def next_scheduled_time(self) -> float:

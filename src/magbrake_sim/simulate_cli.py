@@ -26,8 +26,10 @@ def register(subparsers) -> None:
     p.add_argument("--pads", type=int, default=None, help="number of pads (default: config's)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="simulated time [s] (default: until the test sequence ends)")
-    p.add_argument("--method", choices=["stiff", "fixed"], default=None,
-                   help="stiff: scipy implicit solver (default); fixed: the fixed-step scheme")
+    p.add_argument("--method", choices=["stiff", "compiled", "fixed"], default=None,
+                   help="stiff: scipy Radau (default); compiled: numba Rosenbrock-W, 14-100x "
+                        "faster (lumped, table, magnetic_circuit; parallel pads); fixed: the "
+                        "fixed-step scheme of the ROS graph (simulation.fixed_step_s)")
     p.add_argument("--out", type=Path, default=Path("out/simulate"),
                    help="output folder (default: out/simulate)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")

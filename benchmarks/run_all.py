@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/run_all.py [--quick]
 
 Each benchmark prints its own table; the recorded figures, with the command that produced
-them, are kept in benchmarks/results_{core,bridge,fem}.md. Benchmarks are never tests: the
+them, are kept in benchmarks/results_{core,nodes,bridge,fem}.md. Benchmarks are never tests: the
 machines are shared, so figures are ratios measured side by side within one run.
 """
 from __future__ import annotations
@@ -20,6 +20,7 @@ def main() -> int:
     runs = [
         ["bench_core.py", "--pads", "1,10" if quick else "1,10,100",
          "--repeat", "1" if quick else "3"],
+        ["bench_nodes.py"] + (["--quick", "--pads", "1,10"] if quick else []),
         ["bench_bridge.py"] + (["--quick"] if quick else []),
         ["bench_fem.py"] + (["--quick"] if quick else []),
     ]

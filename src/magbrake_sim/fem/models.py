@@ -11,6 +11,10 @@ Normal problem only: x, z, and the angles do not enter; force x, z and moments a
 pose within ``reuse_rtol``) are solved once; each pose keeps a reference mesh that is
 deformed for nearby poses (warm start from the previous solution, chord iterations with the
 previous tangent factor) and remeshed when the gap changes by more than ``remesh_fraction``.
+L_inc and ∂A/∂i come from one tangent solve by conjugate gradients preconditioned with
+Newton's last factor (no factorisation at the solution; tolerance in solver.TANGENT_CG_RTOL),
+and force and ∂(F, M)/∂i from one pass over the enclosure (test/fem/test_reuse.py states and
+checks the tolerances, including ``remesh_fraction=1.5`` against remeshing at 0.25).
 ∂ψ/∂x comes from reciprocity, ∂(F, M)/∂i of the linearised Maxwell stress along ∂A/∂i
 (``pose_derivatives="difference"``: a difference of ψ over a second solve instead).
 """
@@ -23,7 +27,7 @@ from scipy.interpolate import RectBivariateSpline
 
 from ..em.base import ElectromagneticModel, MagneticState
 from .pad import PadGeometry, pad_geometry
-from .post import maxwell_force
+from .post import maxwell_force, maxwell_force_and_derivative
 from .problem import MagnetostaticProblem, Solution
 from .tables import DEFAULT_GRID, FluxForceMap, TableGrid, cached_map
 
@@ -149,7 +153,9 @@ class FemModel(ElectromagneticModel):
         prob = ref if not np.any(rel) else ref.moved("pad", rel)
         last = self._last.get(key)
         a0 = last.a if last is not None else None
-        reuse = last._factor if last is not None else None
+        # chord factor: the exact tangent's at the last solution if it was factorised, else
+        # the (older) one that preconditioned its tangent solves
+        reuse = None if last is None else (last._factor or last._precond)
         sol = prob.solve({"winding": current}, a0=a0, rtol=self.rtol, reuse=reuse)
         self.stats["solves"] += 1
         self.stats["newton_iterations"] += sol.newton.iterations
@@ -158,7 +164,9 @@ class FemModel(ElectromagneticModel):
             sol._factor = sol.newton.last_factor
         L = sol.incremental_inductance_H()["winding"]["winding"]
         self._last[key] = sol
-        mst = maxwell_force(sol, "pad")
+        reciprocity = bool(self.pose_derivatives) and self.pose_derivatives != "difference"
+        mst, dF = maxwell_force_and_derivative(
+            sol, "pad", sol.dflux_dcurrent_solution("winding") if reciprocity else None)
         out = {"psi": sol.flux_linkage_Wb("winding"), "L": L, "force": mst.force_N,
                "moment": mst.moment_Nm, "W": sol.energy_J(), "Wc": sol.coenergy_J(),
                "dpsi": np.zeros(6), "iterations": sol.newton.iterations,
@@ -176,7 +184,6 @@ class FemModel(ElectromagneticModel):
         elif self.pose_derivatives:
             # reciprocity ∂ψ/∂x = ∂(F, M)/∂i: linearised Maxwell stress along ∂A/∂i, which
             # the inductance solve already gave (one back-substitution, no second solve)
-            dF = maxwell_force(sol, "pad", d_edges=sol.dflux_dcurrent_solution("winding"))
             out["dpsi"] = np.concatenate([dF.force_N, dF.moment_Nm])
         return out
 

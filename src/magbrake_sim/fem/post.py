@@ -16,7 +16,7 @@ from ..materials import MU0
 from .element import gauss_points, jacobians, map_points, physical_curls
 from .problem import MagnetostaticProblem, Solution
 
-__all__ = ["BodyForce", "maxwell_force", "virtual_work_force", "body_forces"]
+__all__ = ["BodyForce", "maxwell_force", "maxwell_force_and_derivative", "virtual_work_force", "body_forces"]
 
 _TANGENTS = {0: (1, 2), 1: (2, 0), 2: (0, 1)}  # (t1, t2) with t1 × t2 = +axis
 
@@ -28,13 +28,13 @@ class BodyForce:
 
 
 def _face_samples(sol: Solution, axis: int, index: int, ranges, outward: float,
-                  edges: np.ndarray):
+                  edges: list[np.ndarray]):
     """Points, B and n dA at 2x2 Gauss points of the faces of plane ``index`` along ``axis``
-    (B = curl of the edge values ``edges``)."""
+    (one B = curl for each edge-value vector in ``edges``)."""
     mesh = sol.problem.mesh
     t1, t2 = _TANGENTS[axis]
     g2, w2 = gauss_points(2)
-    Bs, pts, nda = [], None, None
+    Bs, pts, nda = [[] for _ in edges], None, None
     for side, xi in ((index - 1, 1.0), (index, 0.0)):
         ijk = [None, None, None]
         ijk[axis] = np.array([side])
@@ -47,12 +47,15 @@ def _face_samples(sol: Solution, axis: int, index: int, ranges, outward: float,
         ref[:, t1], ref[:, t2] = g2[:, 0], g2[:, 1]
         corners = mesh.nodes[mesh.cell_nodes()[cells]]
         curls, _ = physical_curls(corners, ref)
-        Bs.append(np.einsum("eqai,ea->eqi", curls, edges[mesh.cell_edges()[cells]]))
+        cell_edges = mesh.cell_edges()[cells]
+        for k, e in enumerate(edges):
+            Bs[k].append(np.einsum("eqai,ea->eqi", curls, e[cell_edges]))
         if pts is None:
             pts = map_points(corners, ref)
             Jm = jacobians(corners, ref)
             nda = outward * np.cross(Jm[..., t1], Jm[..., t2]) * w2[None, :, None]
-    return pts.reshape(-1, 3), (0.5 * (Bs[0] + Bs[1])).reshape(-1, 3), nda.reshape(-1, 3)
+    return (pts.reshape(-1, 3), [(0.5 * (b[0] + b[1])).reshape(-1, 3) for b in Bs],
+            nda.reshape(-1, 3))
 
 
 def _mirror(points, vectors, symmetry):
@@ -71,39 +74,50 @@ def maxwell_force(sol: Solution, body_name: str,
 
     With ``d_edges`` (a field increment δA, e.g. ∂A/∂i), the linearised stress gives the
     derivative of force and moment along it (for reciprocity: ∂F/∂i = ∂ψ/∂x)."""
+    force, derivative = maxwell_force_and_derivative(sol, body_name, d_edges)
+    return force if d_edges is None else derivative
+
+
+def maxwell_force_and_derivative(sol: Solution, body_name: str,
+                                 d_edges: np.ndarray | None = None
+                                 ) -> tuple[BodyForce, BodyForce | None]:
+    """The stress-tensor force and moment, and (with ``d_edges``) their derivative along δA,
+    from one pass over the enclosure's faces (the same numbers as two maxwell_force calls)."""
     prob = sol.problem
     geo, mesh = prob.geometry, prob.reference_mesh
     body = prob.body(body_name)
     elo, ehi = geo.enclosure(body)
-    edges = sol.edge_values()
+    edges = [sol.edge_values()]
     if d_edges is not None:
-        d_edges = prob._full(d_edges)
+        edges.append(prob._full(d_edges))
     on_plane = {s.axis for s in mesh.symmetry}
     # on a symmetry axis the enclosure's lower half is the mirror image: start at the plane
     lo_idx = [0 if a in on_plane and elo[a] <= mesh.coords[a][0] else
               mesh.plane_index(a, elo[a]) for a in range(3)]
     hi_idx = [mesh.plane_index(a, ehi[a]) for a in range(3)]
     ranges = [np.arange(lo_idx[a], hi_idx[a]) for a in range(3)]
-    P, T = [], []
+    P, T, dT = [], [], []
     for a in range(3):
         for idx, outward in ((lo_idx[a], -1.0), (hi_idx[a], 1.0)):
             if idx == 0 and a in on_plane:
                 continue  # a symmetry plane is not part of the closed surface
-            pts, B, nda = _face_samples(sol, a, idx, ranges, outward, edges)
+            pts, Bs, nda = _face_samples(sol, a, idx, ranges, outward, edges)
+            B = Bs[0]
             bn = np.einsum("ni,ni->n", B, nda)
-            if d_edges is None:
-                traction = (B * bn[:, None]
-                            - 0.5 * np.einsum("ni,ni->n", B, B)[:, None] * nda) / MU0
-            else:
-                _, dB, _ = _face_samples(sol, a, idx, ranges, outward, d_edges)
+            T.append((B * bn[:, None]
+                      - 0.5 * np.einsum("ni,ni->n", B, B)[:, None] * nda) / MU0)
+            if d_edges is not None:
+                dB = Bs[1]
                 dbn = np.einsum("ni,ni->n", dB, nda)
-                traction = (dB * bn[:, None] + B * dbn[:, None]
-                            - np.einsum("ni,ni->n", B, dB)[:, None] * nda) / MU0
+                dT.append((dB * bn[:, None] + B * dbn[:, None]
+                           - np.einsum("ni,ni->n", B, dB)[:, None] * nda) / MU0)
             P.append(pts)
-            T.append(traction)
-    pts, tr = _mirror(np.concatenate(P), np.concatenate(T), mesh.symmetry)
     ref = geo.reference_point(body) + prob.pose.get(body_name, np.zeros(6))[:3]
-    return BodyForce(tr.sum(axis=0), np.cross(pts - ref, tr).sum(axis=0))
+    out = []
+    for tr in (T, dT) if d_edges is not None else (T,):
+        pts, t = _mirror(np.concatenate(P), np.concatenate(tr), mesh.symmetry)
+        out.append(BodyForce(t.sum(axis=0), np.cross(pts - ref, t).sum(axis=0)))
+    return out[0], (out[1] if d_edges is not None else None)
 
 
 def body_forces(sol: Solution) -> dict[str, BodyForce]:

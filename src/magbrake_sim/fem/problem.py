@@ -18,7 +18,8 @@ from .geometry import Body, Geometry
 from .mesh import HexMesh, MeshControls, build_mesh
 from .motion import body_weights, moved_nodes
 from .ordering import nested_dissection
-from .solver import DEFAULT_RTOL, Factor, NewtonResult, factorize, newton
+from .solver import (DEFAULT_RTOL, TANGENT_CG_MAX_ITERATIONS, TANGENT_CG_RTOL, Factor,
+                     NewtonResult, factorize, newton, pcg)
 
 __all__ = ["MagnetostaticProblem", "Solution"]
 
@@ -139,8 +140,11 @@ class MagnetostaticProblem:
 
     def solve(self, currents_A: dict[str, float] | None = None, *, a0: np.ndarray | None = None,
               rtol: float = DEFAULT_RTOL, max_iterations: int = 30, strict: bool = True,
-              reuse: Factor | None = None) -> "Solution":
+              reuse: Factor | None = None, precondition_tangent: bool = True) -> "Solution":
         """Solve for the coil currents [A] (default: each coil's ``current_A``).
+
+        ``precondition_tangent``: later K_t solves (inductance, ∂A/∂i) run conjugate
+        gradients preconditioned with Newton's last factor instead of factorising K_t.
 
         ``a0``: warm start (free DOFs of a previous solution on the same topology).
         """
@@ -166,7 +170,10 @@ class MagnetostaticProblem:
                         backend=self.backend, strict=strict, reuse=reuse)
         if result.factor is None and self.law.is_linear and reuse is not None:
             result.factor = reuse
-        return Solution(self, currents, result, result.state)  # type: ignore[attr-defined]
+        sol = Solution(self, currents, result, result.state)  # type: ignore[attr-defined]
+        if result.factor is None and precondition_tangent:
+            sol._precond = result.last_factor
+        return sol
 
 
 class Solution:
@@ -181,6 +188,10 @@ class Solution:
         self.a = newton_result.a
         self.B, self.nu, self.extra, self.w = state
         self._factor = newton_result.factor
+        # a factor of a nearby tangent on this topology (preconditioner for K_t solves)
+        self._precond: Factor | None = None
+        self._unit: dict[str, np.ndarray] = {}  # K_t⁻¹ f_k by coil
+        self.stats: dict[str, int] = {}
 
     @property
     def converged(self) -> bool:
@@ -208,6 +219,28 @@ class Solution:
         return float(np.sum(np.einsum("eqi,eqi->eq", self.B, tau) * self.problem.basis.dx)
                      ) * self.problem.copies
 
+    def _tangent_solve(self, F: np.ndarray) -> np.ndarray:
+        """K_t⁻¹ F at this solution. Without a factor of K_t but with one of a nearby tangent
+        on the same topology (the chord factor Newton started from), preconditioned conjugate
+        gradients on the exact K_t to relative residual ``TANGENT_CG_RTOL`` replace a fresh
+        factorisation (fallback: factorise when CG stalls)."""
+        F = np.asarray(F, float)
+        if self._factor is None and self._precond is not None:
+            K = self.problem.pattern.matrix(assemble_tangent(self.problem.basis, self.nu,
+                                                             self.extra, self.B))
+            cols = F.reshape(F.shape[0], -1)
+            out = np.empty_like(cols)
+            for j in range(cols.shape[1]):
+                x = pcg(K, cols[:, j], self._precond, rtol=TANGENT_CG_RTOL,
+                        max_iterations=TANGENT_CG_MAX_ITERATIONS)
+                if x is None:
+                    self._factor = factorize(K, self.problem.backend)
+                    return self._factor.solve(F)
+                out[:, j] = x
+            self.stats["tangent_cg"] = self.stats.get("tangent_cg", 0) + 1
+            return out.reshape(F.shape)
+        return self.tangent_factor().solve(F)
+
     def tangent_factor(self) -> Factor:
         """Factor of the exact tangent at this solution (reused when the problem is linear)."""
         if self._factor is None:
@@ -220,9 +253,19 @@ class Solution:
         """L_jk = ∂ψ_j/∂i_k at constant pose = f_jᵀ K_t⁻¹ f_k."""
         names = [c.name for c in self.problem.geometry.coils]
         F = np.stack([self.problem.source_unit[n] for n in names], axis=1)
-        X = self.tangent_factor().solve(F)
+        X = self._unit_solutions(names)
         L = F.T @ X.reshape(F.shape) * self.problem.copies
         return {a: {b: float(L[i, j]) for j, b in enumerate(names)} for i, a in enumerate(names)}
 
+    def _unit_solutions(self, names: list[str]) -> np.ndarray:
+        """K_t⁻¹ f_k for the coils ``names`` (columns), computed once per solution."""
+        missing = [n for n in names if n not in self._unit]
+        if missing:
+            F = np.stack([self.problem.source_unit[n] for n in missing], axis=1)
+            X = self._tangent_solve(F).reshape(F.shape)
+            for j, n in enumerate(missing):
+                self._unit[n] = X[:, j]
+        return np.stack([self._unit[n] for n in names], axis=1)
+
     def dflux_dcurrent_solution(self, coil: str) -> np.ndarray:
-        return self.tangent_factor().solve(self.problem.source_unit[coil])
+        return self._unit_solutions([coil])[:, 0]

@@ -18,13 +18,17 @@ import scipy.sparse.linalg as spla
 
 from ..errors import ModelError, SolverError
 
-__all__ = ["factorize", "Factor", "NewtonResult", "newton", "BACKENDS"]
+__all__ = ["factorize", "Factor", "NewtonResult", "newton", "pcg", "BACKENDS"]
 
 BACKENDS = ("superlu", "superlu_mmd", "superlu_colamd", "pardiso")
 # Table 1: relative tolerance of the nonlinear solver
 DEFAULT_RTOL = 2.5e-6
 _ARMIJO_C = 1e-4  # sufficient-decrease constant of the energy line search
 _MAX_HALVINGS = 12
+# K_t solves (∂A/∂i for the inductance and reciprocity) by conjugate gradients preconditioned
+# with a nearby tangent's factor: relative residual reached, else factorise
+TANGENT_CG_RTOL = 1e-10
+TANGENT_CG_MAX_ITERATIONS = 25
 
 
 class Factor:
@@ -66,6 +70,32 @@ class Factor:
     def release(self) -> None:
         if self.backend == "pardiso":
             self._pardiso.free_memory(everything=True)
+
+
+def pcg(K: sp.csr_matrix, b: np.ndarray, precond: "Factor", *, rtol: float,
+        max_iterations: int) -> np.ndarray | None:
+    """Conjugate gradients on the SPD ``K`` preconditioned by the factor of a nearby SPD
+    matrix; the solution at relative residual ``rtol``, or None if not reached."""
+    x = precond.solve(b)
+    r = b - K @ x
+    nb = float(np.linalg.norm(b))
+    if nb == 0.0:
+        return np.zeros_like(b)
+    z = precond.solve(r)
+    p = z.copy()
+    rz = float(r @ z)
+    for _ in range(max_iterations):
+        if np.linalg.norm(r) <= rtol * nb:
+            return x
+        Kp = K @ p
+        alpha = rz / float(p @ Kp)
+        x += alpha * p
+        r -= alpha * Kp
+        z = precond.solve(r)
+        rz_new = float(r @ z)
+        p = z + (rz_new / rz) * p
+        rz = rz_new
+    return x if np.linalg.norm(r) <= rtol * nb else None
 
 
 def factorize(matrix: sp.csr_matrix, backend: str = "superlu") -> Factor:

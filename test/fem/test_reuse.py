@@ -1,0 +1,90 @@
+"""The in-the-loop speed-ups change results only within their stated tolerances.
+
+- Tangent solves (inductance, ∂A/∂i) by conjugate gradients preconditioned with Newton's last
+  factor instead of a fresh factorisation: L_inc and ∂ψ/∂y within CG_RTOL of the factorised
+  ones.
+- Force and its current derivative from one pass over the enclosure: the same numbers as two
+  maxwell_force calls (round-off).
+- Identical-pad reuse: 10 pads with one current and pose cost one solve per step.
+- Mesh deformation over a wider gap range (remesh_fraction 1.5 instead of 0.25): force within
+  DEFORM_FORCE_RTOL, ψ and L_inc within DEFORM_FLUX_RTOL of cold solves on a fresh mesh at the
+  exact gap, and of the 0.25 configuration.
+Paper-resolution mesh (about 1600 cells), so the whole module runs in seconds.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from magbrake_sim.fem import MagnetostaticProblem, PadGeometry, maxwell_force, pad_geometry
+from magbrake_sim.fem.models import FemModel
+from magbrake_sim.fem.post import maxwell_force_and_derivative
+
+PAPER = dict(min_size_m=0.01, max_size_m=0.06, growth_rate=3.0)
+CG_RTOL = 1e-8  # L_inc, ∂ψ/∂y: CG (residual 1e-10) vs factorised tangent
+DEFORM_FORCE_RTOL = 0.02  # deformed vs remeshed: the force's mesh error at this resolution
+DEFORM_FLUX_RTOL = 2e-3
+
+
+@pytest.fixture(scope="module")
+def paper_pad() -> PadGeometry:
+    return PadGeometry(**PAPER)
+
+
+def _quantities(sol):
+    F, dF = maxwell_force_and_derivative(sol, "pad", sol.dflux_dcurrent_solution("winding"))
+    return np.array([F.force_N[1], sol.flux_linkage_Wb("winding"),
+                     sol.incremental_inductance_H()["winding"]["winding"], dF.force_N[1]])
+
+
+def test_preconditioned_tangent_solves_match_factorised(paper_pad) -> None:
+    prob = MagnetostaticProblem(pad_geometry(paper_pad, 0.002), paper_pad.mesh_controls())
+    first = prob.solve({"winding": 8.0}, precondition_tangent=False)
+    # the next step's solve, warm and chord-started from the previous factor
+    moved = prob.moved("pad", [0, 2e-4, 0, 0, 0, 0])
+    cg = moved.solve({"winding": 8.5}, a0=first.a, reuse=first.tangent_factor())
+    assert cg._factor is None and cg._precond is not None  # the chord converged
+    exact = moved.solve({"winding": 8.5}, a0=first.a, reuse=first.tangent_factor(),
+                        precondition_tangent=False)
+    q_cg, q_exact = _quantities(cg), _quantities(exact)
+    assert cg.stats.get("tangent_cg") == 1  # one CG solve served both L and ∂A/∂i
+    assert exact._factor is not None  # the reference factorised K_t
+    np.testing.assert_allclose(q_cg, q_exact, rtol=CG_RTOL)
+
+
+def test_force_and_derivative_in_one_pass_equal_two_calls(paper_pad) -> None:
+    prob = MagnetostaticProblem(pad_geometry(paper_pad, 0.002), paper_pad.mesh_controls())
+    sol = prob.moved("pad", [0, 1e-4, 0, 0, 0, 0]).solve({"winding": 8.0})
+    d = sol.dflux_dcurrent_solution("winding")
+    F, dF = maxwell_force_and_derivative(sol, "pad", d)
+    F2, dF2 = maxwell_force(sol, "pad"), maxwell_force(sol, "pad", d_edges=d)
+    for a, b in ((F, F2), (dF, dF2)):
+        np.testing.assert_allclose(a.force_N, b.force_N, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(a.moment_Nm, b.moment_Nm, rtol=1e-12, atol=1e-9)
+
+
+def test_identical_pads_one_solve_per_step_and_wide_deformation(paper_pad) -> None:
+    gaps = [1e-4, 1.6e-4, 2.2e-4, 2.5e-4]  # all within 150 % of the contact gap's mesh
+    currents = [5.3, 6.5, 7.2, 7.0]
+    wide, narrow = FemModel(10, paper_pad, remesh_fraction=1.5), FemModel(10, paper_pad)
+    pose = np.zeros((10, 6))
+    for y, i in zip(gaps, currents):
+        pose[:, 1] = y
+        a = wide.evaluate(np.full(10, i), pose)
+        b = narrow.evaluate(np.full(10, i), pose)
+        assert a.stats["unique_solves"] == 1 and b.stats["unique_solves"] == 1
+        assert np.all(a.force_N == a.force_N[0]) and np.all(a.flux_linkage_Wb == a.flux_linkage_Wb[0])
+        cold = MagnetostaticProblem(pad_geometry(paper_pad, y), paper_pad.mesh_controls()).solve(
+            {"winding": i}, precondition_tangent=False)
+        ref = np.array([maxwell_force(cold, "pad").force_N[1], cold.flux_linkage_Wb("winding"),
+                        cold.incremental_inductance_H()["winding"]["winding"]])
+        for st in (a, b):
+            got = np.array([st.force_N[0, 1], st.flux_linkage_Wb[0],
+                            st.incremental_inductance_H[0]])
+            assert abs(got[0] / ref[0] - 1) < DEFORM_FORCE_RTOL
+            np.testing.assert_allclose(got[1:], ref[1:], rtol=DEFORM_FLUX_RTOL)
+        assert abs(a.force_N[0, 1] / b.force_N[0, 1] - 1) < DEFORM_FORCE_RTOL
+        np.testing.assert_allclose(a.flux_linkage_Wb[0], b.flux_linkage_Wb[0],
+                                   rtol=DEFORM_FLUX_RTOL)
+    assert wide.stats["solves"] == len(gaps) and wide.stats["remeshes"] == 1
+    assert narrow.stats["remeshes"] > 1

@@ -21,7 +21,7 @@ from magbrake_sim.fem.models import FemModel
 from magbrake_sim.fem.post import maxwell_force_and_derivative
 
 PAPER = dict(min_size_m=0.01, max_size_m=0.06, growth_rate=3.0)
-CG_RTOL = 1e-8  # L_inc, ∂ψ/∂y: CG (residual 1e-10) vs factorised tangent
+CG_RTOL = 1e-8  # L_inc, ∂ψ/∂y: CG (residual 1e-8; measured 5e-12) vs factorised tangent
 DEFORM_FORCE_RTOL = 0.02  # deformed vs remeshed: the force's mesh error at this resolution
 DEFORM_FLUX_RTOL = 2e-3
 

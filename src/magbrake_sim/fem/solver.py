@@ -27,7 +27,7 @@ _ARMIJO_C = 1e-4  # sufficient-decrease constant of the energy line search
 _MAX_HALVINGS = 12
 # K_t solves (∂A/∂i for the inductance and reciprocity) by conjugate gradients preconditioned
 # with a nearby tangent's factor: relative residual reached, else factorise
-TANGENT_CG_RTOL = 1e-10
+TANGENT_CG_RTOL = 1e-8
 TANGENT_CG_MAX_ITERATIONS = 25
 
 

@@ -7,12 +7,15 @@ window around a detachment, per EM model and integrator, and its growth with pad
 Each case: the rig is first settled in contact at steady current (not timed), then the timed
 run starts a force ramp that detaches every pad about 0.1 s into the 0.35 s window (ramp from
 80 % of the pad's breakaway force plus weight, 20 % more in 0.1 s). Every configuration runs in
-the same process, side by side; the figure is the best of --repeat runs (the machine is shared
-and noisy). Compilation (numba) is warmed up before timing. The wall time is that of the whole
-simulate() call (rig set-up, integration, outputs, summary). Methods: ``stiff`` (scipy Radau,
-the default), ``compiled`` (numba Rosenbrock-W, models with a compiled kernel only) and
-``fixed`` (the nodes' partitioned step, 10 pads at most). The scaling exponent is the slope of
-log(wall) against log(pads) between consecutive pad counts.
+the same process, side by side (the methods' repeats alternate); the figure is the best of
+--repeat runs (the machine is shared and noisy). Compilation (numba) is warmed up before
+timing. The wall time is that of the whole simulate() call (rig set-up, integration, outputs,
+summary). Methods: ``stiff`` (scipy Radau, the default), ``compiled`` (numba Rosenbrock-W,
+models with a compiled kernel only) and ``fixed`` (the nodes' partitioned step, 10 pads at
+most); ``compiled_exact`` is ``compiled`` with every output row evaluated exactly
+(``compiled.EXACT_ROWS``, the behaviour before the rows' loads were interpolated), to compare
+the two side by side. The scaling exponent is the slope of log(wall) against log(pads) between
+consecutive pad counts.
 """
 from __future__ import annotations
 
@@ -23,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from magbrake_sim import load_config, simulate
+from magbrake_sim import compiled, load_config, simulate
 from magbrake_sim.compiled import compiled_em
 from magbrake_sim.em import create_model
 from magbrake_sim.errors import ModelError
@@ -33,6 +36,8 @@ MODELS = ["literature", "lumped", "table", "magnetic_circuit"]
 
 
 def window_case(model: str, pads: int, method: str):
+    exact_rows = method == "compiled_exact"
+    method = "compiled" if exact_rows else method
     cfg = load_config(None).with_changes(**{
         "pads.count": pads, "electromagnetic.model": model,
         "pads.defaults.thermal.enabled": False})
@@ -54,9 +59,13 @@ def window_case(model: str, pads: int, method: str):
         "sequence.lift_time_s": 1.0, "simulation.method": method})
 
     def run():
-        start = time.perf_counter()
-        result = simulate(run_cfg, duration_s=WINDOW_S, initial_state=state)
-        return time.perf_counter() - start, result
+        compiled.EXACT_ROWS = exact_rows
+        try:
+            start = time.perf_counter()
+            result = simulate(run_cfg, duration_s=WINDOW_S, initial_state=state)
+            return time.perf_counter() - start, result
+        finally:
+            compiled.EXACT_ROWS = False
     return run
 
 
@@ -70,27 +79,34 @@ def main() -> None:
     args = parser.parse_args()
     pads_list = [int(p) for p in args.pads.split(",")]
     rows = []
-    print(f"{'model':18s} {'method':8s} {'pads':>5s} {'wall_s':>9s} {'ratio':>9s} "
+    print(f"{'model':18s} {'method':14s} {'pads':>5s} {'wall_s':>9s} {'ratio':>9s} "
           f"{'steps':>7s} {'detached':>9s}")
     for model in args.models.split(","):
-        for method in args.methods.split(","):
-            if method == "compiled":
-                try:
-                    compiled_em(create_model(model, load_config(None).with_changes(
-                        **{"pads.count": 1})))
-                except ModelError:
-                    continue  # no compiled kernel for this model
-            for pads in pads_list:
+        for pads in pads_list:
+            # The methods' repeats alternate (fairer on a shared machine than one after another).
+            cases = {}
+            for method in args.methods.split(","):
+                if method.startswith("compiled"):
+                    try:
+                        compiled_em(create_model(model, load_config(None).with_changes(
+                            **{"pads.count": 1})))
+                    except ModelError:
+                        continue  # no compiled kernel for this model
                 if method == "fixed" and pads > 10:
                     continue  # the fixed-step scheme is the nodes' tick, not a batch tool
-                run = window_case(model, pads, method)
-                run()  # warm-up (compilation, caches)
-                best, result = min((run() for _ in range(args.repeat)), key=lambda r: r[0])
+                cases[method] = window_case(model, pads, method)
+                cases[method]()  # warm-up (compilation, caches)
+            timed = {method: [] for method in cases}
+            for _ in range(args.repeat):
+                for method, run in cases.items():
+                    timed[method].append(run())
+            for method in cases:
+                best, result = min(timed[method], key=lambda r: r[0])
                 ratio = best / WINDOW_S
                 steps = result.summary["integrator"]["steps"]
                 detached = len(result.summary["pad_detachments"])
                 rows.append((model, method, pads, best, ratio, steps, detached))
-                print(f"{model:18s} {method:8s} {pads:5d} {best:9.4f} {ratio:9.4f} {steps:7d} "
+                print(f"{model:18s} {method:14s} {pads:5d} {best:9.4f} {ratio:9.4f} {steps:7d} "
                       f"{detached:9d}", flush=True)
     exponents = _scaling(rows)
     for (model, method), slopes in exponents.items():

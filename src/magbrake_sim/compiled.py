@@ -23,7 +23,9 @@ stops at the first instant (bisection on the dense output, to ``EVENT_RESOLUTION
 a watched observable could trigger a transition (force-mode pad gap above the detachment
 gap, steady current in the contact phase, a contact change while lowering); the driver then
 asks the sequence (``probe``/``update``) and restarts. Contact loss instants (the detachment
-time) are located per pad inside the segment without stopping.
+time) are located per pad inside the segment without stopping. Output rows of steps that
+hold two or more take their loads from one midpoint evaluation per step (see _segment,
+``EXACT_ROWS``).
 """
 from __future__ import annotations
 
@@ -42,6 +44,10 @@ from .sequence import MODE_FORCE, MODE_SERVO
 __all__ = ["run_compiled", "compiled_em", "EVENT_RESOLUTION_S"]
 
 EVENT_RESOLUTION_S = 1e-9  # transitions and contact losses are located to this
+# Output rows: False (default) interpolates the loads of steps holding two or more rows from
+# one evaluation at the step midpoint (see _segment); True evaluates every row exactly on the
+# dense output (the reference, for tests and benchmarks).
+EXACT_ROWS = False
 _NL = 14  # local states per pad: j, T, r (3), θ (3), v (3), ω (3)
 _D = 1.0 / (2.0 + math.sqrt(2.0))
 _E32 = 6.0 + math.sqrt(2.0)
@@ -391,6 +397,84 @@ def _sample(t, y, model, ws, row, thermal):
 
 
 @numba.njit(cache=True)
+def _row_values(ws, out):
+    """The non-state per-pad row columns at the state ws describes: out = (gap, EM force y,
+    contact force y, actuator force) × pads."""
+    pose, emout, act, cforce = ws[4], ws[8], ws[10], ws[12]
+    for k in range(pose.shape[0]):
+        out[0, k] = pose[k, 1]
+        out[1, k] = emout[k, 9]
+        out[2, k] = cforce[k, 1]
+        out[3, k] = act[k]
+
+
+@numba.njit(cache=True)
+def _contact_heights(ws, out):
+    """Height of every contact point above the rail (negative: penetration), from ws."""
+    r2, arms = ws[0], ws[6]
+    for k in range(out.shape[0]):
+        for c in range(out.shape[1]):
+            out[k, c] = r2[k, 1] + arms[k, c, 1]
+
+
+@numba.njit(cache=True)
+def _no_contact_switch(h0, hm, h1, normal_mid):
+    """Whether no contact point can touch or lift inside the step, given its heights at the
+    step start, the dense output's midpoint and the end (the dense output is quadratic in
+    time, so the heights are too, to the rotation's curvature) and the midpoint's normal
+    forces: a point in contact at the midpoint must be penetrating throughout, one out of
+    contact above the rail throughout (the caller checks the ends' contact flags)."""
+    for k in range(h0.shape[0]):
+        for c in range(h0.shape[1]):
+            a, b, e = h0[k, c], hm[k, c], h1[k, c]
+            lin = -3.0 * a + 4.0 * b - e
+            quad = 2.0 * a - 4.0 * b + 2.0 * e
+            extreme = b
+            if quad != 0.0:
+                s = -lin / (2.0 * quad)
+                if 0.0 < s < 1.0:
+                    extreme = a + s * (lin + s * quad)
+            if normal_mid[k, c] > 0.0:
+                if max(a, b, e, extreme) >= 0.0:
+                    return False
+            elif min(a, b, e, extreme) <= 0.0:
+                return False
+    return True
+
+
+@numba.njit(cache=True)
+def _sample_interpolated(t, s, y0, k1, k2, h, nodes, va, vb, vc, model, row, thermal):
+    """One output row at t = t0 + s h without an EM or contact evaluation: currents and
+    temperatures from the step's dense output (as _sample), the per-pad gap, EM force,
+    contact force and actuator force by the quadratic through their exact values va, vb, vc
+    at the times ``nodes`` (see _segment)."""
+    sc, prof_t, prof_v = model[10], model[13], model[14]
+    n = va.shape[1]
+    a = s * (1.0 - s) / (1.0 - 2.0 * _D)
+    b = s * (s - 2.0 * _D) / (1.0 - 2.0 * _D)
+    ta, tb, tc = nodes[0], nodes[1], nodes[2]
+    la = (t - tb) * (t - tc) / ((ta - tb) * (ta - tc))
+    lb = (t - ta) * (t - tc) / ((tb - ta) * (tb - tc))
+    lc = (t - ta) * (t - tb) / ((tc - ta) * (tc - tb))
+    supply = 0.0
+    for k in range(n):
+        j = y0[k] + h * (a * k1[k] + b * k2[k])
+        supply += j
+        row[5 + 5 * k] = j
+        for c in range(4):
+            row[6 + 5 * k + c] = la * va[c, k] + lb * vb[c, k] + lc * vc[c, k]
+        if thermal:
+            i = n + k
+            row[5 + 5 * n + k] = y0[i] + h * (a * k1[i] + b * k2[i])
+    row[0] = t
+    row[1] = foldback(profile_value(int(sc[8]), prof_t, prof_v, t), supply, sc[1])[0]
+    row[2] = supply
+    row[3] = row[9]
+    row[4] = row[6]
+    return supply, row[3]
+
+
+@numba.njit(cache=True)
 def _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, z, local, k1, k2, k3, y1, f1,
           ynew, f2, power, stats, factored):
     """One Rosenbrock-W step: ynew, f2 = f(t + h, ynew), the error estimate in k3 and the
@@ -438,7 +522,7 @@ def _workspace(n, k):
 @numba.njit(cache=True)
 def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_threshold,
              contact_ref, last_contact, next_output_t, output_interval, rows, thermal, peaks,
-             stats):
+             stats, exact_rows):
     """Integrate from t towards t_bound; stop early at a watched event. Returns (status, t, h,
     next output time); y, energy, last_contact, rows, peaks and stats are updated in place.
     peaks = (peak supply current, its time, peak pad-1 actuator force, its time)."""
@@ -457,12 +541,26 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
     power = np.empty(3)
     contact_prev, contact_now, contact_tmp = (np.empty(n, np.bool_), np.empty(n, np.bool_),
                                               np.empty(n, np.bool_))
+    # Non-state row columns (see _row_values) at the step start, midpoint and end.
+    at_start, at_mid, at_end = np.empty((4, n)), np.empty((4, n)), np.empty((4, n))
+    nodes = np.empty(3)
+    n_points = model[4].shape[1]
+    heights_start, heights_mid, heights_end = (np.empty((n, n_points)),
+                                               np.empty((n, n_points)),
+                                               np.empty((n, n_points)))
+    pattern_start, pattern_end = np.empty((n, n_points), np.bool_), np.empty((n, n_points),
+                                                                               np.bool_)
     row_count = 0
     _rhs(t, y, np.nan, model, ws, f0, power)
     power_start = power.copy()
     stats[_ST_RHS] += 1
     _in_contact(ws[14], contact_prev)
     _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power, stats)
+    _row_values(ws, at_start)  # ws describes (t, y) after _jacobian
+    _contact_heights(ws, heights_start)
+    for p in range(n):
+        for c in range(n_points):
+            pattern_start[p, c] = ws[14][p, c] > 0.0
     jac_age = 0
     jac_fresh = True
     if h <= 0.0:
@@ -530,6 +628,14 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
             power_start[q] = power[q]
         # Peaks at the step end (as the stiff driver's tracker), from the f2 evaluation.
         _in_contact(ws[14], contact_now)
+        _row_values(ws, at_end)
+        _contact_heights(ws, heights_end)
+        kink = False  # a contact point touched or lifted: the loads have a kink in the step
+        for p in range(n):
+            for c in range(n_points):
+                pattern_end[p, c] = ws[14][p, c] > 0.0
+                if pattern_end[p, c] != pattern_start[p, c]:
+                    kink = True
         supply = 0.0
         for p in range(n):
             supply += ynew[p]
@@ -566,10 +672,36 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
                     else:
                         hi = mid
                 last_contact[p] = t + lo * h
-        while next_output_t <= t_new + 1e-12:
-            _interpolate(y, k1, k2, h, (next_output_t - t) / h, yprobe)
-            supply, load = _sample(next_output_t, yprobe, model, ws, rows[row_count], thermal)
+        # Output rows. In a step holding two rows or more, with no contact point touching or
+        # lifting in it, the rows' non-state columns (gap, EM, contact and actuator forces)
+        # come from the quadratic through their exact values at the step start, one
+        # evaluation at the dense output's midpoint and the step end; currents and
+        # temperatures from the dense output as before. Otherwise, for the table model (its
+        # C1 PCHIP L(y) puts kinks in the force: measured 2.8e-4 of the peak force), and with
+        # EXACT_ROWS, every row is an exact evaluation on the dense output. Interpolated vs
+        # exact rows are bounded in test_compiled.py.
+        due = 0
+        if next_output_t <= t_new + 1e-12:
+            due = int((t_new + 1e-12 - next_output_t) / output_interval) + 1
+        quadratic = False
+        if due >= 2 and not exact_rows and not kink and model[0] != 2:
+            _interpolate(y, k1, k2, h, 0.5, yprobe)
+            _loads(t + 0.5 * h, yprobe, model, ws)
+            _row_values(ws, at_mid)
+            _contact_heights(ws, heights_mid)
             stats[_ST_RHS] += 1
+            nodes[0], nodes[1], nodes[2] = t, t + 0.5 * h, t_new
+            quadratic = _no_contact_switch(heights_start, heights_mid, heights_end, ws[14])
+        while next_output_t <= t_new + 1e-12:
+            if quadratic:
+                supply, load = _sample_interpolated(
+                    next_output_t, (next_output_t - t) / h, y, k1, k2, h, nodes, at_start,
+                    at_mid, at_end, model, rows[row_count], thermal)
+            else:
+                _interpolate(y, k1, k2, h, (next_output_t - t) / h, yprobe)
+                supply, load = _sample(next_output_t, yprobe, model, ws, rows[row_count],
+                                       thermal)
+                stats[_ST_RHS] += 1
             if supply > peaks[0]:
                 peaks[0], peaks[1] = supply, next_output_t
             if load > peaks[2]:
@@ -579,6 +711,9 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
         t = t_new
         y[:] = ynew
         f0[:] = f2
+        at_start[:] = at_end
+        pattern_start[:] = pattern_end
+        heights_start[:] = heights_end
         contact_prev[:] = contact_now
         stats[_ST_STEPS] += 1
         jac_age += 1
@@ -718,7 +853,7 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
             status, t, h, recorder.next_t = _segment(
                 t, y, t_bound, h, energy, model, atol, sim.rtol, max_step, watch, threshold,
                 contact_ref, last_contact, recorder.next_t, recorder.interval_s, rows, thermal,
-                peaks, stats)
+                peaks, stats, EXACT_ROWS)
         except (RuntimeError, ZeroDivisionError) as exc:
             raise SolverError(f"compiled integrator failed after t = {t:.6g} s: {exc}") from None
         totals += stats

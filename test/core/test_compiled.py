@@ -132,3 +132,35 @@ def test_compiled_refuses_what_it_cannot_run(default_cfg):
     with pytest.raises(SolverError, match="external commands"):
         simulate(cfg, method="compiled", duration_s=0.01,
                  actuator_force_N=lambda t: np.zeros(2))
+
+
+# Interpolated rows vs exact rows, per column, of the column's largest value. Measured (1 and
+# 10 pads): <= 1.1e-5 (magnetic_circuit, lumped). The table model keeps exact rows: with
+# interpolation its EM force was off by 2.8e-4 (0.8 N in 2791 N) where the gap crosses the
+# nodes of its C1 (PCHIP) L(y) table.
+ROWS_REL = 3e-5
+
+
+@pytest.mark.parametrize("model", ["magnetic_circuit", "table", "lumped"])
+def test_interpolated_rows_follow_exact_rows(model, monkeypatch):
+    """Output rows of steps holding two or more take their gap, EM, contact and actuator forces
+    from a quadratic through the step's ends and one midpoint evaluation; they must agree with
+    rows evaluated exactly on the dense output (compiled.EXACT_ROWS), every column, through
+    the detachment, lift and landing (a contact switch inside such a step must fall back to
+    exact rows, or the contact-force columns differ)."""
+    _, result = _runs(model, 10)
+    monkeypatch.setattr(compiled, "EXACT_ROWS", True)
+    exact = simulate(_case(model, 10), method="compiled", duration_s=DURATION_S)
+    ts, te = result.timeseries, exact.timeseries
+    evaluations = (result.summary["integrator"]["rhs_evaluations"],
+                   exact.summary["integrator"]["rhs_evaluations"])
+    if model == "table":  # exact rows always
+        assert evaluations[0] == evaluations[1]
+        for column in te:
+            np.testing.assert_array_equal(ts[column], te[column])
+        return
+    assert evaluations[0] < 0.9 * evaluations[1]
+    np.testing.assert_array_equal(ts["t_s"], te["t_s"])
+    for column in te:
+        scale = max(np.abs(te[column]).max(), 1e-12)
+        assert np.abs(ts[column] - te[column]).max() <= ROWS_REL * scale, column

@@ -138,34 +138,81 @@ def detachment_trajectory(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return i, y
 
 
-def section_in_loop(p: PadGeometry, dt_s: float, label: str, **options) -> None:
+def load_baseline(src_dir: str):
+    """The FemModel class of an older source tree (``git archive REV src/magbrake_sim | tar -x
+    -C DIR`` gives DIR/src/magbrake_sim), imported as the package ``magbrake_baseline`` so that
+    both run side by side in this process."""
+    import importlib
+    import shutil
+    import sys
+    import tempfile
+    root = tempfile.mkdtemp(prefix="magbrake_baseline_")
+    shutil.copytree(os.path.join(src_dir, "src", "magbrake_sim"),
+                    os.path.join(root, "magbrake_baseline"))
+    sys.path.insert(0, root)
+    return importlib.import_module("magbrake_baseline.fem.models").FemModel
+
+
+def run_window(model_cls, p: PadGeometry, dt_s: float, **options):
+    """One pass over the window: (wall [s], model, per-step (F_y, ψ, L_inc) of pad 0)."""
     t = np.arange(0.0, 0.35, dt_s)
     i, y = detachment_trajectory(t)
-    model = FemModel(10, p, **options)
+    model = model_cls(10, p, **options)
     pose = np.zeros((10, 6))
     out = []
+    unique = []
     t0 = time.perf_counter()
     for k in range(len(t)):
         pose[:, 1] = y[k]
         st = model.evaluate(np.full(10, i[k]), pose)
+        unique.append(st.stats["unique_solves"])
         out.append((st.force_N[0, 1], st.flux_linkage_Wb[0], st.incremental_inductance_H[0]))
     wall = time.perf_counter() - t0
-    # reference: cold solves (fresh mesh at the exact gap, from zero, exact tangent)
-    diffs = []
-    for k in np.linspace(0, len(t) - 1, 5).astype(int):
+    model.stats["unique_solves_per_step"] = (min(unique), max(unique))
+    return wall, model, np.array(out)
+
+
+def cold_references(p: PadGeometry, dt_s: float, samples: int = 5):
+    """Cold solves (fresh mesh at the exact gap, from zero, factorised exact tangent) at
+    ``samples`` evenly spread steps: {step: (F_y, ψ, L_inc)}."""
+    t = np.arange(0.0, 0.35, dt_s)
+    i, y = detachment_trajectory(t)
+    refs = {}
+    for k in np.linspace(0, len(t) - 1, samples).astype(int):
         prob = MagnetostaticProblem(pad_geometry(p, max(y[k], p.contact_gap_m)),
                                     p.mesh_controls())
-        sol = prob.solve({"winding": float(i[k])})
-        ref = (maxwell_force(sol, "pad").force_N[1], sol.flux_linkage_Wb("winding"),
-               sol.incremental_inductance_H()["winding"]["winding"])
-        diffs.append([abs(a / b - 1) for a, b in zip(out[k], ref)])
-    d = np.max(diffs, axis=0)
-    print(f"{label} {options or ''}: {len(t)} steps of {dt_s * 1e3:.0f} ms, 10 pads: wall "
-          f"{wall:.1f} s, ratio wall/simulated {wall / 0.35:.1f}; unique solves "
-          f"{model.stats['solves']}, Newton iterations (factorisations) "
-          f"{model.stats['newton_iterations']}, remeshes {model.stats['remeshes']}; max "
-          f"relative change against cold solves at 5 steps: F {d[0]:.1e}, psi {d[1]:.1e}, "
-          f"L_inc {d[2]:.1e}", flush=True)
+        sol = prob.solve({"winding": float(i[k])}, precondition_tangent=False)
+        refs[int(k)] = np.array([maxwell_force(sol, "pad").force_N[1],
+                                 sol.flux_linkage_Wb("winding"),
+                                 sol.incremental_inductance_H()["winding"]["winding"]])
+    return refs
+
+
+def section_in_loop(p: PadGeometry, dt_s: float, label: str, configs, repeats: int) -> None:
+    """``configs``: [(name, FemModel class, options)], run alternately ``repeats`` times in
+    this process; best wall of the repeats; changes against cold solves and between configs."""
+    refs = cold_references(p, dt_s)
+    best, runs = {}, {}
+    keys = [f"{name} {options or ''}".strip() for name, _, options in configs]
+    for _ in range(repeats):
+        for key, (name, cls, options) in zip(keys, configs):
+            wall, model, out = run_window(cls, p, dt_s, **options)
+            if key not in best or wall < best[key]:
+                best[key] = wall
+            runs[key] = (model, out)
+    first = keys[0]
+    for name in keys:
+        model, out = runs[name]
+        d = np.max([np.abs(out[k] / r - 1) for k, r in refs.items()], axis=0)
+        vs = np.max(np.abs(out / runs[first][1] - 1), axis=0)
+        print(f"{label}, {dt_s * 1e3:.0f} ms, {name}: {len(out)} steps, 10 pads: "
+              f"best wall {best[name]:.2f} s of {repeats}, ratio wall/simulated "
+              f"{best[name] / 0.35:.1f}; unique solves {model.stats['solves']} (per step "
+              f"{model.stats['unique_solves_per_step']}), factorisations in Newton "
+              f"{model.stats['newton_iterations']}, remeshes {model.stats['remeshes']}; max "
+              f"relative change vs cold solves at {len(refs)} steps: F {d[0]:.1e}, psi "
+              f"{d[1]:.1e}, L_inc {d[2]:.1e}; vs {first} at every step: F {vs[0]:.1e}, psi "
+              f"{vs[1]:.1e}, L_inc {vs[2]:.1e}", flush=True)
 
 
 def main() -> None:
@@ -173,29 +220,41 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="small sizes only")
     ap.add_argument("--only-loop", action="store_true", help="section 4 only")
     ap.add_argument("--largest-min-size", type=float, default=0.0016)
+    ap.add_argument("--baseline-src", default=None,
+                    help="section 4: also run the FemModel of this older source tree "
+                         "(DIR/src/magbrake_sim) side by side")
+    ap.add_argument("--repeats", type=int, default=3, help="section 4: best of N")
+    ap.add_argument("--skip-default-mesh", action="store_true",
+                    help="section 4: paper-resolution mesh only")
     args = ap.parse_args()
     print(f"# bench_fem on {platform.processor() or platform.machine()}, "
           f"{platform.python_version()}, numpy {np.__version__}; load average at start "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print()
+    loop = dict(baseline_src=args.baseline_src, repeats=args.repeats,
+                default_mesh=not args.skip_default_mesh)
     if args.only_loop:
-        return in_loop()
+        return in_loop(**loop)
     section_paper_resolution()
     sizes = [0.008, 0.006, 0.004, 0.003] if args.quick else \
         [0.008, 0.006, 0.004, 0.003, 0.0022, args.largest_min_size]
     section_growth(sizes)
     section_solvers([0.008, 0.004, 0.0025] if not args.quick else [0.008, 0.004])
-    in_loop()
+    in_loop(**loop)
 
 
-def in_loop() -> None:
+def in_loop(baseline_src: str | None = None, repeats: int = 3, default_mesh: bool = True) -> None:
     print("## 4. In the loop (FemModel, 10 identical pads, normal problem)")
     coarse = pad_for_cells(1600)
-    section_in_loop(coarse, 0.005, "paper-resolution mesh")
-    section_in_loop(coarse, 0.005, "paper-resolution mesh", pose_derivatives="difference")
-    section_in_loop(coarse, 0.005, "paper-resolution mesh", exact_inductance=False)
-    section_in_loop(coarse, 0.01, "paper-resolution mesh")
-    section_in_loop(PadGeometry(), 0.005, "default mesh")
+    base = [("baseline", load_baseline(baseline_src), {})] if baseline_src else []
+    for dt in (0.005, 0.01):
+        section_in_loop(coarse, dt, "paper-resolution mesh", base + [
+            ("current", FemModel, {}),
+            ("current", FemModel, {"remesh_fraction": 1.5}),
+        ], repeats)
+    if default_mesh:
+        section_in_loop(PadGeometry(), 0.005, "default mesh",
+                        base + [("current", FemModel, {})], 1)
 
 
 if __name__ == "__main__":

@@ -6,6 +6,8 @@
 - Force and its current derivative from one pass over the enclosure: the same numbers as two
   maxwell_force calls (round-off).
 - Identical-pad reuse: 10 pads with one current and pose cost one solve per step.
+- Warm remesh: a new mesh of the same topology starts from the latest solution and factor:
+  within WARM_RTOL of the cold start.
 - Mesh deformation over a wider gap range (remesh_fraction 1.5 instead of 0.25): force within
   DEFORM_FORCE_RTOL, ψ and L_inc within DEFORM_FLUX_RTOL of cold solves on a fresh mesh at the
   exact gap, and of the 0.25 configuration.
@@ -24,6 +26,7 @@ PAPER = dict(min_size_m=0.01, max_size_m=0.06, growth_rate=3.0)
 CG_RTOL = 1e-8  # L_inc, ∂ψ/∂y: CG (residual 1e-8; measured 5e-12) vs factorised tangent
 DEFORM_FORCE_RTOL = 0.02  # deformed vs remeshed: the force's mesh error at this resolution
 DEFORM_FLUX_RTOL = 2e-3
+WARM_RTOL = 1e-4  # warm vs cold remesh: both converged to the Newton tolerance 2.5e-6
 
 
 @pytest.fixture(scope="module")
@@ -88,3 +91,21 @@ def test_identical_pads_one_solve_per_step_and_wide_deformation(paper_pad) -> No
                                    rtol=DEFORM_FLUX_RTOL)
     assert wide.stats["solves"] == len(gaps) and wide.stats["remeshes"] == 1
     assert narrow.stats["remeshes"] > 1
+
+
+def test_warm_remesh_matches_cold_remesh(paper_pad) -> None:
+    """A remesh at a new gap has the same grid shape here: starting it from the previous
+    mesh's solution and factor changes results only within the Newton tolerance."""
+    gaps, currents = [1e-4, 2e-4, 4e-4], [5.3, 7.0, 6.0]
+    warm, cold = FemModel(10, paper_pad), FemModel(10, paper_pad, warm_remesh=False)
+    pose = np.zeros((10, 6))
+    for y, i in zip(gaps, currents):
+        pose[:, 1] = y
+        a, b = warm.evaluate(np.full(10, i), pose), cold.evaluate(np.full(10, i), pose)
+        np.testing.assert_allclose(a.force_N[0, 1], b.force_N[0, 1], rtol=WARM_RTOL)
+        np.testing.assert_allclose(a.flux_linkage_Wb[0], b.flux_linkage_Wb[0], rtol=WARM_RTOL)
+        np.testing.assert_allclose(a.incremental_inductance_H[0], b.incremental_inductance_H[0],
+                                   rtol=WARM_RTOL)
+    assert warm.stats["remeshes"] == cold.stats["remeshes"] == 3
+    assert warm.stats["warm_remeshes"] == 2
+    assert warm.stats["newton_iterations"] < cold.stats["newton_iterations"]

@@ -10,7 +10,8 @@ Normal problem only: x, z, and the angles do not enter; force x, z and moments a
 ``FemModel`` solves the pad at each pad's current and pose: identical pads (same current and
 pose within ``reuse_rtol``) are solved once; each pose keeps a reference mesh that is
 deformed for nearby poses (warm start from the previous solution, chord iterations with the
-previous tangent factor) and remeshed when the gap changes by more than ``remesh_fraction``.
+previous tangent factor) and remeshed when the gap changes by more than ``remesh_fraction``
+(a remesh with the same grid shape and DOFs warm-starts from the latest solution and factor).
 L_inc and ∂A/∂i come from one tangent solve by conjugate gradients preconditioned with
 Newton's last factor (no factorisation at the solution; tolerance in solver.TANGENT_CG_RTOL),
 and force and ∂(F, M)/∂i from one pass over the enclosure (test/fem/test_reuse.py states and
@@ -100,7 +101,8 @@ class FemModel(ElectromagneticModel):
     def __init__(self, pads: int, pad: PadGeometry | None = None, *,
                  remesh_fraction: float = 0.25, reuse_rtol: float = 1e-9,
                  pose_derivatives: bool | str = True, fd_step_m: float = 2e-6,
-                 rtol: float = 2.5e-6, exact_inductance: bool = True) -> None:
+                 rtol: float = 2.5e-6, exact_inductance: bool = True,
+                 warm_remesh: bool = True) -> None:
         super().__init__(pads)
         self.pad = pad or PadGeometry()
         self.remesh_fraction = remesh_fraction
@@ -114,6 +116,9 @@ class FemModel(ElectromagneticModel):
         self.exact_inductance = exact_inductance
         self._problems: dict[tuple, MagnetostaticProblem] = {}  # reference meshes
         self._last: dict[tuple, Solution] = {}  # previous solution on each reference mesh
+        self._latest: Solution | None = None
+        # a remesh of the same topology starts from the latest solution and factor
+        self.warm_remesh = warm_remesh
         self.stats = {"solves": 0, "newton_iterations": 0, "remeshes": 0}
 
     def describe(self) -> dict[str, Any]:
@@ -152,6 +157,14 @@ class FemModel(ElectromagneticModel):
         key, ref, rel = self._reference(pose)
         prob = ref if not np.any(rel) else ref.moved("pad", rel)
         last = self._last.get(key)
+        if last is None and self.warm_remesh and self._latest is not None:
+            # a new reference mesh of the same topology (same grid shape and free edges, so
+            # the same DOF numbering): start from the latest solution and its factor
+            prev = self._latest
+            if prev.problem.mesh.shape == prob.mesh.shape and np.array_equal(
+                    prev.problem.shared.free, prob.shared.free):
+                last = prev
+                self.stats["warm_remeshes"] = self.stats.get("warm_remeshes", 0) + 1
         a0 = last.a if last is not None else None
         # chord factor: the exact tangent's at the last solution if it was factorised, else
         # the (older) one that preconditioned its tangent solves
@@ -164,6 +177,7 @@ class FemModel(ElectromagneticModel):
             sol._factor = sol.newton.last_factor
         L = sol.incremental_inductance_H()["winding"]["winding"]
         self._last[key] = sol
+        self._latest = sol
         reciprocity = bool(self.pose_derivatives) and self.pose_derivatives != "difference"
         mst, dF = maxwell_force_and_derivative(
             sol, "pad", sol.dflux_dcurrent_solution("winding") if reciprocity else None)

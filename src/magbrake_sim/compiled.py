@@ -216,15 +216,34 @@ def _lu_solve(a, piv, x):
         x[r] = s / a[r, r]
 
 
+@numba.njit(cache=True, inline="always")
+def _reduced(a):
+    """Local index of the reduced system's unknown a: j, T, then v (3), ω (3)."""
+    return a if a < 2 else a + 6
+
+
 @numba.njit(cache=True)
 def _block_solve(lu, piv, b, local):
+    """b <- D⁻¹ b for the block-diagonal W = I − h d J. The position rows of J are exactly
+    ṙ = v, θ̇ = ω, so each pad's positions are eliminated: x_p = b_p + h d x_v(p), and an 8 × 8
+    system remains for (j, T, v, ω), factored in lu[k, :8, :8]; lu[k, :8, 8:] holds
+    h d ∂f/∂(r, θ) of those rows and lu[k, 8, 0] h d (see _factor)."""
     n = lu.shape[0]
+    x = local[_NL:]
     for k in range(n):
         for l in range(_NL):
             local[l] = b[_g(n, k, l)]
-        _lu_solve(lu[k], piv[k], local)
-        for l in range(_NL):
-            b[_g(n, k, l)] = local[l]
+        for a in range(8):
+            v = local[_reduced(a)]
+            for q in range(6):
+                v += lu[k, a, 8 + q] * local[2 + q]
+            x[a] = v
+        _lu_solve(lu[k, :8, :8], piv[k, :8], x)
+        hd = lu[k, 8, 0]
+        for q in range(6):
+            b[_g(n, k, 2 + q)] = local[2 + q] + hd * x[2 + q]
+        for a in range(8):
+            b[_g(n, k, _reduced(a))] = x[a]
 
 
 @numba.njit(cache=True)
@@ -234,11 +253,18 @@ def _factor(jac, coupling, h, lu, piv, z, local):
     n = jac.shape[0]
     hd = h * _D
     for k in range(n):
-        for r in range(_NL):
-            for c in range(_NL):
-                lu[k, r, c] = -hd * jac[k, r, c]
-            lu[k, r, r] += 1.0
-        _lu_factor(lu[k], piv[k])
+        for a in range(8):
+            ra = _reduced(a)
+            for b in range(8):
+                w = -hd * jac[k, ra, _reduced(b)]
+                if b >= 2:  # the position paired with velocity b, eliminated
+                    w -= hd * hd * jac[k, ra, b]
+                lu[k, a, b] = w
+            lu[k, a, a] += 1.0
+            for q in range(6):
+                lu[k, a, 8 + q] = hd * jac[k, ra, 2 + q]
+        lu[k, 8, 0] = hd
+        _lu_factor(lu[k, :8, :8], piv[k, :8])
     z[:] = 0.0
     for k in range(n):
         z[k] = hd * coupling[k]
@@ -536,7 +562,7 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
     jac = np.empty((n, _NL, _NL))
     coupling, lu, piv, z = np.empty(n), np.empty((n, _NL, _NL)), np.empty((n, _NL), np.int64), \
         np.empty(m)
-    local = np.empty(_NL)
+    local = np.empty(_NL + 8)  # a pad's local vector, then its reduced unknowns
     factored = np.array([-1.0, -1.0, 0.0])
     power = np.empty(3)
     contact_prev, contact_now, contact_tmp = (np.empty(n, np.bool_), np.empty(n, np.bool_),
@@ -544,6 +570,7 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
     # Non-state row columns (see _row_values) at the step start, midpoint and end.
     at_start, at_mid, at_end = np.empty((4, n)), np.empty((4, n)), np.empty((4, n))
     nodes = np.empty(3)
+    guess_saved = np.empty(n)
     n_points = model[4].shape[1]
     heights_start, heights_mid, heights_end = (np.empty((n, n_points)),
                                                np.empty((n, n_points)),
@@ -683,6 +710,9 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
         due = 0
         if next_output_t <= t_new + 1e-12:
             due = int((t_new + 1e-12 - next_output_t) / output_interval) + 1
+        # The rows must not steer the integration: keep the EM warm start of the step end
+        # (else the two row modes' trajectories drift apart by the EM solver's tolerance).
+        guess_saved[:] = ws[9]
         quadratic = False
         if due >= 2 and not exact_rows and not kink and model[0] != 2:
             _interpolate(y, k1, k2, h, 0.5, yprobe)
@@ -711,6 +741,7 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
         t = t_new
         y[:] = ynew
         f0[:] = f2
+        ws[9][:] = guess_saved
         at_start[:] = at_end
         pattern_start[:] = pattern_end
         heights_start[:] = heights_end

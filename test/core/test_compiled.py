@@ -135,7 +135,7 @@ def test_compiled_refuses_what_it_cannot_run(default_cfg):
 
 
 # Interpolated rows vs exact rows, per column, of the column's largest value. Measured (1 and
-# 10 pads): <= 1.1e-5 (magnetic_circuit, lumped). The table model keeps exact rows: with
+# 10 pads): <= 8.2e-6 (magnetic_circuit, lumped). The table model keeps exact rows: with
 # interpolation its EM force was off by 2.8e-4 (0.8 N in 2791 N) where the gap crosses the
 # nodes of its C1 (PCHIP) L(y) table.
 ROWS_REL = 3e-5

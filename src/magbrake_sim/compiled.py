@@ -9,6 +9,8 @@ W = I − h d J, d = 1/(2 + √2). The Jacobian is the per-pad block (14 × 14: 
 temperature, 12 mechanical states) by finite differences, every pad at once, plus the only
 coupling between pads, the rank-1 common-resistance term −R_c/L_k of the parallel circuit,
 handled exactly by Sherman–Morrison: the cost is linear in the number of pads.
+The block's position rows are exactly ṙ = v, θ̇ = ω, so W is solved on an 8 × 8 system per
+pad (positions eliminated, see _block_solve).
 
 Why this and not a compiled copy of the fixed-step partitioned scheme with step doubling:
 that scheme is first order (sequence transitions aside), so at the stiff integrator's

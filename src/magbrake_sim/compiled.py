@@ -41,7 +41,7 @@ from .em.analytic import LumpedModel, TableModel, lumped_packed, table_packed
 from .em.magnetic_circuit import OUT_COLUMNS, MagneticCircuitModel, circuit_packed
 from .errors import ModelError, SolverError
 from .kernels import actuator_law, applied_loads, contact_loads, kinematics
-from .sequence import MODE_FORCE, MODE_SERVO
+from .sequence import MODE_FORCE
 
 __all__ = ["run_compiled", "compiled_em", "EVENT_RESOLUTION_S"]
 
@@ -827,18 +827,12 @@ def _watch(seq, t_s: float, in_contact: np.ndarray):
 def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_when_done,
                  reporter):
     """The compiled counterpart of simulate's _run_stiff (same arguments and results)."""
-    from .simulate import _observe  # the stiff driver's observation (RHS-based current rate)
+    # The stiff driver's observation (RHS-based current rate) and tolerances.
+    from .simulate import _observe, absolute_tolerances
     _check_supported(rig, voltage, external)
     em = compiled_em(rig.em)
     sim = rig.cfg.simulation
-    s, n = rig.slices, rig.pads
-    atol = np.empty(rig.ode_size)
-    atol[s["j"]] = sim.atol_current_A
-    atol[s["T"]] = 1e-4
-    atol[s["r"]] = sim.atol_position_m
-    atol[s["theta"]] = sim.atol_position_m
-    atol[s["v"]] = sim.atol_position_m * 1e3
-    atol[s["omega"]] = sim.atol_position_m * 1e3
+    atol = absolute_tolerances(rig)
     seq = rig.sequence
     model = _model_tuple(rig, em)
     full = rig.pack(state)

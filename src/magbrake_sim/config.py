@@ -16,7 +16,6 @@ import warnings
 from pathlib import Path
 from typing import Annotated, Any, Literal, Optional
 
-import numpy as np
 import yaml
 from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
                       model_validator)

@@ -51,7 +51,7 @@ class PadMechanics:
 
     def __init__(self, cfg: RigConfig) -> None:
         pads = cfg.pad_parameters()
-        self.pads = n = len(pads)
+        self.pads = len(pads)
         self.mass = np.array([p.mass_kg for p in pads])
         self.inertia = np.array([p.inertia_kg_m2 for p in pads])
         self.com_offset = np.array([p.centre_of_mass_m for p in pads])  # face centre -> CoM

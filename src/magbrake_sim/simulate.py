@@ -20,7 +20,7 @@ from typing import Any, Callable
 import numpy as np
 from scipy.integrate import BDF, LSODA, Radau
 
-from .config import RigConfig, load_config
+from .config import RigConfig
 from .errors import SolverError
 from .rig import Rig, RigState
 
@@ -246,17 +246,24 @@ def _run_fixed(rig, state, t_end, voltage, external, recorder, tracker, stop_whe
     return state, {"integrator": "fixed", "steps": steps, "fixed_step_s": dt}
 
 
-def _run_stiff(rig, state, t_end, voltage, external, recorder, tracker, stop_when_done, reporter):
-    sim = rig.cfg.simulation
-    solver_class = _SOLVERS[sim.stiff_solver]
-    s, n = rig.slices, rig.pads
+def absolute_tolerances(rig: Rig) -> np.ndarray:
+    """Per-state absolute tolerances of the adaptive integrators (stiff and compiled)."""
+    sim, s = rig.cfg.simulation, rig.slices
     atol = np.empty(rig.ode_size)
     atol[s["j"]] = sim.atol_current_A
-    atol[s["T"]] = 1e-4
+    atol[s["T"]] = 1e-4  # K
     atol[s["r"]] = sim.atol_position_m
     atol[s["theta"]] = sim.atol_position_m  # rad, ~ position over a 1 m arm
     atol[s["v"]] = sim.atol_position_m * 1e3
     atol[s["omega"]] = sim.atol_position_m * 1e3
+    return atol
+
+
+def _run_stiff(rig, state, t_end, voltage, external, recorder, tracker, stop_when_done, reporter):
+    sim = rig.cfg.simulation
+    solver_class = _SOLVERS[sim.stiff_solver]
+    s = rig.slices
+    atol = absolute_tolerances(rig)
     jacobian = _GroupedJacobian(rig.jacobian_sparsity(), atol)
     stats = {"integrator": sim.stiff_solver, "steps": 0, "rhs_evaluations": 0,
              "jacobian_evaluations": 0, "restarts": 0}

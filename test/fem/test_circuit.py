@@ -8,7 +8,6 @@ the approximate iron path l_fe (∝ l_fe / (μr 2 g)); both shrink as μr rises 
 """
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from magbrake_sim.fem import MagnetostaticProblem, PadGeometry, maxwell_force, pad_geometry

@@ -7,7 +7,6 @@ about O(h^(4/3)), and the Maxwell-stress force on a surface converges more slowl
 """
 from __future__ import annotations
 
-import numpy as np
 import pytest
 from scipy.optimize import brentq
 

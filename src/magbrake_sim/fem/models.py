@@ -28,7 +28,7 @@ from scipy.interpolate import RectBivariateSpline
 
 from ..em.base import ElectromagneticModel, MagneticState
 from .pad import PadGeometry, pad_geometry
-from .post import maxwell_force, maxwell_force_and_derivative
+from .post import maxwell_force_and_derivative
 from .problem import MagnetostaticProblem, Solution
 from .tables import DEFAULT_GRID, FluxForceMap, TableGrid, cached_map
 

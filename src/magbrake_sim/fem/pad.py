@@ -15,7 +15,7 @@ carries no flux of the pad and is left out); a rail fraction 300 mm long.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 

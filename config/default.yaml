@@ -7,13 +7,22 @@
 #   [assumed] a plausible value the paper does not give
 # The paper's Table 2 is not self-consistent (see ../shared/notes/physics.md): its 1.2 H pad
 # inductance needs μr ≈ 11 000, and Eq 15 with α > 1 holds nothing at contact. This default
-# therefore uses the magnetic equivalent circuit (model `magnetic_circuit`): saturating M-19
-# pad iron, 1018 steel rail head, a 20 µm residual gap at contact and pole-to-pole leakage.
-# With Table 2's 95 turns and 4.17 A per pad it gives ≈ 1.4 T in the core and ≈ 5.4 kN of
-# holding force per pad, and an inductance of ≈ 0.12 H (secant, at contact) that follows from
-# the geometry instead of being stated. The paper-literal preset is config/paper_table2.yaml.
+# therefore derives the pad's electromagnetics from its geometry and materials instead of
+# stating them: model `flux_map`, the flux linkage ψ(i, y) and force F_y(i, y) of the complete
+# 3D nonlinear FEM model (M-19 pad iron, 1018 steel rail head, 95 turns of Table 2) on a grid
+# of 11 currents × 13 gaps, interpolated through one co-energy spline so that force and flux
+# linkage stay energy-consistent (Section 3.2.2's idea, keeping saturation). At the steady
+# 4.17 A per pad it gives ≈ 4.9 kN of holding force per pad and a secant inductance of
+# ≈ 0.12 H at contact, 9 mH of leakage far from the rail.
+# The maps depend only on the pad's geometry, materials and mesh controls (electromagnetic.fem.pad
+# below, the turns and the pole sizes): they are cached by a hash of these (and the grid) and
+# the maps of this pad ship with the package (src/magbrake_sim/data/fem_flux_map_<hash>.npz),
+# so the default starts at once. Changing any of those values recomputes the maps on first use
+# (≈ 13 min on 2 cores, progress on stderr; then cached in ~/.cache/magbrake/fem).
+# `--model magnetic_circuit` gives the saturating magnetic equivalent circuit of the same pad
+# (≈ 5.4 kN per pad); the paper-literal preset is config/paper_table2.yaml.
 name: default
-description: reference rig, 10 pads, self-consistent magnetic-circuit model
+description: reference rig, 10 pads, self-consistent FEM-derived flux maps
 
 pads:
   count: 10                      # [paper] ten polar expansions
@@ -44,7 +53,7 @@ supply:
   voltage_V: 24.0                # [paper]
 
 electromagnetic:
-  model: magnetic_circuit
+  model: flux_map                  # [derived] FEM maps of this pad (see the header)
   literature:
     relative_permeability: 100.0   # [paper]
   lumped:
@@ -53,6 +62,8 @@ electromagnetic:
     dispersed_gap_m: 0.35          # [paper] y2
   table:
     file: default_inductance_table.csv   # [derived] L(y) = ψ/i of the magnetic circuit at 4.17 A
+  # Shared by the magnetic circuit and the FEM pad: pole_length_m, pole_width_m and
+  # pole_offset_m (the FEM slot width is 2 (pole_offset - pole_width / 2) = 12 mm).
   magnetic_circuit:
     residual_gap_m: 2.0e-5         # [assumed] roughness and paint at contact
     pole_length_m: 0.1233          # [derived] pole face = A_g
@@ -66,6 +77,26 @@ electromagnetic:
     leakage_permeance_H: 1.5e-6    # [assumed] gives L(0.35 m) ≈ 14 mH
     core_bh_file: shared:bh_m19_silicon_steel.csv   # 3 % Si steel, as the paper's Fig. 8
     rail_bh_file: shared:bh_1018_carbon_steel.csv   # stand-in for rail steel
+  flux_map: {}                     # no options: the maps follow from fem.pad (cache key)
+  # The complete model's pad (magbrake_sim.fem.pad.PadGeometry; models `flux_map` and `fem`).
+  # Every value here enters the flux maps' cache key; the keys not listed keep their defaults
+  # (pad.py). Other keys of `fem` are options of the in-loop model (remesh_fraction, rtol, ...).
+  fem:
+    pad:
+      pole_height_m: 0.045         # [assumed] pole shoe height above the face
+      yoke_height_m: 0.025         # [assumed]
+      coil_thickness_m: 0.012      # [assumed] radial build of the 95 turns
+      rail_head_width_m: 0.072     # [paper] UIC 60 head (flat top: crown radii ignored)
+      rail_head_height_m: 0.051    # [assumed] UIC 60 head simplified to a 72 × 51 mm box
+      rail_length_m: 0.300         # [assumed] rail fraction under one pad
+      contact_gap_m: 1.0e-4        # [assumed] residual air of touching rough faces: y = 0
+                                   #   is solved at 0.1 mm (the map's first row)
+      pad_bh_csv: bh_m19_silicon_steel.csv    # [paper] 3 % Si steel (Fig. 8's kind)
+      rail_bh_csv: bh_1018_carbon_steel.csv   # [assumed] no published R260 rail curve
+      symmetry: quarter            # [derived] the normal problem is symmetric in x and z
+      min_size_m: 0.004            # [derived] mesh controls: force within 0.8 % and ψ within
+      max_size_m: 0.04             #   1.2 % of the finest mesh of benchmarks/results_fem.md
+      growth_rate: 1.6             #   (section 2); ≈ 10-25 k DOFs for the quarter model
 
 mechanics:
   gravity_m_s2: [0.0, -9.81, 0.0]

@@ -16,7 +16,7 @@ def _write(tmp_path, text, name="rig.yaml"):
 
 def test_default_and_paper_presets_load():
     cfg = load_config(None)
-    assert cfg.electromagnetic.model == "magnetic_circuit" and cfg.pads.count == 10
+    assert cfg.electromagnetic.model == "flux_map" and cfg.pads.count == 10
     with pytest.warns(InductanceWarning, match=r"1\.2 H disagrees with .* 0\.0109 H"):
         paper = load_config(paper_config_path())
     assert paper.electromagnetic.model == "literature"

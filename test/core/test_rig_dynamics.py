@@ -17,16 +17,29 @@ def test_quasi_static_detachment_force_is_holding_force_plus_weight(default_cfg)
     result = simulate(cfg)
     detachment = result.summary["detachments"][0]
     steady = result.summary["steady_current_A"]
-    holding = -create_model("magnetic_circuit", cfg).evaluate([steady], np.zeros((1, 6))).force_N[0, 1]
+    model = create_model(cfg.electromagnetic.model, cfg)  # the default rig's model
+    holding = -model.evaluate([steady], np.zeros((1, 6))).force_N[0, 1]
     weight = 30.0 * 9.81
     assert detachment["load_cell_N"] == pytest.approx(holding + weight, rel=QUASI_STATIC_TOLERANCE)
     assert holding > 10 * weight  # the test is about the magnet, not the weight
 
 
-def test_current_rises_at_detachment_then_relaxes(default_run):
+def test_current_rises_at_detachment_then_relaxes(default_cfg, default_run):
     s, ts = default_run.summary, default_run.timeseries
     steady = s["steady_current_A"]
-    assert steady == pytest.approx(s["steady_current_expected_A"], rel=1e-4)
+    # The contact phase ends once |dI/dt| / I < steady_current_tolerance_per_s: an exponential
+    # approach with the common-mode time constant τ = L_inc / (R + n R_amm) is then within
+    # tolerance × τ of its end value (1.3e-4 for the flux map's 36 mH at contact); ×1.5 for
+    # the heating meanwhile and the step's overshoot of the threshold.
+    cfg = default_cfg
+    n = cfg.pads.count
+    pose = np.zeros((n, 6))
+    l_inc = create_model(cfg.electromagnetic.model, cfg).evaluate(
+        np.full(n, steady / n), pose).incremental_inductance_H[0]
+    tau = l_inc / (cfg.pads.defaults.resistance_ohm + n * cfg.circuit.ammeter_resistance_ohm)
+    settle = 1.5 * cfg.sequence.steady_current_tolerance_per_s * tau
+    assert steady == pytest.approx(s["steady_current_expected_A"], rel=settle)
+    assert settle < 1e-3  # the default rig's contact current is steady to 0.1 %
     assert len(s["detachments"]) == 2
     t_detach = s["detachments"][0]["t_s"]
     t = ts["t_s"]
@@ -67,7 +80,12 @@ def test_contact_never_pulls_and_load_cell_is_actuator(default_run):
     contact = ts["pad1_contact_force_N"] > 0
     balance = (ts["pad1_contact_force_N"] + ts["pad1_em_force_N"] + ts["pad1_load_cell_N"]
                - 30.0 * 9.81)
-    steady = contact & (np.abs(np.gradient(ts["pad1_gap_m"], ts["t_s"])) < 1e-5)
+    # Steady: at rest, not while landing (a bounce passes through zero speed with the
+    # contact force still far from its end value: m a, not a balance error).
+    speed = np.gradient(ts["pad1_gap_m"], ts["t_s"])
+    inertia = 30.0 * np.abs(np.gradient(speed, ts["t_s"]))
+    steady = contact & (np.abs(speed) < 1e-5) & (inertia < 1.0)
+    assert steady.sum() > 0.5 * contact.sum()
     assert np.abs(balance[steady]).max() < 5.0
 
 
@@ -88,19 +106,31 @@ def test_contact_points_restore_a_tilted_pad(default_cfg):
     assert np.abs(state.mech.angles_rad[:, 1]).max() < 1e-3
 
 
-def test_fixed_step_agrees_with_stiff(default_cfg):
+# (step [s], peak-current tolerance) per model. The magnetic circuit's error is not monotone
+# below 1e-4 s (below); the flux map's is first order (measured: -1.1 % at 1e-4 s, -0.53 % at
+# 2.5e-5 s, -0.26 % at 1.25e-5 s), and its peak lags by 1.6-3.3 steps (≤ 1.6e-4 s). Last:
+# the bound on the peak's time shift as (steps, seconds), the larger applies.
+FIXED_STEP_CASES = {"magnetic_circuit": (((1e-4, 0.005), (2.5e-5, 0.0025)), (3, 0.0)),
+                    "flux_map": (((1e-4, 0.015), (2.5e-5, 0.0075)), (0, 2e-4))}
+
+
+@pytest.mark.parametrize("model", sorted(FIXED_STEP_CASES))
+def test_fixed_step_agrees_with_stiff(default_cfg, model):
     """The partitioned fixed-step scheme (the ROS graph's) agrees with the stiff integrator on
-    the detachment transient. Its error is not monotone in the step below 1e-4 s: sequence
-    transitions snap to step ends, which quantises the detachment instant; the bound holds."""
+    the detachment transient. Its error is not monotone in the step below 1e-4 s for the
+    magnetic circuit: sequence transitions snap to step ends, which quantises the detachment
+    instant; the bound holds. ``flux_map`` is the default rig's model."""
     cfg = default_cfg.with_changes(**{"pads.count": 1, "sequence.detachments": 1,
                                       "sequence.dwell_s": 0.0, "sequence.lift_time_s": 0.05,
                                       "pads.defaults.thermal.enabled": False,
-                                      "simulation.rtol": 1e-7})
+                                      "simulation.rtol": 1e-7, "electromagnetic.model": model})
     reference = simulate(cfg).summary
-    for dt, tolerance in ((1e-4, 0.005), (2.5e-5, 0.0025)):
+    steps, (lag_steps, lag_s) = FIXED_STEP_CASES[model]
+    for dt, tolerance in steps:
         s = simulate(cfg.with_changes(**{"simulation.fixed_step_s": dt}), method="fixed").summary
         assert s["peak_current_A"] == pytest.approx(reference["peak_current_A"], rel=tolerance)
-        assert abs(s["t_peak_current_s"] - reference["t_peak_current_s"]) < 3 * dt
+        assert abs(s["t_peak_current_s"] - reference["t_peak_current_s"]) < max(
+            lag_steps * dt, lag_s)
         assert s["detachments"][0]["load_cell_N"] == pytest.approx(
             reference["detachments"][0]["load_cell_N"], rel=1e-3)
 

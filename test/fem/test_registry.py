@@ -30,3 +30,21 @@ def test_fem_model_is_built_from_the_rig_configuration():
     pose[:, 1] = 1e-3
     state = flux_map.evaluate(np.full(3, 4.0), pose)
     assert np.all(state.force_N[:, 1] < 0)  # attracting
+
+
+def test_default_rig_uses_the_shipped_flux_maps():
+    """The default configuration's model is ``flux_map`` and its pad's maps ship with the
+    package (cache key of geometry, materials, mesh controls and grid), so the README demo
+    computes nothing: a change of config/default.yaml's pad must come with new maps."""
+    from magbrake_sim.fem.models import _pad_of
+    from magbrake_sim.fem.tables import DEFAULT_GRID, FluxForceMap, shipped_path, table_key
+
+    cfg = load_config(None)
+    assert cfg.electromagnetic.model == "flux_map"
+    key = table_key(_pad_of(cfg), DEFAULT_GRID)
+    path = shipped_path(key)
+    assert path.is_file(), f"no shipped maps for the default pad (key {key})"
+    fmap = FluxForceMap.load(path)
+    assert fmap.meta["key"] == key and fmap.meta["pad"] == _pad_of(cfg).to_dict()
+    model = create_model("flux_map", cfg.with_changes(**{"pads.count": 1}))
+    assert model.describe()["key"] == key

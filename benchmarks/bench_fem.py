@@ -5,13 +5,15 @@
 1. One nonlinear solve at about the paper's resolution (~1600 bricks per pad model).
 2. Cost growth with DOFs (nonlinear solve from zero, 10 A, 1 mm) and the fitted exponent.
 3. Sparse direct solvers side by side on the same tangent matrices.
-4. In the loop: FemModel for 10 pads over a 0.35 s detachment-like window, time ratio
-   wall/simulated, and the change that warm starts / chord reuse make against cold solves.
+4. In the loop: FemModel for 10 pads over the 0.35 s detachment window (default: the real
+   one, pad current and gap of the default rig's simulated test), time ratio
+   wall/simulated, and the change that the reuses make against cold solves.
 Benchmarks only: nothing here is asserted by the tests.
 """
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import platform
 import time
@@ -138,6 +140,33 @@ def detachment_trajectory(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return i, y
 
 
+WINDOW_S = 0.35  # the paper's analysis window around a detachment
+WINDOW_BEFORE_S = 0.1  # of which before the detachment instant
+
+
+@functools.lru_cache(maxsize=1)
+def _real_run() -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """The default rig's detachment test (config/default.yaml: 10 pads, flux_map, stiff):
+    output times, pad 1's current and gap, first detachment instant."""
+    from magbrake_sim import load_config, simulate
+    r = simulate(load_config(None), duration_s=0.6)
+    ts = r.timeseries
+    return (ts["t_s"], ts["pad1_current_A"], ts["pad1_gap_m"],
+            float(r.summary["detachments"][0]["t_s"]))
+
+
+def real_detachment_window(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The real 0.35 s window: pad current and gap of the default rig's simulated detachment
+    test (0.1 s before to 0.25 s after the first detachment), at the window times ``t``
+    (linear interpolation of the 0.5 ms output; the 10 pads are identical)."""
+    ts, i, y, t_det = _real_run()
+    tt = t + t_det - WINDOW_BEFORE_S
+    return np.interp(tt, ts, i), np.interp(tt, ts, y)
+
+
+TRAJECTORIES = {"real": real_detachment_window, "synthetic": detachment_trajectory}
+
+
 def load_baseline(src_dir: str):
     """The FemModel class of an older source tree (``git archive REV src/magbrake_sim | tar -x
     -C DIR`` gives DIR/src/magbrake_sim), imported as the package ``magbrake_baseline`` so that
@@ -153,10 +182,11 @@ def load_baseline(src_dir: str):
     return importlib.import_module("magbrake_baseline.fem.models").FemModel
 
 
-def run_window(model_cls, p: PadGeometry, dt_s: float, **options):
+def run_window(model_cls, p: PadGeometry, dt_s: float, trajectory=real_detachment_window,
+               **options):
     """One pass over the window: (wall [s], model, per-step (F_y, ψ, L_inc) of pad 0)."""
-    t = np.arange(0.0, 0.35, dt_s)
-    i, y = detachment_trajectory(t)
+    t = np.arange(0.0, WINDOW_S, dt_s)
+    i, y = trajectory(t)
     model = model_cls(10, p, **options)
     pose = np.zeros((10, 6))
     out = []
@@ -172,11 +202,12 @@ def run_window(model_cls, p: PadGeometry, dt_s: float, **options):
     return wall, model, np.array(out)
 
 
-def cold_references(p: PadGeometry, dt_s: float, samples: int = 5):
+def cold_references(p: PadGeometry, dt_s: float, samples: int = 5,
+                    trajectory=real_detachment_window):
     """Cold solves (fresh mesh at the exact gap, from zero, factorised exact tangent) at
     ``samples`` evenly spread steps: {step: (F_y, ψ, L_inc)}."""
-    t = np.arange(0.0, 0.35, dt_s)
-    i, y = detachment_trajectory(t)
+    t = np.arange(0.0, WINDOW_S, dt_s)
+    i, y = trajectory(t)
     refs = {}
     for k in np.linspace(0, len(t) - 1, samples).astype(int):
         prob = MagnetostaticProblem(pad_geometry(p, max(y[k], p.contact_gap_m)),
@@ -188,15 +219,16 @@ def cold_references(p: PadGeometry, dt_s: float, samples: int = 5):
     return refs
 
 
-def section_in_loop(p: PadGeometry, dt_s: float, label: str, configs, repeats: int) -> None:
+def section_in_loop(p: PadGeometry, dt_s: float, label: str, configs, repeats: int,
+                    trajectory=real_detachment_window) -> None:
     """``configs``: [(name, FemModel class, options)], run alternately ``repeats`` times in
     this process; best wall of the repeats; changes against cold solves and between configs."""
-    refs = cold_references(p, dt_s)
+    refs = cold_references(p, dt_s, trajectory=trajectory)
     best, runs = {}, {}
     keys = [f"{name} {options or ''}".strip() for name, _, options in configs]
     for _ in range(repeats):
         for key, (name, cls, options) in zip(keys, configs):
-            wall, model, out = run_window(cls, p, dt_s, **options)
+            wall, model, out = run_window(cls, p, dt_s, trajectory, **options)
             if key not in best or wall < best[key]:
                 best[key] = wall
             runs[key] = (model, out)
@@ -205,11 +237,14 @@ def section_in_loop(p: PadGeometry, dt_s: float, label: str, configs, repeats: i
         model, out = runs[name]
         d = np.max([np.abs(out[k] / r - 1) for k, r in refs.items()], axis=0)
         vs = np.max(np.abs(out / runs[first][1] - 1), axis=0)
-        print(f"{label}, {dt_s * 1e3:.0f} ms, {name}: {len(out)} steps, 10 pads: "
+        st = model.stats
+        print(f"{label}, {dt_s * 1e3:g} ms, {name}: {len(out)} steps, 10 pads: "
               f"best wall {best[name]:.2f} s of {repeats}, ratio wall/simulated "
-              f"{best[name] / 0.35:.1f}; unique solves {model.stats['solves']} (per step "
-              f"{model.stats['unique_solves_per_step']}), factorisations in Newton "
-              f"{model.stats['newton_iterations']}, remeshes {model.stats['remeshes']}; max "
+              f"{best[name] / WINDOW_S:.1f}; unique solves {st['solves']} (per step "
+              f"{st['unique_solves_per_step']}), step reuses {st.get('step_reuses', 0)}, "
+              f"factorisations in Newton {st['newton_iterations']} (+ "
+              f"{st.get('chord_refreshes', 0)} chord refreshes), residual evaluations "
+              f"{st.get('residual_evaluations', '-')}, remeshes {st['remeshes']}; max "
               f"relative change vs cold solves at {len(refs)} steps: F {d[0]:.1e}, psi "
               f"{d[1]:.1e}, L_inc {d[2]:.1e}; vs {first} at every step: F {vs[0]:.1e}, psi "
               f"{vs[1]:.1e}, L_inc {vs[2]:.1e}", flush=True)
@@ -226,13 +261,19 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="section 4: best of N")
     ap.add_argument("--skip-default-mesh", action="store_true",
                     help="section 4: paper-resolution mesh only")
+    ap.add_argument("--steps", default="0.005,0.01",
+                    help="section 4: time steps [s], comma-separated")
+    ap.add_argument("--trajectory", choices=sorted(TRAJECTORIES), default="real",
+                    help="section 4: the default rig's simulated detachment (real) or the "
+                         "synthetic one of earlier results")
     args = ap.parse_args()
     print(f"# bench_fem on {platform.processor() or platform.machine()}, "
           f"{platform.python_version()}, numpy {np.__version__}; load average at start "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print()
     loop = dict(baseline_src=args.baseline_src, repeats=args.repeats,
-                default_mesh=not args.skip_default_mesh)
+                default_mesh=not args.skip_default_mesh, trajectory=args.trajectory,
+                steps=tuple(float(v) for v in args.steps.split(",")))
     if args.only_loop:
         return in_loop(**loop)
     section_paper_resolution()
@@ -243,18 +284,21 @@ def main() -> None:
     in_loop(**loop)
 
 
-def in_loop(baseline_src: str | None = None, repeats: int = 3, default_mesh: bool = True) -> None:
-    print("## 4. In the loop (FemModel, 10 identical pads, normal problem)")
+def in_loop(baseline_src: str | None = None, repeats: int = 3, default_mesh: bool = True,
+            steps: tuple[float, ...] = (0.005, 0.01), trajectory: str = "real") -> None:
+    print(f"## 4. In the loop (FemModel, 10 identical pads, normal problem, {trajectory} "
+          f"0.35 s detachment window)")
+    traj = TRAJECTORIES[trajectory]
     coarse = pad_for_cells(1600)
     base = [("baseline", load_baseline(baseline_src), {})] if baseline_src else []
-    for dt in (0.005, 0.01):
+    for dt in steps:
         section_in_loop(coarse, dt, "paper-resolution mesh", base + [
             ("current", FemModel, {}),
-            ("current", FemModel, {"remesh_fraction": 1.5}),
-        ], repeats)
+            ("current", FemModel, {"step_reuse_rtol": 0.0}),
+        ], repeats, traj)
     if default_mesh:
         section_in_loop(PadGeometry(), 0.005, "default mesh",
-                        base + [("current", FemModel, {})], 1)
+                        base + [("current", FemModel, {})], 1, traj)
 
 
 if __name__ == "__main__":

@@ -109,3 +109,72 @@ def test_warm_remesh_matches_cold_remesh(paper_pad) -> None:
     assert warm.stats["remeshes"] == cold.stats["remeshes"] == 3
     assert warm.stats["warm_remeshes"] == 2
     assert warm.stats["newton_iterations"] < cold.stats["newton_iterations"]
+
+
+def test_enclosure_curls_of_rigid_cells_are_reused_exactly(paper_pad) -> None:
+    """A moved problem takes the enclosure's face curls of the cells that translate rigidly
+    (or stay) from its reference problem: the same force, moment and derivative as computing
+    every face cell afresh on the moved mesh (round-off)."""
+    prob = MagnetostaticProblem(pad_geometry(paper_pad, 0.002), paper_pad.mesh_controls())
+    for pose in ([0, 3e-4, 0, 0, 0, 0], [0, -4e-4, 0, 0, 0, 0]):
+        moved = prob.moved("pad", pose)
+        assert moved.reference_problem is prob and 0 < moved.changed_cells.size
+        sol = moved.solve({"winding": 8.0})
+        d = sol.dflux_dcurrent_solution("winding")
+        reused = maxwell_force_and_derivative(sol, "pad", d)
+        moved.__dict__.pop("_enclosure_faces")
+        moved.reference_problem = None  # every face cell's curls from the moved nodes
+        fresh = maxwell_force_and_derivative(sol, "pad", d)
+        for a, b in zip(reused, fresh):
+            np.testing.assert_allclose(a.force_N, b.force_N, rtol=1e-12, atol=1e-9)
+            np.testing.assert_allclose(a.moment_Nm, b.moment_Nm, rtol=1e-12, atol=1e-9)
+
+
+STEP_REUSE_VALUE_RTOL = 1e-7  # ψ, F, W': second order in Δi/i ≤ 1e-5, plus Newton's noise
+STEP_REUSE_DERIVATIVE_RTOL = 3e-5  # L_inc, ∂ψ/∂y: first order in Δi/i ≤ 1e-5 (measured 1.5e-5)
+
+
+def test_step_reuse_in_contact_matches_solving_every_step(paper_pad) -> None:
+    """In contact (the pose clamped to the contact gap) with the current drifting by less
+    than step_reuse_rtol = 1e-5: the first-order update of the last solve against solving
+    at every step."""
+    reuse, solve = FemModel(10, paper_pad), FemModel(10, paper_pad, step_reuse_rtol=0.0)
+    pose = np.zeros((10, 6))
+    for k, gap in enumerate([-4e-6, -3e-6, -2e-6, -1e-6]):  # penetration: y < 0
+        pose[:, 1] = gap
+        i = 4.1827 * (1 + 3e-6 * k)  # heating: the current drifts slowly
+        a, b = reuse.evaluate(np.full(10, i), pose), solve.evaluate(np.full(10, i), pose)
+        for name in ("flux_linkage_Wb", "coenergy_J", "energy_J"):
+            np.testing.assert_allclose(getattr(a, name), getattr(b, name),
+                                       rtol=STEP_REUSE_VALUE_RTOL)
+        np.testing.assert_allclose(a.force_N[:, 1], b.force_N[:, 1], rtol=STEP_REUSE_VALUE_RTOL)
+        np.testing.assert_allclose(a.incremental_inductance_H, b.incremental_inductance_H,
+                                   rtol=STEP_REUSE_DERIVATIVE_RTOL)
+        np.testing.assert_allclose(a.dflux_dpose[:, 1], b.dflux_dpose[:, 1],
+                                   rtol=STEP_REUSE_DERIVATIVE_RTOL)
+    assert reuse.stats["solves"] == 1 and reuse.stats["step_reuses"] == 3
+    assert solve.stats["solves"] == 4
+    # a current change beyond the bound, or another pose, is solved
+    pose[:, 1] = 2e-4
+    reuse.evaluate(np.full(10, 4.1827), pose)
+    assert reuse.stats["solves"] == 2
+
+
+def test_predictor_chord_refresh_and_cg_starts_stay_within_newton_tolerance(paper_pad) -> None:
+    """Along a smooth opening (the gap and current of a detachment's tail) Newton starts
+    from the secant extrapolation of the last two solves, stale chord factors are refreshed
+    and CG starts from the last ∂A/∂i: results within WARM_RTOL of a model that solves each
+    step from the plain warm start, with fewer residual evaluations."""
+    gaps = np.linspace(6e-3, 7e-3, 6)
+    currents = np.linspace(4.24, 4.20, 6)
+    fast = FemModel(10, paper_pad, step_reuse_rtol=0.0)
+    plain = FemModel(10, paper_pad, step_reuse_rtol=0.0, predictor=False)
+    pose = np.zeros((10, 6))
+    for y, i in zip(gaps, currents):
+        pose[:, 1] = y
+        a, b = fast.evaluate(np.full(10, i), pose), plain.evaluate(np.full(10, i), pose)
+        for name in ("flux_linkage_Wb", "incremental_inductance_H", "coenergy_J"):
+            np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=WARM_RTOL)
+        np.testing.assert_allclose(a.force_N[:, 1], b.force_N[:, 1], rtol=WARM_RTOL)
+        np.testing.assert_allclose(a.dflux_dpose[:, 1], b.dflux_dpose[:, 1], rtol=WARM_RTOL)
+    assert fast.stats["residual_evaluations"] < plain.stats["residual_evaluations"]

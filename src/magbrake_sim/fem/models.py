@@ -14,8 +14,14 @@ previous tangent factor) and remeshed when the gap changes by more than ``remesh
 (a remesh with the same grid shape and DOFs warm-starts from the latest solution and factor).
 L_inc and ∂A/∂i come from one tangent solve by conjugate gradients preconditioned with
 Newton's last factor (no factorisation at the solution; tolerance in solver.TANGENT_CG_RTOL),
-and force and ∂(F, M)/∂i from one pass over the enclosure (test/fem/test_reuse.py states and
-checks the tolerances, including ``remesh_fraction=1.5`` against remeshing at 0.25).
+started from the previous step's ∂A/∂i, and force and ∂(F, M)/∂i from one pass over the
+enclosure, whose rigidly moved cells keep the reference mesh's curls. Newton starts from the
+secant extrapolation of the last two solves; a chord solve that needed more than
+``CHORD_REFRESH_STEPS`` steps factorises the tangent at its solution for the next steps. A
+step whose pose equals the last solve's (in contact: clamped to the contact gap) and whose
+current is within ``step_reuse_rtol`` of it takes that solve's results updated to first
+order in the current (test/fem/test_reuse.py states and checks the tolerances of every
+reuse, including ``remesh_fraction=1.5`` against remeshing at 0.25).
 ∂ψ/∂x comes from reciprocity, ∂(F, M)/∂i of the linearised Maxwell stress along ∂A/∂i
 (``pose_derivatives="difference"``: a difference of ψ over a second solve instead).
 """
@@ -35,6 +41,15 @@ from .tables import DEFAULT_GRID, FluxForceMap, TableGrid, cached_map
 __all__ = ["FluxMapModel", "FemModel", "flux_map_from_config", "fem_from_config"]
 
 _LOG_SHIFT_M = 2e-4  # y_s in s = log(y + y_s): resolves the sub-millimetre range
+# FemModel: a chord solve taking more steps than this factorises the tangent at its solution
+CHORD_REFRESH_STEPS = 3
+PREDICTOR_MAX = 2.0  # secant extrapolation of Newton's start: at most this many last steps
+
+
+def _same_dofs(a: MagnetostaticProblem, b: MagnetostaticProblem) -> bool:
+    """Same grid shape and free edges, hence the same DOF numbering."""
+    return a.shared is b.shared or (a.mesh.shape == b.mesh.shape and np.array_equal(
+        a.shared.free, b.shared.free))
 
 
 class FluxMapModel(ElectromagneticModel):
@@ -102,7 +117,8 @@ class FemModel(ElectromagneticModel):
                  remesh_fraction: float = 0.25, reuse_rtol: float = 1e-9,
                  pose_derivatives: bool | str = True, fd_step_m: float = 2e-6,
                  rtol: float = 2.5e-6, exact_inductance: bool = True,
-                 warm_remesh: bool = True) -> None:
+                 warm_remesh: bool = True, step_reuse_rtol: float = 1e-5,
+                 predictor: bool = True) -> None:
         super().__init__(pads)
         self.pad = pad or PadGeometry()
         self.remesh_fraction = remesh_fraction
@@ -117,9 +133,17 @@ class FemModel(ElectromagneticModel):
         self._problems: dict[tuple, MagnetostaticProblem] = {}  # reference meshes
         self._last: dict[tuple, Solution] = {}  # previous solution on each reference mesh
         self._latest: Solution | None = None
+        self._history: list[tuple[float, np.ndarray, Solution]] = []  # the last two solves
         # a remesh of the same topology starts from the latest solution and factor
         self.warm_remesh = warm_remesh
-        self.stats = {"solves": 0, "newton_iterations": 0, "remeshes": 0}
+        # a pose equal to the last solve's (after clamping to the contact gap) and a current
+        # within step_reuse_rtol of its current: that solve's results, updated to first order
+        # in the current (exact derivatives L_inc, ∂(F, M)/∂i); 0 = always solve
+        self.step_reuse_rtol = step_reuse_rtol
+        # Newton starts from the secant extrapolation of the last two solves (else the last)
+        self.predictor = predictor
+        self._anchor: tuple[float, np.ndarray, dict[str, Any]] | None = None
+        self.stats = {"solves": 0, "newton_iterations": 0, "remeshes": 0, "step_reuses": 0}
 
     def describe(self) -> dict[str, Any]:
         return {"model": self.name, "pad": self.pad.to_dict()}
@@ -153,7 +177,55 @@ class FemModel(ElectromagneticModel):
         rel[1] = y - key[1]
         return key, prob, rel
 
+    def _predict(self, last: Solution, current: float, pose: np.ndarray) -> np.ndarray:
+        """Newton's start: the last solution, extrapolated along the secant of the last two
+        solves when they and this one share the DOF numbering (projection of the input change
+        (i, pose) on the previous one, at most ``PREDICTOR_MAX`` times it). Only the start
+        changes: the solve converges to the same tolerance."""
+        if not self.predictor or len(self._history) < 2 or self._history[-1][2] is not last:
+            return last.a
+        (i1, p1, s1), (i2, p2, s2) = self._history
+        if not _same_dofs(s1.problem, last.problem):
+            return last.a
+        scale = np.concatenate([[max(abs(i2), 1e-9)], np.full(3, max(p2[1], 1e-4)),
+                                np.full(3, 1e-3)])
+        q1, q2 = np.concatenate([[i1], p1]) / scale, np.concatenate([[i2], p2]) / scale
+        q = np.concatenate([[current], pose]) / scale
+        d_old = q2 - q1
+        n2 = float(d_old @ d_old)
+        if n2 == 0.0:
+            return last.a
+        t = float(np.clip((q - q2) @ d_old / n2, 0.0, PREDICTOR_MAX))
+        return last.a + t * (last.a - s1.a)
+
+    def _step_reuse(self, current: float, pose: np.ndarray) -> dict[str, Any] | None:
+        """The last solve's results at ``current`` if the pose is the same and the current
+        within ``step_reuse_rtol`` of its current (first-order update; the neglected terms
+        are of relative size step_reuse_rtol in L_inc and ∂ψ/∂x, its square in ψ, F, W')."""
+        if self._anchor is None or not self.step_reuse_rtol or self.pose_derivatives in (
+                False, "difference"):
+            return None
+        i0, pose0, res = self._anchor
+        di = current - i0
+        if not np.array_equal(pose, pose0) or abs(di) > self.step_reuse_rtol * abs(i0) \
+                or i0 == 0.0:
+            return None
+        out = dict(res)
+        out["psi"] = res["psi"] + res["L"] * di
+        out["force"] = res["force"] + res["dpsi"][:3] * di  # ∂F/∂i = ∂ψ/∂x (reciprocity)
+        out["moment"] = res["moment"] + res["dpsi"][3:] * di
+        out["Wc"] = res["Wc"] + res["psi"] * di + 0.5 * res["L"] * di * di
+        out["W"] = current * out["psi"] - out["Wc"]
+        out["iterations"] = 0
+        self.stats["step_reuses"] += 1
+        return out
+
     def _solve_one(self, current: float, pose: np.ndarray) -> dict[str, Any]:
+        pose = np.array(pose, float)
+        pose[1] = max(float(pose[1]), self.pad.contact_gap_m)  # the smallest modelled gap
+        reused = self._step_reuse(current, pose)
+        if reused is not None:
+            return reused
         key, ref, rel = self._reference(pose)
         prob = ref if not np.any(rel) else ref.moved("pad", rel)
         last = self._last.get(key)
@@ -161,17 +233,28 @@ class FemModel(ElectromagneticModel):
             # a new reference mesh of the same topology (same grid shape and free edges, so
             # the same DOF numbering): start from the latest solution and its factor
             prev = self._latest
-            if prev.problem.mesh.shape == prob.mesh.shape and np.array_equal(
-                    prev.problem.shared.free, prob.shared.free):
+            if _same_dofs(prev.problem, prob):
                 last = prev
                 self.stats["warm_remeshes"] = self.stats.get("warm_remeshes", 0) + 1
-        a0 = last.a if last is not None else None
+        a0 = None if last is None else self._predict(last, current, pose)
         # chord factor: the exact tangent's at the last solution if it was factorised, else
         # the (older) one that preconditioned its tangent solves
         reuse = None if last is None else (last._factor or last._precond)
         sol = prob.solve({"winding": current}, a0=a0, rtol=self.rtol, reuse=reuse)
+        if last is not None:  # CG starts for ∂A/∂i: the previous step's (same DOFs)
+            sol.unit_guess = dict(last._unit)
+        chord_steps = len(sol.newton.residuals) - 1
+        if sol.newton.iterations == 0 and chord_steps > CHORD_REFRESH_STEPS \
+                and self.exact_inductance:
+            # the chord factor has gone stale: factorise the exact tangent at the solution,
+            # which serves L_inc and ∂A/∂i directly and chord-starts the next steps
+            sol.tangent_factor()
+            self.stats["chord_refreshes"] = self.stats.get("chord_refreshes", 0) + 1
         self.stats["solves"] += 1
         self.stats["newton_iterations"] += sol.newton.iterations
+        self.stats["residual_evaluations"] = (self.stats.get("residual_evaluations", 0)
+                                              + len(sol.newton.residuals))
+        self._history = [h for h in self._history[-1:]] + [(current, pose, sol)]
         if not self.exact_inductance and sol._factor is None \
                 and sol.newton.last_factor is not None:
             sol._factor = sol.newton.last_factor
@@ -199,6 +282,7 @@ class FemModel(ElectromagneticModel):
             # reciprocity ∂ψ/∂x = ∂(F, M)/∂i: linearised Maxwell stress along ∂A/∂i, which
             # the inductance solve already gave (one back-substitution, no second solve)
             out["dpsi"] = np.concatenate([dF.force_N, dF.moment_Nm])
+        self._anchor = (current, pose, out)
         return out
 
     def evaluate(self, current_A, pose) -> MagneticState:

@@ -27,35 +27,107 @@ class BodyForce:
     moment_Nm: np.ndarray  # (3,) about the body's reference point (moved with it)
 
 
-def _face_samples(sol: Solution, axis: int, index: int, ranges, outward: float,
-                  edges: list[np.ndarray]):
-    """Points, B and n dA at 2x2 Gauss points of the faces of plane ``index`` along ``axis``
-    (one B = curl for each edge-value vector in ``edges``)."""
-    mesh = sol.problem.mesh
-    t1, t2 = _TANGENTS[axis]
-    g2, w2 = gauss_points(2)
-    Bs, pts, nda = [[] for _ in edges], None, None
-    for side, xi in ((index - 1, 1.0), (index, 0.0)):
-        ijk = [None, None, None]
-        ijk[axis] = np.array([side])
-        ijk[t1], ijk[t2] = ranges[t1], ranges[t2]
-        I, J, K = np.meshgrid(*ijk, indexing="ij")
-        nx, ny, _ = mesh.shape
-        cells = (I + nx * (J + ny * K)).ravel()
-        ref = np.zeros((len(g2), 3))
-        ref[:, axis] = xi
-        ref[:, t1], ref[:, t2] = g2[:, 0], g2[:, 1]
-        corners = mesh.nodes[mesh.cell_nodes()[cells]]
-        curls, _ = physical_curls(corners, ref)
-        cell_edges = mesh.cell_edges()[cells]
-        for k, e in enumerate(edges):
-            Bs[k].append(np.einsum("eqai,ea->eqi", curls, e[cell_edges]))
-        if pts is None:
-            pts = map_points(corners, ref)
-            Jm = jacobians(corners, ref)
-            nda = outward * np.cross(Jm[..., t1], Jm[..., t2]) * w2[None, :, None]
-    return (pts.reshape(-1, 3), [(0.5 * (b[0] + b[1])).reshape(-1, 3) for b in Bs],
-            nda.reshape(-1, 3))
+@dataclass
+class _Face:
+    """One face plane of an enclosure: the cells on both sides of its faces and, for one
+    mesh (moved or not), the curls there, the points and n dA at 2x2 Gauss points."""
+
+    axis: int
+    outward: float
+    cells: np.ndarray  # (2, nf): the cell below (side 0, ξ = 1) and above (side 1, ξ = 0)
+    ref: tuple[np.ndarray, np.ndarray]  # reference points (q, 3) on side 0 and side 1
+    curls: np.ndarray | None = None  # (2, nf, q, 12, 3)
+    edges: np.ndarray | None = None  # (2, nf, 12) global edge ids
+    points: np.ndarray | None = None  # (nf·q, 3)
+    nda: np.ndarray | None = None  # (nf·q, 3)
+
+    def with_geometry(self, mesh, reuse: "_Face | None" = None,
+                      changed: np.ndarray | None = None) -> "_Face":
+        """This face's curls, points and n dA on ``mesh``; with ``reuse`` (the same face on
+        the reference mesh) only the cells in ``changed`` (stretched or rotated) get new
+        curls: rigidly translated and fixed cells keep the reference's (the Jacobian of a
+        translated cell is the same)."""
+        t1, t2 = _TANGENTS[self.axis]
+        _, w2 = gauss_points(2)
+        cell_nodes = mesh.cell_nodes() if reuse is None or reuse.edges is None else None
+        corners = [mesh.nodes[_cell_nodes(mesh, self.cells[s], cell_nodes)] for s in (0, 1)]
+        if reuse is None:
+            curls = np.stack([physical_curls(corners[s], self.ref[s])[0] for s in (0, 1)])
+            edges = np.stack([mesh.cell_edges()[self.cells[s]] for s in (0, 1)])
+        else:
+            curls, edges = reuse.curls.copy(), reuse.edges
+            if changed is not None and changed.size:
+                for s in (0, 1):
+                    rows = np.nonzero(np.isin(self.cells[s], changed))[0]
+                    if rows.size:
+                        curls[s, rows] = physical_curls(corners[s][rows], self.ref[s])[0]
+            elif changed is None:
+                curls = np.stack([physical_curls(corners[s], self.ref[s])[0] for s in (0, 1)])
+        Jm = jacobians(corners[0], self.ref[0])
+        nda = self.outward * np.cross(Jm[..., t1], Jm[..., t2]) * w2[None, :, None]
+        return _Face(self.axis, self.outward, self.cells, self.ref, curls, edges,
+                     map_points(corners[0], self.ref[0]).reshape(-1, 3), nda.reshape(-1, 3))
+
+    def field(self, e: np.ndarray) -> np.ndarray:
+        """B on the face points (nf·q, 3): the average of the two cells' curls of ``e``."""
+        b = [np.einsum("eqai,ea->eqi", self.curls[s], e[self.edges[s]]) for s in (0, 1)]
+        return (0.5 * (b[0] + b[1])).reshape(-1, 3)
+
+
+def _cell_nodes(mesh, cells: np.ndarray, all_nodes: np.ndarray | None) -> np.ndarray:
+    if all_nodes is not None:
+        return all_nodes[cells]
+    # the node ids of a few cells without building the whole (ne, 8) table
+    nx, ny, _ = mesh.shape
+    i, j, k = cells % nx, (cells // nx) % ny, cells // (nx * ny)
+    return np.stack([mesh.node_id(i + a, j + b, k + c)
+                     for c in (0, 1) for b in (0, 1) for a in (0, 1)], axis=1)
+
+
+def _enclosure_faces(prob: MagnetostaticProblem, body_name: str) -> list[_Face]:
+    """The faces of the body's enclosure on ``prob``'s mesh (symmetry planes left out),
+    cached on the problem; a moved problem reuses its reference problem's curls for the
+    cells its motion did not change (``prob.changed_cells``)."""
+    cache = prob.__dict__.setdefault("_enclosure_faces", {})
+    if body_name in cache:
+        return cache[body_name]
+    base = getattr(prob, "reference_problem", None)
+    if base is not None and base is not prob:
+        ref_faces = _enclosure_faces(base, body_name)
+        faces = [f.with_geometry(prob.mesh, f, prob.changed_cells) for f in ref_faces]
+        cache[body_name] = faces
+        return faces
+    geo, mesh = prob.geometry, prob.reference_mesh
+    elo, ehi = geo.enclosure(prob.body(body_name))
+    on_plane = {s.axis for s in mesh.symmetry}
+    # on a symmetry axis the enclosure's lower half is the mirror image: start at the plane
+    lo_idx = [0 if a in on_plane and elo[a] <= mesh.coords[a][0] else
+              mesh.plane_index(a, elo[a]) for a in range(3)]
+    hi_idx = [mesh.plane_index(a, ehi[a]) for a in range(3)]
+    ranges = [np.arange(lo_idx[a], hi_idx[a]) for a in range(3)]
+    g2, _ = gauss_points(2)
+    nx, ny, _ = mesh.shape
+    faces = []
+    for axis in range(3):
+        t1, t2 = _TANGENTS[axis]
+        for index, outward in ((lo_idx[axis], -1.0), (hi_idx[axis], 1.0)):
+            if index == 0 and axis in on_plane:
+                continue  # a symmetry plane is not part of the closed surface
+            cells, refs = [], []
+            for side, xi in ((index - 1, 1.0), (index, 0.0)):
+                ijk = [None, None, None]
+                ijk[axis] = np.array([side])
+                ijk[t1], ijk[t2] = ranges[t1], ranges[t2]
+                I, J, K = np.meshgrid(*ijk, indexing="ij")
+                cells.append((I + nx * (J + ny * K)).ravel())
+                ref = np.zeros((len(g2), 3))
+                ref[:, axis] = xi
+                ref[:, t1], ref[:, t2] = g2[:, 0], g2[:, 1]
+                refs.append(ref)
+            faces.append(_Face(axis, outward, np.stack(cells), (refs[0], refs[1]))
+                         .with_geometry(prob.mesh))
+    cache[body_name] = faces
+    return faces
 
 
 def _mirror(points, vectors, symmetry):
@@ -86,32 +158,21 @@ def maxwell_force_and_derivative(sol: Solution, body_name: str,
     prob = sol.problem
     geo, mesh = prob.geometry, prob.reference_mesh
     body = prob.body(body_name)
-    elo, ehi = geo.enclosure(body)
     edges = [sol.edge_values()]
     if d_edges is not None:
         edges.append(prob._full(d_edges))
-    on_plane = {s.axis for s in mesh.symmetry}
-    # on a symmetry axis the enclosure's lower half is the mirror image: start at the plane
-    lo_idx = [0 if a in on_plane and elo[a] <= mesh.coords[a][0] else
-              mesh.plane_index(a, elo[a]) for a in range(3)]
-    hi_idx = [mesh.plane_index(a, ehi[a]) for a in range(3)]
-    ranges = [np.arange(lo_idx[a], hi_idx[a]) for a in range(3)]
     P, T, dT = [], [], []
-    for a in range(3):
-        for idx, outward in ((lo_idx[a], -1.0), (hi_idx[a], 1.0)):
-            if idx == 0 and a in on_plane:
-                continue  # a symmetry plane is not part of the closed surface
-            pts, Bs, nda = _face_samples(sol, a, idx, ranges, outward, edges)
-            B = Bs[0]
-            bn = np.einsum("ni,ni->n", B, nda)
-            T.append((B * bn[:, None]
-                      - 0.5 * np.einsum("ni,ni->n", B, B)[:, None] * nda) / MU0)
-            if d_edges is not None:
-                dB = Bs[1]
-                dbn = np.einsum("ni,ni->n", dB, nda)
-                dT.append((dB * bn[:, None] + B * dbn[:, None]
-                           - np.einsum("ni,ni->n", B, dB)[:, None] * nda) / MU0)
-            P.append(pts)
+    for face in _enclosure_faces(prob, body_name):
+        B = face.field(edges[0])
+        nda = face.nda
+        bn = np.einsum("ni,ni->n", B, nda)
+        T.append((B * bn[:, None] - 0.5 * np.einsum("ni,ni->n", B, B)[:, None] * nda) / MU0)
+        if d_edges is not None:
+            dB = face.field(edges[1])
+            dbn = np.einsum("ni,ni->n", dB, nda)
+            dT.append((dB * bn[:, None] + B * dbn[:, None]
+                       - np.einsum("ni,ni->n", B, dB)[:, None] * nda) / MU0)
+        P.append(face.points)
     ref = geo.reference_point(body) + prob.pose.get(body_name, np.zeros(6))[:3]
     out = []
     for tr in (T, dT) if d_edges is not None else (T,):

@@ -50,6 +50,10 @@ class MagnetostaticProblem:
         self.reference_mesh = reference_mesh if reference_mesh is not None else self.mesh
         self.backend = backend
         self.pose = pose or {}
+        # the undeformed problem this one was moved from, and the cells the motion changed
+        # (stretched or rotated): the others keep the reference's curls (see moved())
+        self.reference_problem: MagnetostaticProblem | None = None
+        self.changed_cells = changed_cells
         self.copies = 2 ** len(self.mesh.symmetry)
         self.basis = CellBasis.from_mesh(self.mesh, reference_basis, changed_cells)
         if shared is None:
@@ -117,13 +121,15 @@ class MagnetostaticProblem:
         if np.any(pose[3:]):
             stretched |= np.any(w_cells > 0, axis=1)
         base = self if self.mesh is self.reference_mesh else None
-        return MagnetostaticProblem(self.geometry, self.controls,
-                                    mesh=self.reference_mesh.with_nodes(nodes),
-                                    backend=self.backend, shared=self.shared,
-                                    pose={body_name: pose},
-                                    reference_mesh=self.reference_mesh,
-                                    reference_basis=None if base is None else base.basis,
-                                    changed_cells=np.nonzero(stretched)[0])
+        out = MagnetostaticProblem(self.geometry, self.controls,
+                                   mesh=self.reference_mesh.with_nodes(nodes),
+                                   backend=self.backend, shared=self.shared,
+                                   pose={body_name: pose},
+                                   reference_mesh=self.reference_mesh,
+                                   reference_basis=None if base is None else base.basis,
+                                   changed_cells=np.nonzero(stretched)[0])
+        out.reference_problem = base
+        return out
 
     # --- solve -----------------------------------------------------------------------------
     def _full(self, a_free: np.ndarray) -> np.ndarray:
@@ -191,6 +197,8 @@ class Solution:
         # a factor of a nearby tangent on this topology (preconditioner for K_t solves)
         self._precond: Factor | None = None
         self._unit: dict[str, np.ndarray] = {}  # K_t⁻¹ f_k by coil
+        # starts for the CG tangent solves (K_t⁻¹ f_k of a nearby solution, same DOFs)
+        self.unit_guess: dict[str, np.ndarray] = {}
         self.stats: dict[str, int] = {}
 
     @property
@@ -219,7 +227,7 @@ class Solution:
         return float(np.sum(np.einsum("eqi,eqi->eq", self.B, tau) * self.problem.basis.dx)
                      ) * self.problem.copies
 
-    def _tangent_solve(self, F: np.ndarray) -> np.ndarray:
+    def _tangent_solve(self, F: np.ndarray, guesses: list | None = None) -> np.ndarray:
         """K_t⁻¹ F at this solution. Without a factor of K_t but with one of a nearby tangent
         on the same topology (the chord factor Newton started from), preconditioned conjugate
         gradients on the exact K_t to relative residual ``TANGENT_CG_RTOL`` replace a fresh
@@ -232,7 +240,8 @@ class Solution:
             out = np.empty_like(cols)
             for j in range(cols.shape[1]):
                 x = pcg(K, cols[:, j], self._precond, rtol=TANGENT_CG_RTOL,
-                        max_iterations=TANGENT_CG_MAX_ITERATIONS)
+                        max_iterations=TANGENT_CG_MAX_ITERATIONS,
+                        x0=guesses[j] if guesses is not None else None)
                 if x is None:
                     self._factor = factorize(K, self.problem.backend)
                     return self._factor.solve(F)
@@ -262,7 +271,9 @@ class Solution:
         missing = [n for n in names if n not in self._unit]
         if missing:
             F = np.stack([self.problem.source_unit[n] for n in missing], axis=1)
-            X = self._tangent_solve(F).reshape(F.shape)
+            guesses = [self.unit_guess.get(n) for n in missing]
+            X = self._tangent_solve(F, guesses if any(g is not None for g in guesses)
+                                    else None).reshape(F.shape)
             for j, n in enumerate(missing):
                 self._unit[n] = X[:, j]
         return np.stack([self._unit[n] for n in names], axis=1)

@@ -73,14 +73,18 @@ class Factor:
 
 
 def pcg(K: sp.csr_matrix, b: np.ndarray, precond: "Factor", *, rtol: float,
-        max_iterations: int) -> np.ndarray | None:
+        max_iterations: int, x0: np.ndarray | None = None) -> np.ndarray | None:
     """Conjugate gradients on the SPD ``K`` preconditioned by the factor of a nearby SPD
-    matrix; the solution at relative residual ``rtol``, or None if not reached."""
-    x = precond.solve(b)
-    r = b - K @ x
+    matrix; the solution at relative residual ``rtol``, or None if not reached. ``x0``: the
+    start (e.g. the previous time step's solution; default the preconditioner's solve of
+    ``b``); the stopping test is the same either way."""
     nb = float(np.linalg.norm(b))
     if nb == 0.0:
         return np.zeros_like(b)
+    x = precond.solve(b) if x0 is None else np.array(x0, dtype=float)
+    r = b - K @ x
+    if np.linalg.norm(r) <= rtol * nb:
+        return x
     z = precond.solve(r)
     p = z.copy()
     rz = float(r @ z)

@@ -3,6 +3,12 @@ window around a detachment, per EM model and integrator, and its growth with pad
 
     .venv/bin/python benchmarks/bench_core.py [--pads 1,10,100] [--repeat 3] [--markdown FILE]
         [--methods stiff,compiled,fixed] [--models lumped,table,magnetic_circuit]
+        [--baseline-src DIR]
+
+``--baseline-src DIR`` (DIR/src/magbrake_sim and DIR/config, e.g. from ``git archive REV
+src/magbrake_sim config | tar -x -C DIR``) also runs every case on that older source tree, imported as the package
+``magbrake_baseline``, alternating with the current one in this process (method names get a
+``@baseline`` suffix): speed-ups are measured side by side, not across runs.
 
 Each case: the rig is first settled in contact at steady current (not timed), then the timed
 run starts a force ramp that detaches every pad about 0.1 s into the 0.35 s window (ramp from
@@ -20,22 +26,49 @@ consecutive pad counts.
 from __future__ import annotations
 
 import argparse
+import importlib
 import platform
+import shutil
+import sys
+import tempfile
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
-from magbrake_sim import compiled, load_config, simulate
-from magbrake_sim.compiled import compiled_em
-from magbrake_sim.em import create_model
+import magbrake_sim
 from magbrake_sim.errors import ModelError
 
 WINDOW_S = 0.35
 MODELS = ["literature", "lumped", "table", "magnetic_circuit"]
 
 
-def window_case(model: str, pads: int, method: str):
+def package(pkg=magbrake_sim) -> SimpleNamespace:
+    """What a case needs from a magbrake_sim package (the current one or a baseline)."""
+    name = pkg.__name__
+    return SimpleNamespace(
+        load_config=pkg.load_config, simulate=pkg.simulate,
+        compiled=importlib.import_module(f"{name}.compiled"),
+        create_model=importlib.import_module(f"{name}.em").create_model)
+
+
+def load_baseline(src_dir: str) -> SimpleNamespace:
+    """An older source tree's package, imported as ``magbrake_baseline`` beside the current."""
+    root = Path(tempfile.mkdtemp(prefix="magbrake_baseline_"))
+    shutil.copytree(Path(src_dir) / "src" / "magbrake_sim", root / "src" / "magbrake_baseline")
+    # Its default configuration is found beside its src/ (the tree's own, else this one's).
+    config = Path(src_dir) / "config"
+    shutil.copytree(config if config.is_dir() else Path(__file__).parents[1] / "config",
+                    root / "config")
+    sys.path.insert(0, str(root / "src"))
+    return package(importlib.import_module("magbrake_baseline"))
+
+
+def window_case(model: str, pads: int, method: str, pkg: SimpleNamespace | None = None):
+    pkg = pkg or package()
+    load_config, simulate, create_model, compiled = (pkg.load_config, pkg.simulate,
+                                                     pkg.create_model, pkg.compiled)
     exact_rows = method == "compiled_exact"
     method = "compiled" if exact_rows else method
     cfg = load_config(None).with_changes(**{
@@ -61,9 +94,9 @@ def window_case(model: str, pads: int, method: str):
     def run():
         compiled.EXACT_ROWS = exact_rows
         try:
-            start = time.perf_counter()
+            start, cpu_start = time.perf_counter(), time.process_time()
             result = simulate(run_cfg, duration_s=WINDOW_S, initial_state=state)
-            return time.perf_counter() - start, result
+            return (time.perf_counter() - start, result, time.process_time() - cpu_start)
         finally:
             compiled.EXACT_ROWS = False
     return run
@@ -76,38 +109,46 @@ def main() -> None:
     parser.add_argument("--methods", default="stiff,compiled,fixed")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--markdown", type=Path, default=None, help="append a results table")
+    parser.add_argument("--baseline-src", default=None,
+                        help="also run every case on this older source tree (see above)")
     args = parser.parse_args()
+    packages = {"": package()}
+    if args.baseline_src:
+        packages["@baseline"] = load_baseline(args.baseline_src)
     pads_list = [int(p) for p in args.pads.split(",")]
     rows = []
-    print(f"{'model':18s} {'method':14s} {'pads':>5s} {'wall_s':>9s} {'ratio':>9s} "
-          f"{'steps':>7s} {'detached':>9s}")
+    print(f"{'model':18s} {'method':18s} {'pads':>5s} {'wall_s':>9s} {'ratio':>9s} "
+          f"{'cpu_ratio':>9s} {'steps':>7s} {'rhs':>7s} {'detached':>9s}")
     for model in args.models.split(","):
         for pads in pads_list:
             # The methods' repeats alternate (fairer on a shared machine than one after another).
             cases = {}
             for method in args.methods.split(","):
-                if method.startswith("compiled"):
-                    try:
-                        compiled_em(create_model(model, load_config(None).with_changes(
-                            **{"pads.count": 1})))
-                    except ModelError:
-                        continue  # no compiled kernel for this model
-                if method == "fixed" and pads > 10:
-                    continue  # the fixed-step scheme is the nodes' tick, not a batch tool
-                cases[method] = window_case(model, pads, method)
-                cases[method]()  # warm-up (compilation, caches)
+                for suffix, pkg in packages.items():
+                    if method.startswith("compiled"):
+                        try:
+                            pkg.compiled.compiled_em(pkg.create_model(
+                                model, pkg.load_config(None).with_changes(**{"pads.count": 1})))
+                        except (ModelError, pkg.compiled.ModelError):
+                            continue  # no compiled kernel for this model
+                    if method == "fixed" and pads > 10:
+                        continue  # the fixed-step scheme is the nodes' tick, not a batch tool
+                    cases[method + suffix] = window_case(model, pads, method, pkg)
+                    cases[method + suffix]()  # warm-up (compilation, caches)
             timed = {method: [] for method in cases}
             for _ in range(args.repeat):
                 for method, run in cases.items():
                     timed[method].append(run())
             for method in cases:
-                best, result = min(timed[method], key=lambda r: r[0])
+                best, result, _ = min(timed[method], key=lambda r: r[0])
+                cpu = min(r[2] for r in timed[method])
                 ratio = best / WINDOW_S
                 steps = result.summary["integrator"]["steps"]
                 detached = len(result.summary["pad_detachments"])
-                rows.append((model, method, pads, best, ratio, steps, detached))
-                print(f"{model:18s} {method:14s} {pads:5d} {best:9.4f} {ratio:9.4f} {steps:7d} "
-                      f"{detached:9d}", flush=True)
+                rhs = result.summary["integrator"].get("rhs_evaluations", 0)
+                rows.append((model, method, pads, best, ratio, steps, detached, cpu, rhs))
+                print(f"{model:18s} {method:18s} {pads:5d} {best:9.4f} {ratio:9.4f} "
+                      f"{cpu / WINDOW_S:9.4f} {steps:7d} {rhs:7d} {detached:9d}", flush=True)
     exponents = _scaling(rows)
     for (model, method), slopes in exponents.items():
         print(f"scaling {model} {method}: " + ", ".join(
@@ -116,11 +157,12 @@ def main() -> None:
         with args.markdown.open("a") as f:
             f.write(f"\n### {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
                     f"{platform.processor() or platform.machine()}, numpy {np.__version__}\n\n")
-            f.write("| model | integrator | pads | wall [s] | time ratio | steps | pads detached |\n")
-            f.write("|---|---|---:|---:|---:|---:|---:|\n")
-            for model, method, pads, best, ratio, steps, detached in rows:
-                f.write(f"| {model} | {method} | {pads} | {best:.4f} | {ratio:.4f} | {steps} | "
-                        f"{detached} |\n")
+            f.write("| model | integrator | pads | wall [s] | time ratio | CPU-time ratio | steps "
+                    "| RHS evaluations | pads detached |\n")
+            f.write("|---|---|---:|---:|---:|---:|---:|---:|---:|\n")
+            for model, method, pads, best, ratio, steps, detached, cpu, rhs in rows:
+                f.write(f"| {model} | {method} | {pads} | {best:.4f} | {ratio:.4f} | "
+                        f"{cpu / WINDOW_S:.4f} | {steps} | {rhs} | {detached} |\n")
             f.write("\nScaling exponent (d log wall / d log pads):\n\n")
             for (model, method), slopes in exponents.items():
                 f.write(f"- {model}, {method}: " + ", ".join(

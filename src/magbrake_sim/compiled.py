@@ -77,7 +77,7 @@ def compiled_em(model) -> tuple[int, np.ndarray, np.ndarray]:
 
 
 # -- the right-hand side ---------------------------------------------------------------------
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _em(code, current, pose, params, tables, guess, out):
     if code == 0:
         circuit_packed(current, pose, params, tables, guess, out)
@@ -95,13 +95,13 @@ def _g(n, k, l):
     return 2 * n + 3 * n * ((l - 2) // 3) + 3 * k + (l - 2) % 3
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _actuator(t, gap, gap_rate, seq, sc, out):
     """The sequence's actuator law for the segment's modes (the one kernel both use)."""
     actuator_law(t, gap, gap_rate, seq, sc[5], sc[6], sc[7], out)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _geometry(y, model, ws):
     """State -> pose, rate and contact loads in ``ws`` (no EM); returns Σ j."""
     com, points, sc, fric_s, fric_c = model[3], model[4], model[10], model[11], model[12]
@@ -117,12 +117,12 @@ def _geometry(y, model, ws):
             th2[k, a] = y[5 * n + 3 * k + a]
             v2[k, a] = y[8 * n + 3 * k + a]
             w2[k, a] = y[11 * n + 3 * k + a]
-    kinematics(r2, th2, v2, w2, com, points, pose, rate, arms, pvel)
+    kinematics(r2, th2, v2, w2, com, points, pose, rate, arms, pvel, ws[21])
     contact_loads(r2, arms, pvel, sc[3], sc[4], fric_s, fric_c, cforce, cmom, normal)
     return supply
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _loads(t, y, model, ws):
     """Pose, rate, contact loads, EM output and actuator force at (t, y) in ``ws``."""
     supply = _geometry(y, model, ws)
@@ -142,7 +142,7 @@ def _rhs(t, y, frozen_supply, model, ws, dy, power):
     mass, gravity, gen_mass, circ, sc, prof_t, prof_v, thermal = (
         model[5], model[6], model[7], model[8], model[10], model[13], model[14], model[15])
     (r2, th2, v2, w2, pose, rate, arms, pvel, emout, guess, act, load, cforce, cmom, normal,
-     current, emf, dj, dtemp, fy, mom) = ws
+     current, emf, dj, dtemp, fy, mom, rot) = ws
     n = pose.shape[0]
     supply = _loads(t, y, model, ws)
     if not math.isnan(frozen_supply):
@@ -161,7 +161,7 @@ def _rhs(t, y, frozen_supply, model, ws, dy, power):
     supply_power, loss = parallel_rates(
         set_v, supply, sc[0], sc[1], current, y[n:2 * n], emout[:, 1], emf, circ[:, 0],
         circ[:, 1], thermal, circ[:, 3], circ[:, 4], circ[:, 5], dj, dtemp)
-    applied_loads(th2, model[3], mass, gravity, fy, mom, act, load)
+    applied_loads(rot, model[3], mass, gravity, fy, mom, act, load)
     for k in range(n):
         dy[k] = dj[k]
         dy[n + k] = dtemp[k]
@@ -357,7 +357,8 @@ def _pad_in_contact_at(y0, k1, k2, h, s, model, ws, p):
         i += 3 * n
         w2[p, c] = y0[i] + h * (a * k1[i] + b * k2[i])
     q = slice(p, p + 1)
-    kinematics(r2[q], th2[q], v2[q], w2[q], com[q], points[q], pose[q], rate[q], arms[q], pvel[q])
+    kinematics(r2[q], th2[q], v2[q], w2[q], com[q], points[q], pose[q], rate[q], arms[q], pvel[q],
+               ws[21][q])
     contact_loads(r2[q], arms[q], pvel[q], sc[3], sc[4], model[11], model[12], cforce[q], cmom[q],
                   normal[q])
     for c in range(normal.shape[1]):
@@ -544,7 +545,7 @@ def _workspace(n, k):
             np.empty((n, 6)), np.empty((n, 6)), np.empty((n, k, 3)), np.empty((n, k, 3)),
             np.zeros((n, OUT_COLUMNS)), np.zeros(n), np.empty(n), np.empty((n, 6)),
             np.empty((n, 3)), np.empty((n, 3)), np.empty((n, k)), np.empty(n), np.empty(n),
-            np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 3)))
+            np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3, 3)))
 
 
 @numba.njit(cache=True)

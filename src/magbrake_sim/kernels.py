@@ -58,14 +58,23 @@ def _friction(speed, table_speed, table_coefficient):
 
 
 @numba.njit(cache=True)
+def rotations(angles, rot_out):
+    """R = Rz(γ) Ry(β) Rx(α) of every pad, (n, 3, 3)."""
+    for p in range(angles.shape[0]):
+        _rotation_into(angles[p, 0], angles[p, 1], angles[p, 2], rot_out[p])
+
+
+@numba.njit(cache=True, inline="always")
 def kinematics(position, angles, velocity, omega, com_offset, points, pose_out, rate_out,
-               arms_out, point_velocity_out):
+               arms_out, point_velocity_out, rot_out):
     """Face-centre pose and rate (n, 6); contact-point arms from the CoM and their velocities
-    (n, k, 3)."""
+    (n, k, 3); the pads' rotations (n, 3, 3), which applied_loads takes (the trigonometry is
+    the costliest part of the mechanics: done once per evaluation)."""
     n = position.shape[0]
     k = points.shape[1]
-    rot, arm = np.empty((3, 3)), np.empty(3)
+    arm = np.empty(3)
     for p in range(n):
+        rot = rot_out[p]
         _rotation_into(angles[p, 0], angles[p, 1], angles[p, 2], rot)
         _face_arm_into(rot, com_offset[p], arm)
         w = omega[p]
@@ -90,7 +99,7 @@ def kinematics(position, angles, velocity, omega, com_offset, points, pose_out, 
             point_velocity_out[p, c, 2] = velocity[p, 2] + w[0] * a[1] - w[1] * a[0]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def contact_loads(position, arms, point_velocity, stiffness, damping, table_speed,
                   table_coefficient, force_out, moment_out, normal_out):
     """Penalty contact with friction: total force and moment about the CoM (n, 3), and the
@@ -125,16 +134,15 @@ def contact_loads(position, arms, point_velocity, stiffness, damping, table_spee
             moment_out[p, 2] += a[0] * normal - a[1] * fx
 
 
-@numba.njit(cache=True)
-def applied_loads(angles, com_offset, mass, gravity, em_force, em_moment, actuator_force,
+@numba.njit(cache=True, inline="always")
+def applied_loads(rot, com_offset, mass, gravity, em_force, em_moment, actuator_force,
                   load_out):
     """Magnetic force (at the face centre) and moment, gravity and actuator (+y at the CoM):
-    generalised load about the CoM (n, 6)."""
-    n = angles.shape[0]
-    rot, arm = np.empty((3, 3)), np.empty(3)
+    generalised load about the CoM (n, 6); ``rot`` (n, 3, 3) from kinematics or rotations."""
+    n = rot.shape[0]
+    arm = np.empty(3)
     for p in range(n):
-        _rotation_into(angles[p, 0], angles[p, 1], angles[p, 2], rot)
-        _face_arm_into(rot, com_offset[p], arm)
+        _face_arm_into(rot[p], com_offset[p], arm)
         f = em_force[p]
         for i in range(3):
             load_out[p, i] = f[i] + mass[p] * gravity[i]

@@ -97,7 +97,7 @@ class PadMechanics:
         arms, point_velocity = np.empty((n, k, 3)), np.empty((n, k, 3))
         kernels.kinematics(state.position_m, state.angles_rad, state.velocity_m_s,
                            state.angular_velocity_rad_s, self.com_offset, self.contact_points,
-                           pose, rate, arms, point_velocity)
+                           pose, rate, arms, point_velocity, np.empty((n, 3, 3)))
         return pose, rate, arms, point_velocity
 
     def face_pose(self, state: MechanicalState) -> tuple[np.ndarray, np.ndarray]:
@@ -123,7 +123,9 @@ class PadMechanics:
                       actuator_force_N: np.ndarray) -> np.ndarray:
         """Generalised load (n, 6) about the CoM from magnetics, gravity and actuator."""
         load = np.empty((self.pads, 6))
-        kernels.applied_loads(state.angles_rad, self.com_offset, self.mass, self.gravity,
+        rot = np.empty((self.pads, 3, 3))
+        kernels.rotations(np.ascontiguousarray(state.angles_rad), rot)
+        kernels.applied_loads(rot, self.com_offset, self.mass, self.gravity,
                               np.ascontiguousarray(magnetic.force_N),
                               np.ascontiguousarray(magnetic.moment_Nm),
                               np.ascontiguousarray(actuator_force_N, dtype=float), load)

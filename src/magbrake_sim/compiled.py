@@ -1,5 +1,6 @@
 """``method="compiled"``: the coupled rig (circuit, EM model, 6-DOF pads, actuator law)
-integrated in numba, for EM models that provide a compiled kernel.
+integrated in numba, for EM models that provide a compiled kernel (magnetic_circuit, lumped,
+table and the default configuration's flux_map).
 
 Method: the Rosenbrock-W triple of Shampine and Reichelt (MATLAB's ode23s): L-stable,
 second order for *any* Jacobian approximation W (so a Jacobian may be reused over many
@@ -38,6 +39,7 @@ import numpy as np
 
 from .circuit import foldback, parallel_rates, profile_value
 from .em.analytic import LumpedModel, TableModel, lumped_packed, table_packed
+from .em.flux_map_kernel import flux_map_packed
 from .em.magnetic_circuit import OUT_COLUMNS, MagneticCircuitModel, circuit_packed
 from .errors import ModelError, SolverError
 from .kernels import actuator_law, applied_loads, contact_loads, kinematics
@@ -58,7 +60,7 @@ _REJECTION_JACOBIAN_AGE = 4  # accepted steps before a rejection refreshes the J
 _CHAINED_TRANSITIONS = 8  # sequence transitions applied at one instant, at most
 _JACOBIAN_MAX_AGE = 40  # accepted steps before a fresh Jacobian (it is a W-method: any J works)
 _EM_CODES = {MagneticCircuitModel: (0, "magnetic_circuit"), LumpedModel: (1, "lumped"),
-             TableModel: (2, "table")}
+             TableModel: (2, "table"), "flux_map": (3, "flux_map")}
 # Statuses of a compiled segment.
 _REACHED, _EVENT, _CONTINUE = 0, 1, 2
 # Indices of the integer statistics.
@@ -67,7 +69,9 @@ _ST_STEPS, _ST_REJECTED, _ST_RHS, _ST_JAC, _ST_EVENTS, _ST_ROWS = range(6)
 
 def compiled_em(model) -> tuple[int, np.ndarray, np.ndarray]:
     """(kernel code, packed parameters, tables) of an EM model with a compiled kernel."""
-    entry = _EM_CODES.get(type(model))
+    # flux_map by name: its class lives in the FEM package, imported only when it is used.
+    entry = _EM_CODES.get(type(model)) or (
+        _EM_CODES["flux_map"] if type(model).__name__ == "FluxMapModel" else None)
     if entry is None:
         raise ModelError(f"method 'compiled' needs an EM model with a compiled kernel "
                          f"({', '.join(name for _, name in _EM_CODES.values())}); "
@@ -83,8 +87,10 @@ def _em(code, current, pose, params, tables, guess, out):
         circuit_packed(current, pose, params, tables, guess, out)
     elif code == 1:
         lumped_packed(current, pose, params, tables, guess, out)
-    else:
+    elif code == 2:
         table_packed(current, pose, params, tables, guess, out)
+    else:
+        flux_map_packed(current, pose, params, tables, guess, out)
 
 
 @numba.njit(cache=True, inline="always")

@@ -22,6 +22,10 @@ STEADY_REL = 2e-5  # measured <= 7e-6
 PEAK_REL = 2.5e-3  # measured <= 1.0e-3 (table, 1 pad)
 PEAK_TIME_S = 5e-4  # peak time after detachment; measured <= 1.9e-4 s (table, 1 pad)
 DETACH_TIME_S = 1.5e-5  # detachment time after the pull start; measured <= 5 µs (table)
+# flux_map: measured 3.2e-5 s (1 pad; stiff at rtol 1e-5: 5.5e-6 s), 2e-4 of the time from the
+# pull start, as its detachment load (2.0e-4): the map's linear continuation below y = 0 puts a
+# kink in F(y) at the contact, where the second-order method's error estimate is poorest.
+DETACH_TIME_FLUX_MAP_S = 7e-5
 DETACH_LOAD_REL = 5e-4  # measured <= 1.9e-4 (lumped)
 ENERGY_RESIDUAL = 2e-3  # |residual| / energy moved; measured <= 6.8e-4 (stiff 1e-3 bound)
 WORK_REL = 4e-3  # mechanical work; measured <= 1.8e-3 (table, 10 pads)
@@ -46,7 +50,7 @@ def _pull_start(summary) -> float:
 
 
 @pytest.mark.parametrize("pads", [1, 10])
-@pytest.mark.parametrize("model", ["magnetic_circuit", "table", "lumped"])
+@pytest.mark.parametrize("model", ["magnetic_circuit", "table", "lumped", "flux_map"])
 def test_compiled_matches_stiff_on_the_detachment_test(model, pads):
     reference, result = _runs(model, pads)
     ref, got = reference.summary, result.summary
@@ -57,7 +61,8 @@ def test_compiled_matches_stiff_on_the_detachment_test(model, pads):
     assert len(got["pad_detachments"]) == len(ref["pad_detachments"]) == pads
     d_got, d_ref = got["detachments"][0], ref["detachments"][0]
     assert d_got["load_cell_N"] == pytest.approx(d_ref["load_cell_N"], rel=DETACH_LOAD_REL)
-    assert abs((d_got["t_s"] - _pull_start(got)) - (d_ref["t_s"] - _pull_start(ref))) < DETACH_TIME_S
+    detach_time_s = DETACH_TIME_FLUX_MAP_S if model == "flux_map" else DETACH_TIME_S
+    assert abs((d_got["t_s"] - _pull_start(got)) - (d_ref["t_s"] - _pull_start(ref))) < detach_time_s
     if model != "lumped":  # Eq 15 holds nothing at contact: the current has no peak to time
         assert abs((got["t_peak_current_s"] - d_got["t_s"])
                    - (ref["t_peak_current_s"] - d_ref["t_s"])) < PEAK_TIME_S
@@ -90,10 +95,11 @@ def test_compiled_timeseries_follow_stiff(pads):
         assert np.abs(ts[column][quiet] - expected).max() < tolerance, column
 
 
-def test_compiled_rhs_is_the_rigs():
+@pytest.mark.parametrize("model", ["magnetic_circuit", "flux_map"])
+def test_compiled_rhs_is_the_rigs(model):
     """The compiled right-hand side equals Rig.derivatives (the stiff path) at a perturbed
     state with pads in every actuator mode: circuit, EM, mechanics and actuator law agree."""
-    cfg = _case("magnetic_circuit", 3).with_changes(**{"pads.defaults.thermal.enabled": True})
+    cfg = _case(model, 3).with_changes(**{"pads.defaults.thermal.enabled": True})
     rig = Rig(cfg)
     seq = rig.sequence
     seq.mode[:] = [MODE_FREE, MODE_FORCE, MODE_SERVO]
@@ -141,7 +147,7 @@ def test_compiled_refuses_what_it_cannot_run(default_cfg):
 ROWS_REL = 3e-5
 
 
-@pytest.mark.parametrize("model", ["magnetic_circuit", "table", "lumped"])
+@pytest.mark.parametrize("model", ["magnetic_circuit", "table", "lumped", "flux_map"])
 def test_interpolated_rows_follow_exact_rows(model, monkeypatch):
     """Output rows of steps holding two or more take their gap, EM, contact and actuator forces
     from a quadratic through the step's ends and one midpoint evaluation; they must agree with
@@ -164,3 +170,29 @@ def test_interpolated_rows_follow_exact_rows(model, monkeypatch):
     for column in te:
         scale = max(np.abs(te[column]).max(), 1e-12)
         assert np.abs(ts[column] - te[column]).max() <= ROWS_REL * scale, column
+
+
+def test_compiled_flux_map_kernel_is_the_model():
+    """The compiled flux-map kernel (de Boor on the FITPACK coefficients) equals
+    FluxMapModel.evaluate (scipy's RectBivariateSpline) over currents beyond the map (both
+    signs), gaps from penetration below the map (the linear continuation) to past its end."""
+    from magbrake_sim.em import create_model
+    from magbrake_sim.em.flux_map_kernel import flux_map_packed
+    from magbrake_sim.em.magnetic_circuit import OUT_COLUMNS, state_from_packed
+    n = 300
+    em = create_model("flux_map", load_config(None).with_changes(**{"pads.count": n}))
+    rng = np.random.default_rng(7)
+    current = rng.uniform(-1.2, 1.2, n) * 1.5 * em.i_max
+    pose = np.zeros((n, 6))
+    gaps = np.r_[em.y_range[0] - 2e-5, em.y_range[0], em.y_range[1], 2 * em.y_range[1]]
+    pose[:, 1] = np.r_[gaps, rng.uniform(-2e-5, 1.2e-2, n - gaps.size)]
+    expected = em.evaluate(current, pose)
+    params, tables = em.packed()
+    out = np.zeros((n, OUT_COLUMNS))
+    flux_map_packed(current, pose, params, tables, np.zeros(n), out)
+    got = state_from_packed(out)
+    for name in ("flux_linkage_Wb", "incremental_inductance_H", "dflux_dpose", "force_N",
+                 "moment_Nm", "energy_J", "coenergy_J"):
+        reference = getattr(expected, name)
+        np.testing.assert_allclose(getattr(got, name), reference, rtol=1e-10,
+                                   atol=1e-12 * max(np.abs(reference).max(), 1.0), err_msg=name)

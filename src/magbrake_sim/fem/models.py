@@ -33,6 +33,7 @@ import numpy as np
 from scipy.interpolate import RectBivariateSpline
 
 from ..em.base import ElectromagneticModel, MagneticState
+from .mesh import build_mesh
 from .pad import PadGeometry, pad_geometry
 from .post import maxwell_force_and_derivative
 from .problem import MagnetostaticProblem, Solution
@@ -48,7 +49,7 @@ PREDICTOR_MAX = 2.0  # secant extrapolation of Newton's start: at most this many
 
 def _same_dofs(a: MagnetostaticProblem, b: MagnetostaticProblem) -> bool:
     """Same grid shape and free edges, hence the same DOF numbering."""
-    return a.shared is b.shared or (a.mesh.shape == b.mesh.shape and np.array_equal(
+    return a.shared.free is b.shared.free or (a.mesh.shape == b.mesh.shape and np.array_equal(
         a.shared.free, b.shared.free))
 
 
@@ -78,6 +79,16 @@ class FluxMapModel(ElectromagneticModel):
         return {"model": self.name, "key": self.fmap.meta.get("key"),
                 "currents_A": [float(self.fmap.current_A[0]), self.i_max],
                 "gaps_m": list(self.y_range)}
+
+    def packed(self) -> tuple[np.ndarray, np.ndarray]:
+        """(parameters (n, 1), tables) as the compiled kernel
+        :func:`magbrake_sim.em.flux_map_kernel.flux_map_packed` takes them."""
+        knots_i, knots_s, coefficients = self._spline.tck
+        if tuple(self._spline.degrees) != (3, 3):
+            raise ValueError("the compiled flux-map kernel evaluates bicubic splines only")
+        tables = np.concatenate([[knots_i.size, knots_s.size, self.i_max, *self.y_range,
+                                  _LOG_SHIFT_M], knots_i, knots_s, coefficients])
+        return np.zeros((self.pads, 1)), tables
 
     def evaluate(self, current_A, pose) -> MagneticState:
         i, x = self._as_inputs(current_A, pose, self.pads)
@@ -169,7 +180,12 @@ class FemModel(ElectromagneticModel):
         if best is None:
             pad = self.pad.replace(symmetry=sym)
             key = (sym, y)
-            best = (key, MagnetostaticProblem(pad_geometry(pad, y), pad.mesh_controls()))
+            geo, controls = pad_geometry(pad, y), pad.mesh_controls()
+            mesh = build_mesh(geo, controls)
+            # a remesh of the same topology keeps the gauge, pattern and ordering
+            shared = next((s for s in (p.shared.for_mesh(mesh, p.mesh)
+                                       for p in self._problems.values()) if s), None)
+            best = (key, MagnetostaticProblem(geo, controls, mesh=mesh, shared=shared))
             self._problems[key] = best[1]
             self.stats["remeshes"] += 1
         key, prob = best
@@ -325,7 +341,19 @@ def flux_map_from_config(cfg) -> FluxMapModel:
 
 
 def fem_from_config(cfg) -> FemModel:
-    """The ``fem`` model for a rig configuration; ``electromagnetic.fem`` keys other than
-    ``pad`` are FemModel options (remesh_fraction, reuse_rtol, rtol, ...)."""
-    options = {k: v for k, v in (cfg.electromagnetic.fem or {}).items() if k != "pad"}
-    return FemModel(cfg.pads.count, _pad_of(cfg), **options)
+    """The ``fem`` model for a rig configuration; ``electromagnetic.fem.mesh`` (min_size_m,
+    max_size_m, growth_rate) is the in-loop model's mesh, coarser than the maps' (it does not
+    enter their cache key); other keys except ``pad`` are FemModel options (remesh_fraction,
+    reuse_rtol, rtol, step_reuse_rtol, ...)."""
+    from ..errors import ConfigError
+    fem = dict(cfg.electromagnetic.fem or {})
+    fem.pop("pad", None)
+    mesh = fem.pop("mesh", None) or {}
+    known = {"min_size_m", "max_size_m", "growth_rate"}
+    if not isinstance(mesh, dict) or set(mesh) - known:
+        raise ConfigError(f"{cfg.source or '<configuration>'}: electromagnetic.fem.mesh: "
+                          f"expected a mapping with keys {sorted(known)}, found {mesh!r}")
+    pad = _pad_of(cfg)
+    if mesh:
+        pad = pad.replace(**{k: float(v) for k, v in mesh.items()})
+    return FemModel(cfg.pads.count, pad, **fem)

@@ -97,6 +97,14 @@ electromagnetic:
       min_size_m: 0.004            # [derived] mesh controls: force within 0.8 % and ψ within
       max_size_m: 0.04             #   1.2 % of the finest mesh of benchmarks/results_fem.md
       growth_rate: 1.6             #   (section 2); ≈ 10-25 k DOFs for the quarter model
+    # The in-loop model `fem` (solved at every evaluation) on the paper's resolution instead:
+    # 1600 bricks for the quarter model (the paper: 1588), 2960 DOFs; its force is within
+    # 1.4 % and ψ within 3 % of the maps' mesh (benchmarks/results_fem.md section 1). Not
+    # part of the maps' cache key.
+    mesh:
+      min_size_m: 0.01             # [derived] see above
+      max_size_m: 0.06             # [derived]
+      growth_rate: 3.0             # [derived]
 
 mechanics:
   gravity_m_s2: [0.0, -9.81, 0.0]

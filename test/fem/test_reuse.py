@@ -178,3 +178,32 @@ def test_predictor_chord_refresh_and_cg_starts_stay_within_newton_tolerance(pape
         np.testing.assert_allclose(a.force_N[:, 1], b.force_N[:, 1], rtol=WARM_RTOL)
         np.testing.assert_allclose(a.dflux_dpose[:, 1], b.dflux_dpose[:, 1], rtol=WARM_RTOL)
     assert fast.stats["residual_evaluations"] < plain.stats["residual_evaluations"]
+
+
+def test_translated_sources_and_remesh_topology_are_shared_exactly(paper_pad) -> None:
+    """A pad translated by mesh deformation keeps the reference's coil sources (its coil
+    cells move rigidly): equal to recomputing them (round-off). A remesh at another gap with
+    the same grid shape, cell materials and Dirichlet edges keeps the gauge, pattern and
+    ordering: the same solution as building them afresh (round-off)."""
+    from magbrake_sim.fem.mesh import build_mesh
+
+    prob = MagnetostaticProblem(pad_geometry(paper_pad, 0.002), paper_pad.mesh_controls())
+    moved = prob.moved("pad", [0, 3e-4, 0, 0, 0, 0])
+    assert moved.source_unit is prob.source_unit
+    shared = dict(moved.source_unit)
+    moved._sources()
+    np.testing.assert_allclose(moved.source_unit["winding"], shared["winding"], rtol=0,
+                               atol=1e-12 * np.abs(shared["winding"]).max())
+    half = paper_pad.replace(symmetry="half")  # pitch keeps the z = 0 plane only
+    half_prob = MagnetostaticProblem(pad_geometry(half, 0.002), half.mesh_controls())
+    rotated = half_prob.moved("pad", [0, 0, 0, 0, 0, 1e-3])
+    assert rotated.source_unit is not half_prob.source_unit  # a rotation recomputes them
+
+    geo = pad_geometry(paper_pad, 0.0025)
+    mesh = build_mesh(geo, paper_pad.mesh_controls())
+    topo = prob.shared.for_mesh(mesh, prob.mesh)
+    assert topo is not None and topo.pattern is prob.pattern
+    a = MagnetostaticProblem(geo, paper_pad.mesh_controls(), mesh=mesh, shared=topo)
+    b = MagnetostaticProblem(geo, paper_pad.mesh_controls())
+    qa, qb = _quantities(a.solve({"winding": 8.0})), _quantities(b.solve({"winding": 8.0}))
+    np.testing.assert_allclose(qa, qb, rtol=1e-10)

@@ -113,8 +113,16 @@ class CellBasis:
 
     curls: np.ndarray  # (ne, q, 12, 3) physical curl of the edge functions [1/m²]
     dx: np.ndarray  # (ne, q) |det J| w [m³]
-    points: np.ndarray  # (ne, q, 3) physical quadrature points [m]
+    corners: np.ndarray  # (ne, 8, 3) cell corners [m]
     dofs: np.ndarray  # (ne, 12) global edge ids
+    _points: np.ndarray | None = None
+
+    @property
+    def points(self) -> np.ndarray:
+        """(ne, q, 3) physical quadrature points [m] (computed on first use)."""
+        if self._points is None:
+            self._points = map_points(self.corners, gauss_points()[0])
+        return self._points
 
     @classmethod
     def from_mesh(cls, mesh, reference: "CellBasis | None" = None,
@@ -125,12 +133,12 @@ class CellBasis:
         pts, w = gauss_points()
         if reference is None or changed is None:
             curls, det = physical_curls(corners, pts)
-            return cls(curls, det * w[None, :], map_points(corners, pts), mesh.cell_edges())
+            return cls(curls, det * w[None, :], corners, mesh.cell_edges())
         curls, dx = reference.curls.copy(), reference.dx.copy()
         if changed.size:
             c, det = physical_curls(corners[changed], pts)
             curls[changed], dx[changed] = c, det * w[None, :]
-        return cls(curls, dx, map_points(corners, pts), reference.dofs)
+        return cls(curls, dx, corners, reference.dofs)
 
     def curl(self, a: np.ndarray) -> np.ndarray:
         """B = curl A at the quadrature points (ne, q, 3) for edge values a (n_edges,)."""

@@ -11,6 +11,7 @@ each oriented towards increasing index; cells (i, j, k) -> i + nx (j + ny k).
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -146,18 +147,14 @@ class HexMesh:
         return e % nx, (e // nx) % ny, e // (nx * ny)
 
     def cell_nodes(self) -> np.ndarray:
-        """(ne, 8) node ids, local node a + 2 b + 4 c at reference corner (a, b, c)."""
-        i, j, k = self.cell_ijk()
-        return np.stack([self.node_id(i + a, j + b, k + c)
-                         for c in (0, 1) for b in (0, 1) for a in (0, 1)], axis=1)
+        """(ne, 8) node ids, local node a + 2 b + 4 c at reference corner (a, b, c); read-only,
+        shared by every mesh of the same grid shape."""
+        return _cell_nodes(self.shape)
 
     def cell_edges(self) -> np.ndarray:
-        """(ne, 12) edge ids in the local order of :mod:`element`."""
-        i, j, k = self.cell_ijk()
-        cols = [self.edge_id(0, i, j + b, k + c) for c in (0, 1) for b in (0, 1)]
-        cols += [self.edge_id(1, i + a, j, k + c) for c in (0, 1) for a in (0, 1)]
-        cols += [self.edge_id(2, i + a, j + b, k) for b in (0, 1) for a in (0, 1)]
-        return np.stack(cols, axis=1)
+        """(ne, 12) edge ids in the local order of :mod:`element`; read-only, shared by every
+        mesh of the same grid shape."""
+        return _cell_edges(self.shape)
 
     def edge_nodes(self) -> np.ndarray:
         """(n_edges, 2) node ids of each edge, from lower to higher index."""
@@ -186,6 +183,30 @@ class HexMesh:
 
     def memory_estimate_bytes(self) -> int:
         return estimate_memory_bytes(self.n_cells)
+
+
+@functools.lru_cache(maxsize=8)
+def _cell_nodes(shape: tuple[int, int, int]) -> np.ndarray:
+    m = HexMesh.__new__(HexMesh)  # numbering only: it depends on the grid shape alone
+    m.coords = tuple(np.zeros(n + 1) for n in shape)
+    i, j, k = m.cell_ijk()
+    out = np.stack([m.node_id(i + a, j + b, k + c)
+                    for c in (0, 1) for b in (0, 1) for a in (0, 1)], axis=1)
+    out.setflags(write=False)
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _cell_edges(shape: tuple[int, int, int]) -> np.ndarray:
+    m = HexMesh.__new__(HexMesh)
+    m.coords = tuple(np.zeros(n + 1) for n in shape)
+    i, j, k = m.cell_ijk()
+    cols = [m.edge_id(0, i, j + b, k + c) for c in (0, 1) for b in (0, 1)]
+    cols += [m.edge_id(1, i + a, j, k + c) for c in (0, 1) for a in (0, 1)]
+    cols += [m.edge_id(2, i + a, j + b, k) for b in (0, 1) for a in (0, 1)]
+    out = np.stack(cols, axis=1)
+    out.setflags(write=False)
+    return out
 
 
 def _dirichlet_edges(shape, coords, symmetry: list[SymmetryPlane], mesh: HexMesh) -> np.ndarray:

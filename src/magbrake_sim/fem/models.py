@@ -43,7 +43,7 @@ __all__ = ["FluxMapModel", "FemModel", "flux_map_from_config", "fem_from_config"
 
 _LOG_SHIFT_M = 2e-4  # y_s in s = log(y + y_s): resolves the sub-millimetre range
 # FemModel: a chord solve taking more steps than this factorises the tangent at its solution
-CHORD_REFRESH_STEPS = 3
+CHORD_REFRESH_STEPS = 8  # measured on the real window: 3-10 within noise, never: slower
 PREDICTOR_MAX = 2.0  # secant extrapolation of Newton's start: at most this many last steps
 
 

@@ -44,27 +44,32 @@ class _Face:
     def with_geometry(self, mesh, reuse: "_Face | None" = None,
                       changed: np.ndarray | None = None) -> "_Face":
         """This face's curls, points and n dA on ``mesh``; with ``reuse`` (the same face on
-        the reference mesh) only the cells in ``changed`` (stretched or rotated) get new
-        curls: rigidly translated and fixed cells keep the reference's (the Jacobian of a
-        translated cell is the same)."""
+        the reference mesh) and ``changed`` (the cells the motion stretched or rotated) only
+        those get new curls and n dA: rigidly translated and fixed cells keep the
+        reference's (the Jacobian of a translated cell is the same)."""
         t1, t2 = _TANGENTS[self.axis]
         _, w2 = gauss_points(2)
-        cell_nodes = mesh.cell_nodes() if reuse is None or reuse.edges is None else None
-        corners = [mesh.nodes[_cell_nodes(mesh, self.cells[s], cell_nodes)] for s in (0, 1)]
-        if reuse is None:
+        cell_nodes = mesh.cell_nodes()
+        corners = [mesh.nodes[cell_nodes[self.cells[s]]] for s in (0, 1)]
+
+        def nda_of(c):
+            Jm = jacobians(c, self.ref[0])
+            return self.outward * np.cross(Jm[..., t1], Jm[..., t2]) * w2[None, :, None]
+
+        nf, nq = self.cells.shape[1], self.ref[0].shape[0]
+        if reuse is None or changed is None:
             curls = np.stack([physical_curls(corners[s], self.ref[s])[0] for s in (0, 1)])
             edges = np.stack([mesh.cell_edges()[self.cells[s]] for s in (0, 1)])
+            nda = nda_of(corners[0])
         else:
             curls, edges = reuse.curls.copy(), reuse.edges
-            if changed is not None and changed.size:
-                for s in (0, 1):
-                    rows = np.nonzero(np.isin(self.cells[s], changed))[0]
-                    if rows.size:
-                        curls[s, rows] = physical_curls(corners[s][rows], self.ref[s])[0]
-            elif changed is None:
-                curls = np.stack([physical_curls(corners[s], self.ref[s])[0] for s in (0, 1)])
-        Jm = jacobians(corners[0], self.ref[0])
-        nda = self.outward * np.cross(Jm[..., t1], Jm[..., t2]) * w2[None, :, None]
+            nda = reuse.nda.reshape(nf, nq, 3).copy()
+            for s in (0, 1):
+                rows = np.nonzero(np.isin(self.cells[s], changed))[0]
+                if rows.size:
+                    curls[s, rows] = physical_curls(corners[s][rows], self.ref[s])[0]
+                    if s == 0:
+                        nda[rows] = nda_of(corners[0][rows])
         return _Face(self.axis, self.outward, self.cells, self.ref, curls, edges,
                      map_points(corners[0], self.ref[0]).reshape(-1, 3), nda.reshape(-1, 3))
 
@@ -72,16 +77,6 @@ class _Face:
         """B on the face points (nf·q, 3): the average of the two cells' curls of ``e``."""
         b = [np.einsum("eqai,ea->eqi", self.curls[s], e[self.edges[s]]) for s in (0, 1)]
         return (0.5 * (b[0] + b[1])).reshape(-1, 3)
-
-
-def _cell_nodes(mesh, cells: np.ndarray, all_nodes: np.ndarray | None) -> np.ndarray:
-    if all_nodes is not None:
-        return all_nodes[cells]
-    # the node ids of a few cells without building the whole (ne, 8) table
-    nx, ny, _ = mesh.shape
-    i, j, k = cells % nx, (cells // nx) % ny, cells // (nx * ny)
-    return np.stack([mesh.node_id(i + a, j + b, k + c)
-                     for c in (0, 1) for b in (0, 1) for a in (0, 1)], axis=1)
 
 
 def _enclosure_faces(prob: MagnetostaticProblem, body_name: str) -> list[_Face]:

@@ -32,6 +32,21 @@ class _Shared:
     pattern: Pattern
     law: MaterialLaw
     weights: dict[str, np.ndarray] = field(default_factory=dict)
+    # per body: cells whose nodes' weights differ (stretched by a translation), cells with a
+    # moving node, cells that move rigidly (every weight 1)
+    cell_classes: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(
+        default_factory=dict)
+
+    def for_mesh(self, mesh: HexMesh, reference: HexMesh) -> "_Shared | None":
+        """The gauge, pattern (with its ordering) and material law for another mesh of
+        ``reference``'s topology: the same grid shape, cell materials and Dirichlet edges
+        (they depend on nothing else); None if it differs. Weights depend on coordinates and
+        are not shared."""
+        if (mesh.shape == reference.shape and mesh.materials == reference.materials
+                and np.array_equal(mesh.cell_material, reference.cell_material)
+                and np.array_equal(mesh.dirichlet_edges, reference.dirichlet_edges)):
+            return _Shared(self.free, self.pattern, self.law)
+        return None
 
 
 class MagnetostaticProblem:
@@ -43,7 +58,8 @@ class MagnetostaticProblem:
                  shared: _Shared | None = None, pose: dict[str, np.ndarray] | None = None,
                  reference_mesh: HexMesh | None = None,
                  reference_basis: CellBasis | None = None,
-                 changed_cells: np.ndarray | None = None) -> None:
+                 changed_cells: np.ndarray | None = None,
+                 sources_from: "MagnetostaticProblem | None" = None) -> None:
         self.geometry = geometry
         self.controls = controls or MeshControls()
         self.mesh = mesh if mesh is not None else build_mesh(geometry, self.controls)
@@ -67,7 +83,10 @@ class MagnetostaticProblem:
         self.shared = shared
         self.pattern = shared.pattern
         self.law = shared.law
-        self._sources()
+        if sources_from is not None:  # the same coil sources (see moved())
+            self.tau, self.source_unit = sources_from.tau, sources_from.source_unit
+        else:
+            self._sources()
 
     @property
     def dofs(self) -> int:
@@ -116,20 +135,38 @@ class MagnetostaticProblem:
         nodes = moved_nodes(self.reference_mesh, weights, pose, centre)
         # a translation leaves the cells that move rigidly (all weights 1) or not at all
         # (all 0) with their reference curls; only the stretched ones are recomputed
-        w_cells = weights[self.reference_mesh.cell_nodes()]
-        stretched = np.any(w_cells != w_cells[:, :1], axis=1)
-        if np.any(pose[3:]):
-            stretched |= np.any(w_cells > 0, axis=1)
+        if body_name not in self.shared.cell_classes:
+            w_cells = weights[self.reference_mesh.cell_nodes()]
+            self.shared.cell_classes[body_name] = (
+                np.any(w_cells != w_cells[:, :1], axis=1), np.any(w_cells > 0, axis=1),
+                np.all(w_cells == 1.0, axis=1))
+        stretched, moving, rigid = self.shared.cell_classes[body_name]
+        rotated = bool(np.any(pose[3:]))
+        changed = np.nonzero(stretched | moving if rotated else stretched)[0]
         base = self if self.mesh is self.reference_mesh else None
+        # A translation leaves the sources as they are on the reference mesh when every cell
+        # a coil occupies moves rigidly with it (its body's coils) or stays (the others'):
+        # τ is evaluated at the points' reference positions and the curls there are equal.
+        same_sources = base is not None and not rotated and all(
+            not np.any(base._coil_cells(c.name) & ~(rigid if c.body == body_name else ~moving))
+            for c in self.geometry.coils)
         out = MagnetostaticProblem(self.geometry, self.controls,
                                    mesh=self.reference_mesh.with_nodes(nodes),
                                    backend=self.backend, shared=self.shared,
                                    pose={body_name: pose},
                                    reference_mesh=self.reference_mesh,
                                    reference_basis=None if base is None else base.basis,
-                                   changed_cells=np.nonzero(stretched)[0])
+                                   changed_cells=changed,
+                                   sources_from=base if same_sources else None)
         out.reference_problem = base
         return out
+
+    def _coil_cells(self, coil: str) -> np.ndarray:
+        """Cells where the coil's turn density is non-zero (bool, (ne,))."""
+        cache = self.__dict__.setdefault("_coil_cell_cache", {})
+        if coil not in cache:
+            cache[coil] = np.any(self.tau[coil] != 0.0, axis=(1, 2))
+        return cache[coil]
 
     # --- solve -----------------------------------------------------------------------------
     def _full(self, a_free: np.ndarray) -> np.ndarray:

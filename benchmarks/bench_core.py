@@ -41,7 +41,7 @@ import magbrake_sim
 from magbrake_sim.errors import ModelError
 
 WINDOW_S = 0.35
-MODELS = ["literature", "lumped", "table", "magnetic_circuit"]
+MODELS = ["literature", "lumped", "table", "magnetic_circuit", "flux_map"]
 
 
 def package(pkg=magbrake_sim) -> SimpleNamespace:

@@ -10,6 +10,7 @@ Two ways to advance the coupled system share every sub-model:
 from __future__ import annotations
 
 import copy
+import json
 import os
 from dataclasses import dataclass, field
 
@@ -23,13 +24,16 @@ from .sequence import Observation, TestSequence
 
 __all__ = ["Rig", "RigState"]
 
-# Built EM models by their inputs, for the analytic models whose construction (B-H and L(y)
-# tables, PCHIP slopes) costs milliseconds, comparable to a short run. Each rig gets a copy.
+# Built EM models by their inputs, for the models whose construction (B-H and L(y) tables,
+# PCHIP slopes; flux_map: reading its map and fitting the co-energy spline, ~30 ms) costs
+# milliseconds, comparable to a short run. Each rig gets a copy. A flux map is keyed by the
+# pad it is computed for (geometry, materials, mesh controls: what names its map file).
 _EM_CACHE: dict[tuple, ElectromagneticModel] = {}
 _EM_CACHE_SIZE = 16
 _EM_DATA_FILES = {"literature": (), "lumped": (), "table": ("table.file",),
                   "magnetic_circuit": ("magnetic_circuit.core_bh_file",
-                                       "magnetic_circuit.rail_bh_file")}
+                                       "magnetic_circuit.rail_bh_file"),
+                  "flux_map": ()}
 
 
 def _em_model(cfg: RigConfig) -> ElectromagneticModel:
@@ -46,8 +50,12 @@ def _em_model(cfg: RigConfig) -> ElectromagneticModel:
             stamps.append((str(path), os.stat(path).st_mtime_ns))
         except OSError:
             return create_model(name, cfg)  # let the model report the missing file
-    key = (name, cfg.electromagnetic.model_dump_json(), cfg.pads.model_dump_json(),
-           str(cfg.base_dir()), tuple(stamps))
+    if name == "flux_map":
+        from .fem.models import _pad_of
+        key = (name, cfg.pads.count, json.dumps(_pad_of(cfg).to_dict(), sort_keys=True))
+    else:
+        key = (name, cfg.electromagnetic.model_dump_json(), cfg.pads.model_dump_json(),
+               str(cfg.base_dir()), tuple(stamps))
     model = _EM_CACHE.get(key)
     if model is None:
         model = create_model(name, cfg)

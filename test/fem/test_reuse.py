@@ -207,3 +207,19 @@ def test_translated_sources_and_remesh_topology_are_shared_exactly(paper_pad) ->
     b = MagnetostaticProblem(geo, paper_pad.mesh_controls())
     qa, qb = _quantities(a.solve({"winding": 8.0})), _quantities(b.solve({"winding": 8.0}))
     np.testing.assert_allclose(qa, qb, rtol=1e-10)
+
+
+def test_round_off_in_the_pose_keeps_the_quarter_model(paper_pad) -> None:
+    """The mechanics leaves 1e-30 m / rad of round-off in x, z and the angles: below
+    SYMMETRY_SNAP they are zero, so the quarter model answers (not the 4x larger full one),
+    with the zero pose's results."""
+    from magbrake_sim.fem.models import SYMMETRY_SNAP
+
+    exact, noisy = FemModel(1, paper_pad), FemModel(1, paper_pad)
+    pose = np.array([[0.0, 3e-4, 0.0, 0.0, 0.0, 0.0]])
+    off = pose + np.array([[1.5e-30, 0.0, 4.6e-31, 4.1e-31, -1.3e-30, -8.1e-31]])
+    assert np.all(np.abs(off - pose) < SYMMETRY_SNAP)
+    a, b = exact.evaluate([8.0], pose), noisy.evaluate([8.0], off)
+    assert list(noisy._problems) == [("quarter", 3e-4)]
+    np.testing.assert_array_equal(a.force_N, b.force_N)
+    np.testing.assert_array_equal(a.flux_linkage_Wb, b.flux_linkage_Wb)

@@ -45,6 +45,7 @@ _LOG_SHIFT_M = 2e-4  # y_s in s = log(y + y_s): resolves the sub-millimetre rang
 # FemModel: a chord solve taking more steps than this factorises the tangent at its solution
 CHORD_REFRESH_STEPS = 8  # measured on the real window: 3-10 within noise, never: slower
 PREDICTOR_MAX = 2.0  # secant extrapolation of Newton's start: at most this many last steps
+SYMMETRY_SNAP = 1e-12  # [m, rad] pose components below this are zero (keeps the symmetry)
 
 
 def _same_dofs(a: MagnetostaticProblem, b: MagnetostaticProblem) -> bool:
@@ -239,6 +240,12 @@ class FemModel(ElectromagneticModel):
     def _solve_one(self, current: float, pose: np.ndarray) -> dict[str, Any]:
         pose = np.array(pose, float)
         pose[1] = max(float(pose[1]), self.pad.contact_gap_m)  # the smallest modelled gap
+        # round-off of the mechanics (1e-30 m, rad) must not cost a full model: components
+        # below SYMMETRY_SNAP are zero (their effect, ~SYMMETRY_SNAP / gap relative, is far
+        # below the Newton tolerance)
+        small = np.abs(pose) < SYMMETRY_SNAP
+        small[1] = False
+        pose[small] = 0.0
         reused = self._step_reuse(current, pose)
         if reused is not None:
             return reused

@@ -857,8 +857,14 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
     rows_capacity = int(min(max((t_end - t) / recorder.interval_s, 1.0), 4000)) + 2 * room
     last_contact = seq.last_contact_s.astype(float).copy()
 
+    # The sequence's observations (the current's rate) from the compiled RHS: the same
+    # numbers as Rig.derivatives to rounding, ~15× cheaper (one per segment start).
+    observe_ws = _workspace(rig.pads, rig.mechanics.contact_points.shape[1])
+    observe_dy, observe_power = np.empty(y.shape[0]), np.empty(3)
+
     def rhs(tt, yy):
-        return rig.derivatives(tt, yy, voltage(tt))
+        _rhs(tt, np.ascontiguousarray(yy), np.nan, model, observe_ws, observe_dy, observe_power)
+        return observe_dy.copy()
 
     segments = 0
     while t < t_end - 1e-12 and not (stop_when_done and seq.finished):

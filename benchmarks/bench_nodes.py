@@ -1,13 +1,24 @@
 """ROS 2 graph speed (issue 3, Performance): lockstep ticks per second with the nodes in
 separate processes and in one process, and in real-time mode at 1 kHz the achieved rate,
-overrun fraction and tick jitter; growth with pad count.
+overrun fraction and tick jitter; growth with pad count; executors and lookahead side by side.
 
     .venv/bin/python benchmarks/bench_nodes.py [--pads 1,10,100] [--model lumped] [--quick]
+        [--rounds N] [--no-compare]
 
 Each case starts `magbrake_sim.nodes.rig` in its own ROS domain (discovery limited to
-localhost) and listens to /magbrake/clock/tick from this process: ticks per second are counted
-between the first and the last tick received, jitter is the error of each tick interval
-against the tick length (real-time mode). The graph is stopped by SIGINT to its process group.
+localhost) and listens from this process to /magbrake/clock/tick and the clock's latched
+status. Ticks per second: from the first Tick message at or after ``WARMUP_TICKS`` (discovery
+and the first ticks excluded) to the clock's FINISHED status, ticks completed over wall time.
+Real-time mode opens one tick at a time, so every Tick message arrives: jitter is the error of
+each tick interval against the tick length; achieved rate factor and overruns come from the
+final clock status. The per-process CPU time of the graph's processes (from /proc) over the same
+interval gives the CPU cost per tick. The graph is stopped by SIGINT to its process group.
+
+Part 1 (10 pads) compares, alternating within each round so that the machine's load (shared,
+2 cores) affects them alike: rclpy's default executor against the events executor, the clock
+opening one tick at a time (lookahead 1) against a window of open ticks (lookahead 16, the
+default), without and with the recorder (``rig --out``). Part 2 is the pad-count table at the
+defaults.
 """
 from __future__ import annotations
 
@@ -26,6 +37,7 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 DOMAIN_ID = 87  # apart from the test suites' domains
+WARMUP_TICKS = 20  # ticks excluded at the start (discovery, first re-sends)
 
 
 def _rig_config(pads: int, model: str, folder: Path) -> Path:
@@ -39,23 +51,34 @@ def _rig_config(pads: int, model: str, folder: Path) -> Path:
     return path
 
 
-class TickListener:
-    """Receives /magbrake/clock/tick in a thread and keeps the wall time of each tick."""
+def _group_cpu_s(pgid: int) -> float:
+    """User + system CPU time of the live processes of process group ``pgid`` [s]."""
+    from magbrake_sim.nodes.rig import process_group
+
+    return sum(cpu for _, _, cpu in process_group(pgid))
+
+
+class Listener:
+    """Receives /magbrake/clock/tick and the clock status in a thread."""
 
     def __init__(self) -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
 
-        from magbrake_msgs.msg import Tick
+        from magbrake_msgs.msg import ClockStatus, Tick
         from magbrake_sim.nodes.qos import qos_of
-        from magbrake_sim.nodes.topics import TICK
+        from magbrake_sim.nodes.topics import CLOCK_STATUS, TICK
 
+        self.finished_state = ClockStatus.STATE_FINISHED
         self.context = Context()
         rclpy.init(context=self.context, domain_id=DOMAIN_ID)
         self.node = rclpy.create_node("bench_tick_listener", context=self.context)
-        self.arrivals: list[tuple[int, float]] = []
+        self.pgid: int | None = None
+        self.reset()
         self.node.create_subscription(Tick, TICK.name, self._on_tick, qos_of(TICK))
+        self.node.create_subscription(ClockStatus, CLOCK_STATUS.name, self._on_status,
+                                      qos_of(CLOCK_STATUS))
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -69,10 +92,19 @@ class TickListener:
             pass  # close() shut the context down
 
     def _on_tick(self, msg) -> None:
-        self.arrivals.append((int(msg.tick), time.monotonic()))
+        now = time.monotonic()
+        self.arrivals.append((int(msg.tick), now))
+        if self.start is None and msg.tick >= WARMUP_TICKS and self.pgid is not None:
+            self.start = (int(msg.tick), now, _group_cpu_s(self.pgid))
+
+    def _on_status(self, msg) -> None:
+        if msg.state == self.finished_state and self.end is None and self.pgid is not None:
+            self.end = (int(msg.tick), time.monotonic(), _group_cpu_s(self.pgid), msg)
 
     def reset(self) -> None:
-        self.arrivals = []
+        self.arrivals: list[tuple[int, float]] = []
+        self.start: tuple | None = None
+        self.end: tuple | None = None
 
     def close(self) -> None:
         self.context.try_shutdown()  # wakes the spinning executor so its thread ends
@@ -81,72 +113,115 @@ class TickListener:
         self.node.destroy_node()
 
 
-def run_case(listener: TickListener, config: Path, *, one_process: bool, mode: str, dt_s: float,
-             duration_s: float, out: Path, timeout_s: float = 600.0) -> dict:
+def run_case(listener: Listener, config: Path, *, one_process: bool, mode: str, dt_s: float,
+             duration_s: float, executor: str = "events", lookahead: int | None = None,
+             record: bool = False, out: Path | None = None, timeout_s: float = 600.0) -> dict:
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     cmd = [sys.executable, "-m", "magbrake_sim.nodes.rig", "--quiet", "--config", str(config),
-           "--mode", mode, "--dt", str(dt_s), "--duration", str(duration_s), "--out", str(out),
-           "--no-plot"]
+           "--mode", mode, "--dt", str(dt_s), "--duration", str(duration_s),
+           "--executor", executor]
+    if lookahead is not None:
+        cmd += ["--lookahead", str(lookahead)]
+    if record and out is not None:
+        cmd += ["--out", str(out), "--no-plot"]
     if one_process:
         cmd.append("--one-process")
     listener.reset()
     proc = subprocess.Popen(cmd, env=env, cwd=REPO, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
+    listener.pgid = proc.pid
     try:
         proc.wait(timeout=timeout_s)
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, signal.SIGINT)
         proc.wait(timeout=30)
     time.sleep(0.2)
+    listener.pgid = None
+    result: dict = {"returncode": proc.returncode}
+    if listener.start is not None and listener.end is not None:
+        k0, t0, c0 = listener.start
+        k1, t1, c1, status = listener.end
+        result["ticks_per_s"] = (k1 - k0) / (t1 - t0)
+        result["cpu_ms_per_tick"] = 1e3 * (c1 - c0) / max(k1 - k0, 1)
+        result["achieved_rate_factor"] = status.achieved_rate_factor
+        result["overrun_fraction"] = status.overruns / max(status.tick, 1)
     arrivals = sorted(listener.arrivals)
-    ticks = np.array([a[0] for a in arrivals])
-    wall = np.array([a[1] for a in arrivals])
-    result = {"ticks_received": int(ticks.size), "returncode": proc.returncode}
-    if ticks.size > 2:
-        result["ticks_per_s"] = float((ticks[-1] - ticks[0]) / (wall[-1] - wall[0]))
-        intervals = np.diff(wall) / np.maximum(np.diff(ticks), 1)
+    if mode == "realtime" and len(arrivals) > 2:
+        ticks = np.array([a[0] for a in arrivals])
+        wall = np.array([a[1] for a in arrivals])
+        keep = ticks >= WARMUP_TICKS
+        intervals = np.diff(wall[keep]) / np.maximum(np.diff(ticks[keep]), 1)
         error = np.abs(intervals - dt_s)
         result["jitter_p50_s"] = float(np.percentile(error, 50))
         result["jitter_p99_s"] = float(np.percentile(error, 99))
-    summary_path = out / "summary.json"
-    if summary_path.exists():
-        import json
-        clock = json.loads(summary_path.read_text()).get("clock", {})
-        result["achieved_rate_factor"] = clock.get("achieved_rate_factor")
-        result["overrun_fraction"] = (clock.get("overruns", 0) / max(clock.get("ticks", 1), 1))
     return result
+
+
+def _fmt(value, fmt: str, scale: float = 1.0) -> str:
+    return fmt % (value * scale) if isinstance(value, (int, float)) else "-"
+
+
+def compare(listener: Listener, config: Path, duration_s: float, rounds: int,
+            folder: Path) -> None:
+    """Part 1: executor x lookahead (x recorder), 10 pads, separate processes, lockstep."""
+    cases = [("default", 1, False), ("events", 1, False), ("default", 16, False),
+             ("events", 16, False), ("events", 16, True)]
+    print("\nPart 1: separate processes, lockstep, 10 pads; "
+          f"{rounds} round(s), cases alternating; load average {os.getloadavg()[0]:.1f}")
+    print(f"{'executor':9s} {'lookahead':>9s} {'recorder':>8s} {'ticks/s':>9s} "
+          f"{'CPU/tick':>9s} {'load':>5s}")
+    for r in range(rounds):
+        for executor, lookahead, record in cases:
+            res = run_case(listener, config, one_process=False, mode="lockstep", dt_s=1e-3,
+                           duration_s=duration_s * (0.3 if executor == "default" else 1.0),
+                           executor=executor, lookahead=lookahead, record=record,
+                           out=folder / f"cmp_{r}_{executor}_{lookahead}_{record}")
+            print(f"{executor:9s} {lookahead:9d} {('yes' if record else 'no'):>8s} "
+                  f"{_fmt(res.get('ticks_per_s'), '%9.1f')} "
+                  f"{_fmt(res.get('cpu_ms_per_tick'), '%7.2fms')} {os.getloadavg()[0]:5.1f}",
+                  flush=True)
+
+
+def pad_table(listener: Listener, pads_list: list[int], model: str, scale: float,
+              folder: Path) -> None:
+    """Part 2: pad count x layout x mode at the defaults (events executor, lookahead 16)."""
+    print(f"\nPart 2: defaults; load average {os.getloadavg()[0]:.1f}")
+    print(f"{'pads':>5s} {'layout':10s} {'mode':9s} {'ticks/s':>9s} {'CPU/tick':>9s} "
+          f"{'rate':>6s} {'overruns':>9s} {'jit p50':>9s} {'jit p99':>9s} {'load':>5s}")
+    for pads in pads_list:
+        config = _rig_config(pads, model, folder)
+        for one_process, mode in [(False, "lockstep"), (True, "lockstep"), (False, "realtime"),
+                                  (True, "realtime")]:
+            r = run_case(listener, config, one_process=one_process, mode=mode, dt_s=1e-3,
+                         duration_s=1.0 * scale)
+            rt = mode == "realtime"
+            print(f"{pads:5d} {('one' if one_process else 'separate'):10s} {mode:9s} "
+                  f"{_fmt(r.get('ticks_per_s'), '%9.1f')} "
+                  f"{_fmt(r.get('cpu_ms_per_tick'), '%7.2fms')} "
+                  f"{_fmt(r.get('achieved_rate_factor'), '%6.3f') if rt else '     -'} "
+                  f"{_fmt(r.get('overrun_fraction'), '%9.3f') if rt else '        -'} "
+                  f"{_fmt(r.get('jitter_p50_s'), '%7.3fms', 1e3) if rt else '        -'} "
+                  f"{_fmt(r.get('jitter_p99_s'), '%7.3fms', 1e3) if rt else '        -'} "
+                  f"{os.getloadavg()[0]:5.1f}", flush=True)
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pads", default="1,10,100")
     parser.add_argument("--model", default="lumped")
-    parser.add_argument("--quick", action="store_true", help="shorter runs")
+    parser.add_argument("--quick", action="store_true", help="shorter runs (0.3 s simulated)")
+    parser.add_argument("--rounds", type=int, default=2, help="rounds of part 1")
+    parser.add_argument("--no-compare", action="store_true", help="skip part 1")
     args = parser.parse_args()
-    listener = TickListener()
-    rows = []
+    listener = Listener()
     scale = 0.3 if args.quick else 1.0
+    print(f"{os.cpu_count()} cores, load average {os.getloadavg()}")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        print(f"{'pads':>5s} {'layout':10s} {'mode':9s} {'ticks/s':>9s} {'rate':>6s} "
-              f"{'overruns':>9s} {'jit p50':>9s} {'jit p99':>9s}")
-        for pads in [int(p) for p in args.pads.split(",")]:
-            config = _rig_config(pads, args.model, folder)
-            cases = [(False, "lockstep", 0.3), (True, "lockstep", 1.0), (False, "realtime", 1.0),
-                     (True, "realtime", 1.0)]
-            for one_process, mode, duration in cases:
-                out = folder / f"out_{pads}_{one_process}_{mode}"
-                r = run_case(listener, config, one_process=one_process, mode=mode, dt_s=1e-3,
-                             duration_s=duration * scale, out=out)
-                layout = "one" if one_process else "separate"
-                rows.append((pads, layout, mode, r))
-                fmt = lambda v, f: (f % v) if isinstance(v, (int, float)) else "-"  # noqa: E731
-                print(f"{pads:5d} {layout:10s} {mode:9s} {fmt(r.get('ticks_per_s'), '%9.1f')} "
-                      f"{fmt(r.get('achieved_rate_factor'), '%6.3f') if mode == 'realtime' else '     -'} "
-                      f"{fmt(r.get('overrun_fraction'), '%9.3f') if mode == 'realtime' else '        -'} "
-                      f"{fmt(r.get('jitter_p50_s', 0) * 1e3, '%7.3fms') if mode == 'realtime' else '        -'} "
-                      f"{fmt(r.get('jitter_p99_s', 0) * 1e3, '%7.3fms') if mode == 'realtime' else '        -'}",
-                      flush=True)
+        if not args.no_compare:
+            compare(listener, _rig_config(10, args.model, folder), 1.0 * scale, args.rounds,
+                    folder)
+        pad_table(listener, [int(p) for p in args.pads.split(",")], args.model, scale, folder)
     listener.close()
     return 0
 

@@ -27,17 +27,10 @@ def new_domain_id() -> int:
 
 
 def _group_alive(pgid: int) -> list[int]:
-    """PIDs of the processes still in process group ``pgid``."""
-    alive = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[2]) == pgid and fields[0] != "Z":
-                alive.append(int(entry.name))
-    return alive
+    """PIDs of the processes still in process group ``pgid`` (zombies excluded)."""
+    from magbrake_sim.nodes.rig import process_group
+
+    return [pid for pid, state, _ in process_group(pgid) if state != "Z"]
 
 
 class Graph:

@@ -1,7 +1,10 @@
 """``clock``: owns simulation time, publishes /clock and opens the ticks of the lockstep exchange.
 
-Lockstep mode opens tick n+1 as soon as every participant acknowledged tick n (as fast as the
-graph allows, deterministic). Real-time mode opens it at the same condition but not before
+Lockstep mode keeps up to ``lookahead_ticks`` ticks open beyond the newest tick every participant
+acknowledged (as fast as the graph allows; deterministic, since participants compute a tick
+only from inputs keyed by tick, docs/nodes.md); ``lookahead_ticks: 1`` opens tick n+1 only once
+tick n is acknowledged. Real-time mode opens one tick at a time: tick n+1 once tick n is
+acknowledged and not before
 its wall-clock time ``t0 + (n+1) dt / rate_factor``; a tick whose acknowledgements come after
 its successor was due counts as an overrun (the schedule then catches up, or re-anchors when
 more than ``MAX_LAG_TICKS`` behind). Services: start, pause, resume, step.
@@ -20,8 +23,8 @@ from std_srvs.srv import Trigger
 from magbrake_msgs.msg import ClockStatus, StepDone, Tick
 from magbrake_msgs.srv import Step
 
-from .common import (STEADY, DiagnosticsReporter, ParamSpec, declare, load_rig_config, spin_node,
-                    stamp_of)
+from .common import (MAX_LOOKAHEAD_TICKS, STEADY, DiagnosticsReporter, ParamSpec, declare,
+                     load_rig_config, spin_node, stamp_of)
 from .qos import qos_of
 from .topics import (CLOCK, CLOCK_STATUS, SRV_PAUSE, SRV_RESUME, SRV_START, SRV_STEP, STEP_DONE,
                      TICK)
@@ -38,6 +41,9 @@ PARAMS = [
     ParamSpec("mode", "lockstep", "lockstep (advance when all participants acknowledged) or "
               "realtime (also pace ticks to wall-clock time / rate_factor)"),
     ParamSpec("dt_s", 1e-3, "tick length [s]", 1e-6, 1.0, read_only=True),
+    ParamSpec("lookahead_ticks", 16, "lockstep mode: ticks kept open beyond the newest tick "
+              "every participant acknowledged (1 = strictly one tick at a time); real-time mode "
+              "always opens one tick at a time", 1, MAX_LOOKAHEAD_TICKS),
     ParamSpec("rate_factor", 1.0, "real-time mode: simulated seconds per wall-clock second [1]",
               1e-3, 1e3),
     ParamSpec("end_time_s", 0.0, "simulation time at which the clock stops [s]; 0 takes "
@@ -67,15 +73,18 @@ class ClockNode(Node):
             sim = load_rig_config(self.p["config_file"]).simulation
             end = sim.duration_s or sim.max_duration_s
         self.end_ns = None if end < 0 else int(round(end * 1e9))
+        # Last tick of the run: the first tick at or after end_time_s.
+        self.end_tick = None if self.end_ns is None else -(-self.end_ns // self.dt_ns)
         self.participants = list(self.p["participants"])
         self.state = ClockStatus.STATE_IDLE
-        self.tick = -1  # open tick
-        self.acked: set[str] = set()
-        self.finish_requested = False
-        self.steps_left: int | None = None  # step service: ticks still to run, then pause
+        self.tick = -1  # newest open tick
+        self.acked_tick = {name: -1 for name in self.participants}  # newest acknowledged
+        self.finish_tick: int | None = None  # a participant reported finished at this tick
+        self.step_target: int | None = None  # step service: run to this tick, then pause
         self.overruns = 0
         self.resends = 0
         self._opened_wall = 0.0
+        self._handled = -1  # newest completed tick acted upon
         self._anchor_wall = 0.0  # real time: wall time at which tick _anchor_tick was due
         self._anchor_tick = 0
         self._run_wall_start = 0.0
@@ -92,7 +101,10 @@ class ClockNode(Node):
         self.create_service(Step, SRV_STEP[0], self._srv_step)
         steady = Clock(clock_type=STEADY)
         self.create_timer(HOUSEKEEPING_PERIOD_S, self._housekeeping, clock=steady)
+        # Real-time pacing only: in lockstep mode this timer is cancelled (_housekeeping), since
+        # waking up every period for nothing costs CPU that the participants need.
         self._pace_timer = self.create_timer(self.period_s, self._pace, clock=steady)
+        self._sync_pace_timer()
         self.diagnostics = DiagnosticsReporter(self, "magbrake clock", self._diagnostics)
         self._publish_status()
         self.get_logger().info(
@@ -115,9 +127,18 @@ class ClockNode(Node):
         return self.p["dt_s"] / self.p["rate_factor"]
 
     # -- ticks ---------------------------------------------------------------------------
+    @property
+    def completed(self) -> int:
+        """Newest tick that every participant acknowledged (-1: none)."""
+        return min(self.acked_tick.values())
+
+    @property
+    def lookahead(self) -> int:
+        return 1 if self.realtime else int(self.p["lookahead_ticks"])
+
     def _open(self, tick: int) -> None:
+        """Open every tick up to ``tick`` (one Tick message; /clock follows it)."""
         self.tick = tick
-        self.acked = set()
         self._opened_wall = time.monotonic()
         t_ns = tick * self.dt_ns
         self._clock_pub.publish(ClockMsg(clock=stamp_of(t_ns)))
@@ -133,40 +154,52 @@ class ClockNode(Node):
         self._run_wall_start, self._run_tick_start = self._anchor_wall, next_tick
 
     def _on_done(self, msg: StepDone) -> None:
-        if self.state == ClockStatus.STATE_IDLE or msg.tick != self.tick or \
-                msg.node not in self.participants or msg.node in self.acked:
+        if self.state in (ClockStatus.STATE_IDLE, ClockStatus.STATE_FINISHED) or \
+                msg.node not in self.acked_tick or msg.tick <= self.acked_tick[msg.node] or \
+                msg.tick > self.tick:
             return
-        self.acked.add(msg.node)
-        self.finish_requested |= bool(msg.finished)
-        if len(self.acked) == len(self.participants):
+        self.acked_tick[msg.node] = int(msg.tick)  # acknowledges every tick up to this one
+        if msg.finished and (self.finish_tick is None or msg.tick < self.finish_tick):
+            self.finish_tick = int(msg.tick)
+        if self.completed > self._handled:
+            self._handled = self.completed
             self._complete()
 
     @property
     def complete(self) -> bool:
-        return self.tick >= 0 and len(self.acked) == len(self.participants)
+        """Every open tick is acknowledged."""
+        return self.tick >= 0 and self.completed >= self.tick
 
     def _complete(self) -> None:
-        """Every participant acknowledged the open tick: finish, pause, or open the next."""
-        now_ns = self.tick * self.dt_ns
-        if (self.end_ns is not None and now_ns >= self.end_ns) or \
-                (self.p["stop_when_finished"] and self.finish_requested):
+        """The participants acknowledged further ticks: finish, pause, or open more."""
+        done = self.completed
+        stop = self.finish_tick if self.p["stop_when_finished"] else None
+        if (self.end_tick is not None and done >= self.end_tick) or \
+                (stop is not None and done >= stop):
+            final = min(t for t in (self.end_tick, stop, done) if t is not None)
+            self.tick = final  # participants may have computed up to lookahead - 1 ticks more
             self._set_state(ClockStatus.STATE_FINISHED)
             wall = time.monotonic() - self._run_wall_start
             self.get_logger().info(
-                f"finished at t = {now_ns * 1e-9:.6f} s (tick {self.tick}): "
-                f"{(self.tick - self._run_tick_start) / wall:.0f} ticks/s since (re)start, "
+                f"finished at t = {final * self.dt_ns * 1e-9:.6f} s (tick {final}): "
+                f"{(final - self._run_tick_start) / wall:.0f} ticks/s since (re)start, "
                 f"{self.overruns} overruns")
             return
-        if self.steps_left is not None:
-            self.steps_left -= 1
-            if self.steps_left <= 0:
-                self.steps_left = None
-                self._set_state(ClockStatus.STATE_PAUSED)
-                return
+        if self.step_target is not None and done >= self.step_target:
+            self.step_target = None
+            self._set_state(ClockStatus.STATE_PAUSED)
+            return
         if self.state != ClockStatus.STATE_RUNNING:
             return
         if not self.realtime:
-            self._open(self.tick + 1)
+            limit = done + self.lookahead
+            for cap in (self.end_tick, self.step_target, self.finish_tick):
+                if cap is not None:
+                    limit = min(limit, cap)
+            if limit > self.tick:
+                self._open(limit)
+            return
+        if done < self.tick:
             return
         now = time.monotonic()
         due = self._due_wall(self.tick + 1)
@@ -182,8 +215,15 @@ class ClockNode(Node):
                 time.monotonic() >= self._due_wall(self.tick + 1) - 0.5e-3:
             self._open(self.tick + 1)
 
+    def _sync_pace_timer(self) -> None:
+        if self.realtime and self._pace_timer.is_canceled():
+            self._pace_timer.reset()
+        elif not self.realtime and not self._pace_timer.is_canceled():
+            self._pace_timer.cancel()
+
     def _housekeeping(self) -> None:
         now = time.monotonic()
+        self._sync_pace_timer()  # the mode parameter may have changed
         if self.state == ClockStatus.STATE_IDLE and self.p["autostart"]:
             subscribed = self._tick_pub.get_subscription_count()
             if subscribed >= len(self.participants):
@@ -191,10 +231,10 @@ class ClockNode(Node):
         elif self.tick >= 0 and not self.complete and \
                 now - self._opened_wall > self.p["resend_timeout_s"]:
             self.resends += 1
-            waiting = sorted(set(self.participants) - self.acked)
+            waiting = self._waiting_for()
             text = (f"tick {self.tick} not acknowledged by {', '.join(waiting)} within "
                     f"{self.p['resend_timeout_s']:g} s: re-sending")
-            if self.tick == 0:  # endpoints still being discovered: expected at start
+            if self.completed < 0:  # endpoints still being discovered: expected at start
                 self.get_logger().info(text, throttle_duration_sec=5.0)
             else:
                 self.get_logger().warning(text, throttle_duration_sec=5.0)
@@ -203,9 +243,10 @@ class ClockNode(Node):
             self._publish_status()
 
     def _reopen(self) -> None:
-        acked = self.acked
         self._open(self.tick)
-        self.acked = acked
+
+    def _waiting_for(self) -> list[str]:
+        return sorted(n for n, t in self.acked_tick.items() if t < self.tick)
 
     # -- state machine -------------------------------------------------------------------
     def _set_state(self, state: int) -> None:
@@ -217,7 +258,7 @@ class ClockNode(Node):
             return False
         self._anchor(0)
         self._set_state(ClockStatus.STATE_RUNNING)
-        self._open(0)
+        self._open(0)  # tick 0 alone: the initial state, while endpoints are still discovered
         return True
 
     def _srv_start(self, request: Trigger.Request, response: Trigger.Response):
@@ -236,12 +277,15 @@ class ClockNode(Node):
         self._anchor(self.tick + 1)
         self._set_state(ClockStatus.STATE_RUNNING)
         if self.complete:
-            self._open(self.tick + 1)
+            if self.realtime:
+                self._open(self.tick + 1)
+            else:
+                self._complete()
 
     def _srv_resume(self, request: Trigger.Request, response: Trigger.Response):
         response.success = self.state == ClockStatus.STATE_PAUSED
         if response.success:
-            self.steps_left = None
+            self.step_target = None
             self._resume()
         response.message = "resumed" if response.success else "not paused"
         return response
@@ -252,8 +296,8 @@ class ClockNode(Node):
             response.success = False
             response.message = "step needs ticks >= 1 and an idle or paused clock"
             return response
-        self.steps_left = int(request.ticks)
-        response.tick = self.tick + int(request.ticks)
+        self.step_target = self.tick + int(request.ticks)
+        response.tick = self.step_target
         if self.state == ClockStatus.STATE_IDLE:
             self._start()
         else:
@@ -275,7 +319,7 @@ class ClockNode(Node):
             end_time_s=float("inf") if self.end_ns is None else self.end_ns * 1e-9,
             rate_factor=self.p["rate_factor"], achieved_rate_factor=self.achieved_rate_factor(),
             overruns=self.overruns, participants=self.participants,
-            waiting_for=sorted(set(self.participants) - self.acked) if self.tick >= 0 else [])
+            waiting_for=self._waiting_for() if self.tick >= 0 else [])
         msg.header.stamp = stamp_of(max(self.tick, 0) * self.dt_ns)
         self._status_pub.publish(msg)
 

@@ -1,13 +1,17 @@
 """What every node of the rig graph shares: parameters with descriptors, message <-> numpy
 conversion, the lockstep participant base class and diagnostics.
 
-The lockstep protocol (docs/nodes.md): the clock publishes ``Tick(n)``; a participant computes
-tick n as soon as the clock has opened it and every input it needs for n has arrived (inputs
-are keyed by the ``tick`` field of the messages, so cross-topic delivery order does not
-matter), publishes its outputs stamped ``t_n = n dt`` and acknowledges with ``StepDone(n)``.
-Delivery is at least once: the clock re-publishes a tick that does not complete in time, and a
-participant then re-publishes its outputs and its acknowledgement of that tick (receivers key
-by tick, so duplicates are harmless). This also covers endpoints still being discovered.
+The lockstep protocol (docs/nodes.md): the clock publishes ``Tick(n)``, which opens every tick up
+to n; a participant computes tick k as soon as the clock has opened it and every input it needs
+for k has arrived (inputs are keyed by the ``tick`` field of the messages, so cross-topic
+delivery order does not matter), publishes its outputs stamped ``t_k = k dt`` and acknowledges
+with ``StepDone(k)``, which acknowledges every tick up to k. It sends that acknowledgement when
+it has computed every open tick, when k is a multiple of ``ACK_STRIDE_TICKS``, or when it
+reports that it finished, so that a window of open ticks costs a few messages, not one per tick
+and participant. Delivery is at least once: the clock re-publishes its newest Tick when the
+ticks do not complete in time, and a participant then re-publishes its recent outputs and its
+acknowledgement (receivers key by tick, so duplicates are harmless). This also covers endpoints
+still being discovered.
 """
 from __future__ import annotations
 
@@ -33,13 +37,17 @@ from ..em.base import MagneticState
 from .qos import qos_of
 from .topics import DIAGNOSTICS, STEP_DONE, TICK
 
-__all__ = ["make_executor", "spin_node", "ParamSpec", "declare", "farray", "nparray", "stamp_of",
-           "time_ns_of", "load_rig_config", "magnetic_from_msg", "Participant",
-           "LifecycleParticipant", "DiagnosticsReporter", "STEADY", "RuntimeStats"]
+__all__ = ["MAX_LOOKAHEAD_TICKS", "ACK_STRIDE_TICKS", "EXECUTOR_ENV", "make_executor",
+           "spin_until_shutdown", "freeze_heap", "single_thread_blas", "spin_node", "ParamSpec",
+           "declare", "farray", "nparray", "stamp_of", "time_ns_of", "load_rig_config",
+           "magnetic_from_msg", "Participant", "LifecycleParticipant", "DiagnosticsReporter",
+           "STEADY", "RuntimeStats"]
 
 STEADY = ClockType.STEADY_TIME
 DIAGNOSTICS_PERIOD_S = 1.0  # wall-clock period of /diagnostics
-RESEND_HISTORY_TICKS = 2  # outputs kept for re-publication on a repeated tick
+MAX_LOOKAHEAD_TICKS = 64  # most ticks the clock keeps open ahead of the acknowledged ones
+ACK_STRIDE_TICKS = 8  # participants acknowledge every this many ticks (and when caught up)
+RESEND_MARGIN_TICKS = 2  # outputs kept for re-publication: the open window plus this
 
 
 @dataclass(frozen=True)
@@ -94,16 +102,91 @@ def declare(node: Node, specs: Sequence[ParamSpec],
     return values  # kept up to date by on_set
 
 
-def make_executor() -> Any:
-    """rclpy's events executor where available, for all nodes in one process: the default
-    executor rebuilds its wait set (every subscription, service, timer and QoS event of every
-    node) on each spin, which costs about a millisecond per callback with seven nodes."""
+EXECUTOR_ENV = "MAGBRAKE_EXECUTOR"  # events (default) | default: rclpy's SingleThreadedExecutor
+SPIN_TIMEOUT_S = 0.1  # longest wait of one spin: how soon Ctrl-C / shutdown is noticed [s]
+
+
+def make_executor(kind: str | None = None) -> Any:
+    """The executor of a node process (or of all nodes in one process).
+
+    ``events`` (default): rclpy's events executor, which dispatches from C++ queues filled by
+    the middleware's listeners. ``default``: rclpy's SingleThreadedExecutor, which rebuilds its
+    wait set (every subscription, service, timer and QoS event of every node) in Python on each
+    spin: about 0.3-0.5 ms of CPU per callback (benchmarks/results_nodes.md). ``kind`` None reads
+    the environment variable MAGBRAKE_EXECUTOR, so that ``rig`` chooses it for its children.
+    """
+    import os
+
+    kind = kind or os.environ.get(EXECUTOR_ENV) or "events"
+    if kind not in ("events", "default"):
+        raise ValueError(f"{EXECUTOR_ENV}: 'events' or 'default', not '{kind}'")
+    if kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:  # pragma: no cover - older rclpy
+            pass
+        else:
+            return EventsExecutor()
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor()
+
+
+def spin_until_shutdown(executor: Any, done: Callable[[], bool] = lambda: False) -> None:
+    """Spin in bounded waits until the context shuts down (Ctrl-C) or ``done()``.
+
+    The events executor's own ``spin()`` (rclpy 9.1.2) neither delivered messages between
+    processes nor returned on SIGINT in our tests; bounded ``spin_once`` calls do both, with
+    either executor."""
+    import rclpy
+
+    while rclpy.ok() and not done():
+        executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+
+
+def freeze_heap() -> None:
+    """Move everything allocated so far (modules, numba, scipy, the configuration: hundreds of
+    thousands of objects) out of the garbage collector's reach, so that the collections that the
+    per-tick messages trigger do not traverse it again and again (about 10 % of a node's CPU
+    time at 1 ms ticks, benchmarks/results_nodes.md). Call once, after start-up."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+
+
+_BLAS_THREAD_SETTERS = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
+                        "openblas_set_num_threads64_", "openblas_set_num_threads")
+
+
+def single_thread_blas() -> list[str]:
+    """Limit the OpenBLAS libraries loaded in this process (numpy's and scipy's) to one thread,
+    unless OPENBLAS_NUM_THREADS is set. A node's linear algebra is small (n x n for n pads)
+    and the graph's parallelism is its processes: on a shared 2-core machine OpenBLAS' worker
+    threads spin against the other processes (measured: the supply circuit's 100 x 100 solve
+    took 4-25 ms instead of 0.6-0.8 ms). Returns the libraries changed."""
+    import ctypes
+    import os
+
+    if os.environ.get("OPENBLAS_NUM_THREADS"):
+        return []
     try:
-        from rclpy.experimental import EventsExecutor
-    except ImportError:  # pragma: no cover - older rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
-    return EventsExecutor()
+        with open("/proc/self/maps") as maps:
+            paths = sorted({line.split()[-1] for line in maps
+                            if "openblas" in line.lower() and ".so" in line})
+    except OSError:  # pragma: no cover - not Linux
+        return []
+    changed = []
+    for path in paths:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:  # pragma: no cover
+            continue
+        setter = next((getattr(lib, name) for name in _BLAS_THREAD_SETTERS
+                       if hasattr(lib, name)), None)
+        if setter is not None:
+            setter(1)
+            changed.append(path)
+    return changed
 
 
 def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> None:
@@ -114,9 +197,11 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> Non
 
     try:
         with rclpy.init(args=args):
-            # The default executor here: the events executor did not exchange messages
-            # between processes in our tests (rclpy 9.1.2); one-process mode uses it.
-            rclpy.spin(factory())
+            single_thread_blas()
+            executor = make_executor()
+            executor.add_node(factory())
+            freeze_heap()
+            spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
 
@@ -216,11 +301,13 @@ class _Participating:
         use_sim_time(self)  # type: ignore[arg-type]
         self.opened_tick = -1  # newest tick the clock opened
         self.done_tick = -1  # newest tick this node completed
+        self.window = 1  # largest number of ticks one Tick message opened
         self.dt_ns = 0
         self.inbox: dict[str, dict[int, Any]] = {}
         self._sent: dict[int, list[tuple[Any, Any]]] = {}
         self.runtime = RuntimeStats()
         self.finished = False  # set by a participant that wants the run to end after this tick
+        self._reported_finished = False
         self._ack_pub = self.create_publisher(StepDone, STEP_DONE.name, qos_of(STEP_DONE))
 
     def join(self) -> None:
@@ -235,7 +322,7 @@ class _Participating:
         self.inbox[key] = box
 
         def on_message(msg: Any) -> None:
-            if msg.tick > self.done_tick - RESEND_HISTORY_TICKS:
+            if msg.tick > self.done_tick - self.history_ticks:
                 box.setdefault(int(msg.tick), msg)
                 self.try_advance()
         self.create_subscription(msg_type, topic.name, on_message, qos_of(topic))
@@ -250,17 +337,25 @@ class _Participating:
     def t_ns(self, tick: int) -> int:
         return tick * self.dt_ns
 
+    @property
+    def history_ticks(self) -> int:
+        """Ticks of outputs and inputs kept: the open window and a margin."""
+        return self.window + RESEND_MARGIN_TICKS
+
     def _on_tick(self, msg: Tick) -> None:
         tick = int(msg.tick)
         self.dt_ns = int(round(msg.dt_s * 1e9))
-        if tick <= self.done_tick:
-            # A repeated tick: our outputs or acknowledgement may have been lost.
-            for pub, out in self._sent.get(tick, []):
-                pub.publish(out)
-            if tick == self.done_tick:
-                self._ack(tick, 0.0)
+        if tick <= self.opened_tick:
+            # A repeated tick: outputs or acknowledgements may have been lost.
+            for sent_tick in sorted(self._sent):
+                for pub, out in self._sent[sent_tick]:
+                    pub.publish(out)
+            if self.done_tick >= 0:
+                self._ack(self.done_tick, 0.0)
+            self.try_advance()
             return
-        self.opened_tick = max(self.opened_tick, tick)
+        self.window = max(self.window, tick - max(self.opened_tick, self.done_tick))
+        self.opened_tick = tick
         self.try_advance()
 
     def try_advance(self) -> None:
@@ -275,10 +370,13 @@ class _Participating:
             self.done_tick = tick
             self._sent[tick] = outputs
             self._prune(tick)
-            self._ack(tick, elapsed)
+            if tick == self.opened_tick or tick % ACK_STRIDE_TICKS == 0 or \
+                    (self.finished and not self._reported_finished):
+                self._reported_finished = self.finished
+                self._ack(tick, elapsed)
 
     def _prune(self, tick: int) -> None:
-        oldest = tick - RESEND_HISTORY_TICKS
+        oldest = tick - self.history_ticks
         for key in [k for k in self._sent if k < oldest]:
             del self._sent[key]
         for box in self.inbox.values():

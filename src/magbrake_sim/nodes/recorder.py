@@ -1,7 +1,9 @@
 """``recorder`` (run by ``rig --out``): a lockstep participant that keeps the graph's per-tick
 results and writes the same timeseries.csv, summary.json and plot.png as the in-process
 simulator (magbrake_sim.outputs), so the two can be compared directly. Being a participant, it
-never misses a tick and the run stays deterministic.
+never misses a tick and the run stays deterministic. In lockstep the clock keeps several ticks
+open, so participants may compute a few ticks beyond the one at which the clock finished (the
+test sequence's end); the results are cut at the clock's final tick (``final_tick``).
 """
 from __future__ import annotations
 
@@ -41,11 +43,10 @@ class RecorderNode(Participant):
         self.method = method
         self.interval_ns = int(round(cfg.simulation.output_interval_s * 1e9))
         self.next_ns = 0
-        self.rows: list[np.ndarray] = []
-        self.last_row: np.ndarray | None = None
+        self.rows: list[tuple[int, np.ndarray]] = []  # (tick, row) on the output grid
+        self.recent: dict[int, tuple[np.ndarray, float]] = {}  # tick -> (row, wall time)
         self.model = ""
-        self.peak_current = (-math.inf, 0.0)
-        self.peak_load = (-math.inf, 0.0)
+        self.peaks: list[tuple[int, float, float, float]] = []  # tick, t, ammeter, load cell 1
         self.sequence_status: SequenceStatus | None = None
         self.wall_start = time.perf_counter()
         self.wall_s = 0.0
@@ -93,10 +94,7 @@ class RecorderNode(Participant):
             voltage, load = float(circuit.supply_voltage_v), nparray(pads.actuator_force_n)
         t_s = t_ns * 1e-9
         if tick > 0:  # as the in-process tracker: the state after each step
-            if supply > self.peak_current[0]:
-                self.peak_current = (supply, t_s)
-            if load[0] > self.peak_load[0]:
-                self.peak_load = (float(load[0]), t_s)
+            self.peaks.append((tick, t_s, supply, float(load[0])))
         current = nparray(circuit.pad_current_a)
         gap = nparray(pads.gap_m)
         per_pad = np.stack([current, gap, nparray(mag.force_n, (self.n, 3))[:, 1],
@@ -107,14 +105,20 @@ class RecorderNode(Participant):
             parts.append(nparray(circuit.winding_temperature_k) - KELVIN_OFFSET)
         row = np.concatenate(parts)
         if t_ns >= self.next_ns - 1:
-            self.rows.append(row)
+            self.rows.append((tick, row))
             self.next_ns += self.interval_ns
-            self.last_row = None
-        else:
-            self.last_row = row
         self.last_tick = tick
         self.wall_s = time.perf_counter() - self.wall_start
+        self.recent[tick] = (row, self.wall_s)
+        for old in [k for k in self.recent if k <= tick - self.history_ticks]:
+            del self.recent[old]
         return []
+
+    def _final(self, final_tick: int | None) -> int:
+        """The last tick of the results: the clock's final tick if given and recorded."""
+        if final_tick is None or final_tick > self.last_tick:
+            return self.last_tick
+        return final_tick
 
     # -- results -------------------------------------------------------------------------
     def columns(self) -> list[str]:
@@ -126,13 +130,22 @@ class RecorderNode(Participant):
             cols += [f"pad{k}_temperature_C" for k in range(1, self.n + 1)]
         return cols
 
-    def timeseries(self) -> dict[str, np.ndarray]:
-        rows = self.rows + ([self.last_row] if self.last_row is not None else [])
+    def timeseries(self, final_tick: int | None = None) -> dict[str, np.ndarray]:
+        final = self._final(final_tick)
+        rows = [row for tick, row in self.rows if tick <= final]
+        if final >= 0 and (not self.rows or self.rows[-1][0] < final) and final in self.recent:
+            rows.append(self.recent[final][0])  # the end of the run, off the output grid
         data = np.array(rows) if rows else np.zeros((0, len(self.columns())))
         return {name: data[:, k] for k, name in enumerate(self.columns())}
 
-    def summary(self) -> dict[str, Any]:
-        ts = self.timeseries()
+    def summary(self, final_tick: int | None = None) -> dict[str, Any]:
+        final = self._final(final_tick)
+        ts = self.timeseries(final)
+        peaks = [p for p in self.peaks if p[0] <= final]
+        # max() keeps the first of equal values, as the in-process tracker's strict '>'.
+        peak_current = max(peaks, key=lambda p: p[2], default=(0, 0.0, -math.inf, -math.inf))
+        peak_load = max(peaks, key=lambda p: p[3], default=(0, 0.0, -math.inf, -math.inf))
+        wall_s = self.recent[final][1] if final in self.recent else self.wall_s
         status = self.sequence_status
         detachments, phases, steady = [], [], None
         if status is not None:
@@ -145,26 +158,26 @@ class RecorderNode(Participant):
             pull = [p["t_s"] for p in phases if p["phase"] == "pull"]
             if pull and ts["t_s"].size:
                 steady = float(np.interp(pull[0], ts["t_s"], ts["ammeter_current_A"]))
-        sim_time = self.last_tick * self.dt_ns * 1e-9 if self.last_tick >= 0 else 0.0
+        sim_time = final * self.dt_ns * 1e-9 if final >= 0 else 0.0
         return {
             "model": self.model, "pads": self.n, "topology": self.cfg.circuit.topology,
-            "method": self.method, "tick_s": self.dt_ns * 1e-9, "ticks": self.last_tick + 1,
-            "sim_time_s": sim_time, "wall_time_s": self.wall_s,
-            "time_ratio": self.wall_s / sim_time if sim_time > 0 else None,
+            "method": self.method, "tick_s": self.dt_ns * 1e-9, "ticks": final + 1,
+            "sim_time_s": sim_time, "wall_time_s": wall_s,
+            "time_ratio": wall_s / sim_time if sim_time > 0 else None,
             "steady_current_A": steady,
             "steady_current_expected_A": float(self.circuit.steady_current_A(
                 float(ts["supply_voltage_V"][0]) if ts["t_s"].size else 0.0)),
-            "peak_current_A": self.peak_current[0], "t_peak_current_s": self.peak_current[1],
+            "peak_current_A": peak_current[2], "t_peak_current_s": peak_current[1],
             "detachments": [{"t_s": d["t_s"], "load_cell_N": d["load_cell_N"]}
                             for d in detachments if d["pad"] == 1],
             "pad_detachments": detachments,
-            "peak_load_cell_N": self.peak_load[0], "t_peak_load_cell_s": self.peak_load[1],
+            "peak_load_cell_N": peak_load[3], "t_peak_load_cell_s": peak_load[1],
             "phases": phases,
         }
 
-    def write(self, out_dir: str, *, plot: bool = True,
+    def write(self, out_dir: str, *, plot: bool = True, final_tick: int | None = None,
               extra: dict[str, Any] | None = None) -> dict[str, str]:
         from ..outputs import write_outputs
-        summary = {**self.summary(), **(extra or {})}
-        return write_outputs(SimpleNamespace(timeseries=self.timeseries(), summary=summary),
-                             out_dir, plot=plot)
+        summary = {**self.summary(final_tick), **(extra or {})}
+        return write_outputs(SimpleNamespace(timeseries=self.timeseries(final_tick),
+                                             summary=summary), out_dir, plot=plot)

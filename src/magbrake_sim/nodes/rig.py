@@ -33,7 +33,7 @@ NODES = {  # executable name -> (module, node class)
 STOP_TIMEOUT_S = 10.0  # a child that has not exited this long after SIGINT is killed
 _PR_SET_PDEATHSIG = 1
 
-__all__ = ["main", "build_parser", "run", "default_params_file", "NODES"]
+__all__ = ["main", "build_parser", "run", "default_params_file", "process_group", "NODES"]
 
 
 def default_params_file() -> Path:
@@ -62,6 +62,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--rate-factor", type=float, default=None, help="real-time rate factor")
     p.add_argument("--dt", type=float, default=None, help="tick length [s]")
     p.add_argument("--duration", type=float, default=None, help="simulation end time [s]")
+    p.add_argument("--lookahead", type=int, default=None, help="lockstep: ticks the clock keeps "
+                   "open ahead of the acknowledged ones (1 = one tick at a time)")
     p.add_argument("--model", default=None, help="electromagnetic model")
     p.add_argument("--no-sequence", action="store_true",
                    help="no test sequence: an external controller commands the rig")
@@ -71,6 +73,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    "summary.json, plot.png here when the clock finishes")
     p.add_argument("--no-plot", action="store_true", help="with --out: no plot.png")
     p.add_argument("--quiet", action="store_true", help="children's logs at warning level")
+    p.add_argument("--executor", choices=["events", "default"], default=None,
+                   help="rclpy executor of every node: events (default; rclpy's events "
+                   "executor) or default (SingleThreadedExecutor; for comparison)")
     return p
 
 
@@ -85,12 +90,17 @@ def _overrides(args: argparse.Namespace, participants: list[str]) -> dict[str, d
                        ("dt_s", args.dt), ("end_time_s", args.duration)):
         if value is not None:
             nodes["clock"][key] = float(value) if key != "mode" else value
+    if args.lookahead is not None:
+        nodes["clock"]["lookahead_ticks"] = int(args.lookahead)
     if args.model:
         nodes.setdefault("em_solver", {})["model"] = args.model
     if args.no_sequence:
         for name in ("supply_circuit", "pad_dynamics"):
             nodes.setdefault(name, {})["command_mode"] = "latest"
         nodes.setdefault("test_sequence", {})["enabled"] = False
+        # An external controller is not part of the exchange: tick by tick, so that the graph
+        # does not run ahead of the commands it is sent.
+        nodes["clock"].setdefault("lookahead_ticks", 1)
     return nodes
 
 
@@ -105,6 +115,23 @@ def _ros_args(args: argparse.Namespace, participants: list[str], tmpdir: str) ->
     if args.quiet:
         ros += ["--log-level", "warn"]
     return ros
+
+
+def process_group(pgid: int) -> list[tuple[int, str, float]]:
+    """(pid, state letter, user + system CPU time [s]) of every process in process group
+    ``pgid``, from /proc (Linux): what tests check is gone, what benchmarks charge to a graph."""
+    ticks_per_s = os.sysconf("SC_CLK_TCK")
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[2]) == pgid:
+                found.append((int(entry.name), fields[0],
+                              (int(fields[11]) + int(fields[12])) / ticks_per_s))
+    return found
 
 
 def _die_with_parent() -> None:
@@ -138,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.executors import ExternalShutdownException
 
     from .clock import DEFAULT_PARTICIPANTS
-    from .common import make_executor
+    from .common import EXECUTOR_ENV, freeze_heap, make_executor, single_thread_blas
 
     names = [n for n in NODES if n not in args.without]
     participants = list(DEFAULT_PARTICIPANTS)  # a node run elsewhere (--without) still takes part
@@ -151,16 +178,20 @@ def run(args: argparse.Namespace) -> int:
     previous = signal.signal(signal.SIGTERM, lambda *_: os.kill(os.getpid(), signal.SIGINT))
     try:
         with rclpy.init(args=["magbrake_rig", *ros]):
-            executor = make_executor()
+            single_thread_blas()  # the launcher (and every node with --one-process)
+            executor = make_executor(args.executor)
             nodes: list[Any] = []
             if args.one_process:
                 for name in names:
                     module, cls = NODES[name]
                     nodes.append(getattr(importlib.import_module(module), cls)())
             else:
+                env = dict(os.environ)
+                if args.executor:
+                    env[EXECUTOR_ENV] = args.executor
                 for name in names:
                     children.append(subprocess.Popen(
-                        [sys.executable, "-m", NODES[name][0], *ros],
+                        [sys.executable, "-m", NODES[name][0], *ros], env=env,
                         preexec_fn=_die_with_parent))
             watcher = _Watcher(args, ros)
             nodes.append(watcher.node)
@@ -168,6 +199,7 @@ def run(args: argparse.Namespace) -> int:
                 nodes.append(watcher.recorder)
             for node in nodes:
                 executor.add_node(node)
+            freeze_heap()
             while not watcher.finished and rclpy.ok():
                 executor.spin_once(timeout_sec=0.2)
                 dead = [c for c in children if c.poll() is not None]
@@ -236,8 +268,8 @@ class _Watcher:
                      "rate_factor": c.rate_factor, "achieved_rate_factor": c.achieved_rate_factor,
                      "overruns": c.overruns, "ticks": c.tick + 1}
             paths = self.recorder.write(self.args.out, plot=not self.args.no_plot,
-                                        extra={"clock": clock})
-            s = self.recorder.summary()
+                                        final_tick=c.tick, extra={"clock": clock})
+            s = self.recorder.summary(c.tick)
             print(f"rig: {s['ticks']} ticks, {s['sim_time_s']:.3f} s simulated in "
                   f"{s['wall_time_s']:.1f} s; peak current {s['peak_current_A']:.4g} A; wrote "
                   f"{', '.join(paths.values())}")

@@ -191,13 +191,14 @@ def run_window(model_cls, p: PadGeometry, dt_s: float, trajectory=real_detachmen
     pose = np.zeros((10, 6))
     out = []
     unique = []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for k in range(len(t)):
         pose[:, 1] = y[k]
         st = model.evaluate(np.full(10, i[k]), pose)
         unique.append(st.stats["unique_solves"])
         out.append((st.force_N[0, 1], st.flux_linkage_Wb[0], st.incremental_inductance_H[0]))
     wall = time.perf_counter() - t0
+    model.stats["cpu_s"] = time.process_time() - c0  # all threads of this process
     model.stats["unique_solves_per_step"] = (min(unique), max(unique))
     return wall, model, np.array(out)
 
@@ -224,13 +225,14 @@ def section_in_loop(p: PadGeometry, dt_s: float, label: str, configs, repeats: i
     """``configs``: [(name, FemModel class, options)], run alternately ``repeats`` times in
     this process; best wall of the repeats; changes against cold solves and between configs."""
     refs = cold_references(p, dt_s, trajectory=trajectory)
-    best, runs = {}, {}
+    best, best_cpu, runs = {}, {}, {}
     keys = [f"{name} {options or ''}".strip() for name, _, options in configs]
     for _ in range(repeats):
         for key, (name, cls, options) in zip(keys, configs):
             wall, model, out = run_window(cls, p, dt_s, trajectory, **options)
             if key not in best or wall < best[key]:
                 best[key] = wall
+            best_cpu[key] = min(best_cpu.get(key, np.inf), model.stats["cpu_s"])
             runs[key] = (model, out)
     first = keys[0]
     for name in keys:
@@ -240,7 +242,8 @@ def section_in_loop(p: PadGeometry, dt_s: float, label: str, configs, repeats: i
         st = model.stats
         print(f"{label}, {dt_s * 1e3:g} ms, {name}: {len(out)} steps, 10 pads: "
               f"best wall {best[name]:.2f} s of {repeats}, ratio wall/simulated "
-              f"{best[name] / WINDOW_S:.1f}; unique solves {st['solves']} (per step "
+              f"{best[name] / WINDOW_S:.1f} (CPU {best_cpu[name]:.2f} s, "
+              f"{best_cpu[name] / WINDOW_S:.1f}); unique solves {st['solves']} (per step "
               f"{st['unique_solves_per_step']}), step reuses {st.get('step_reuses', 0)}, "
               f"factorisations in Newton {st['newton_iterations']} (+ "
               f"{st.get('chord_refreshes', 0)} chord refreshes), residual evaluations "

@@ -3,7 +3,7 @@ separate processes and in one process, and in real-time mode at 1 kHz the achiev
 overrun fraction and tick jitter; growth with pad count; executors and lookahead side by side.
 
     .venv/bin/python benchmarks/bench_nodes.py [--pads 1,10,100] [--model lumped] [--quick]
-        [--rounds N] [--no-compare]
+        [--rounds N] [--no-compare] [--baseline-src DIR]
 
 Each case starts `magbrake_sim.nodes.rig` in its own ROS domain (discovery limited to
 localhost) and listens from this process to /magbrake/clock/tick and the clock's latched
@@ -17,8 +17,9 @@ interval gives the CPU cost per tick. The graph is stopped by SIGINT to its proc
 Part 1 (10 pads) compares, alternating within each round so that the machine's load (shared,
 2 cores) affects them alike: rclpy's default executor against the events executor, the clock
 opening one tick at a time (lookahead 1) against a window of open ticks (lookahead 16, the
-default), without and with the recorder (``rig --out``). Part 2 is the pad-count table at the
-defaults.
+default), without and with the recorder (``rig --out``), and with ``--baseline-src DIR`` the
+graph of another source tree (e.g. ``git archive <commit> | tar -x -C DIR``), started with
+``PYTHONPATH=DIR/src`` and its own defaults. Part 2 is the pad-count table at the defaults.
 """
 from __future__ import annotations
 
@@ -115,12 +116,16 @@ class Listener:
 
 def run_case(listener: Listener, config: Path, *, one_process: bool, mode: str, dt_s: float,
              duration_s: float, executor: str = "events", lookahead: int | None = None,
-             record: bool = False, out: Path | None = None, timeout_s: float = 600.0) -> dict:
+             record: bool = False, out: Path | None = None, baseline_src: Path | None = None,
+             timeout_s: float = 600.0) -> dict:
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     cmd = [sys.executable, "-m", "magbrake_sim.nodes.rig", "--quiet", "--config", str(config),
-           "--mode", mode, "--dt", str(dt_s), "--duration", str(duration_s),
-           "--executor", executor]
-    if lookahead is not None:
+           "--mode", mode, "--dt", str(dt_s), "--duration", str(duration_s)]
+    if baseline_src is not None:  # another tree: its own options and defaults
+        env["PYTHONPATH"] = str(baseline_src / "src")
+    else:
+        cmd += ["--executor", executor]
+    if lookahead is not None and baseline_src is None:
         cmd += ["--lookahead", str(lookahead)]
     if record and out is not None:
         cmd += ["--out", str(out), "--no-plot"]
@@ -162,10 +167,12 @@ def _fmt(value, fmt: str, scale: float = 1.0) -> str:
 
 
 def compare(listener: Listener, config: Path, duration_s: float, rounds: int,
-            folder: Path) -> None:
+            folder: Path, baseline_src: Path | None) -> None:
     """Part 1: executor x lookahead (x recorder), 10 pads, separate processes, lockstep."""
     cases = [("default", 1, False), ("events", 1, False), ("default", 16, False),
              ("events", 16, False), ("events", 16, True)]
+    if baseline_src is not None:
+        cases.insert(0, ("baseline", 0, False))
     print("\nPart 1: separate processes, lockstep, 10 pads; "
           f"{rounds} round(s), cases alternating; load average {os.getloadavg()[0]:.1f}")
     print(f"{'executor':9s} {'lookahead':>9s} {'recorder':>8s} {'ticks/s':>9s} "
@@ -173,9 +180,11 @@ def compare(listener: Listener, config: Path, duration_s: float, rounds: int,
     for r in range(rounds):
         for executor, lookahead, record in cases:
             res = run_case(listener, config, one_process=False, mode="lockstep", dt_s=1e-3,
-                           duration_s=duration_s * (0.3 if executor == "default" else 1.0),
+                           duration_s=duration_s * (0.3 if executor in ("default", "baseline")
+                                                    else 1.0),
                            executor=executor, lookahead=lookahead, record=record,
-                           out=folder / f"cmp_{r}_{executor}_{lookahead}_{record}")
+                           out=folder / f"cmp_{r}_{executor}_{lookahead}_{record}",
+                           baseline_src=baseline_src if executor == "baseline" else None)
             print(f"{executor:9s} {lookahead:9d} {('yes' if record else 'no'):>8s} "
                   f"{_fmt(res.get('ticks_per_s'), '%9.1f')} "
                   f"{_fmt(res.get('cpu_ms_per_tick'), '%7.2fms')} {os.getloadavg()[0]:5.1f}",
@@ -212,6 +221,8 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="shorter runs (0.3 s simulated)")
     parser.add_argument("--rounds", type=int, default=2, help="rounds of part 1")
     parser.add_argument("--no-compare", action="store_true", help="skip part 1")
+    parser.add_argument("--baseline-src", type=Path, default=None,
+                        help="part 1 also runs the graph of this source tree (its src/)")
     args = parser.parse_args()
     listener = Listener()
     scale = 0.3 if args.quick else 1.0
@@ -220,7 +231,7 @@ def main() -> int:
         folder = Path(tmp)
         if not args.no_compare:
             compare(listener, _rig_config(10, args.model, folder), 1.0 * scale, args.rounds,
-                    folder)
+                    folder, args.baseline_src)
         pad_table(listener, [int(p) for p in args.pads.split(",")], args.model, scale, folder)
     listener.close()
     return 0

@@ -199,8 +199,11 @@ def test_player_services_remap_qos_and_clock(small_bag, procs, listener_factory)
     assert listener.call("/magbrake_player/toggle_paused") == (True, "resumed")
     player.wait(MATCH_TIMEOUT_S)  # exits by itself at the end of the bag
     assert player.returncode == 0
+    # The readings published while the listener was blocked in wait() are queued for it (depth
+    # 1000): take them with a deadline, not a fixed spin (a loaded machine needs longer).
+    spin_until(listener.executor, lambda: len(set(listener.seqs)) >= 300, what="every reading")
     listener.spin_for(0.3)
-    assert sorted(set(listener.seqs)) == list(range(300))  # every reading, none twice
+    assert sorted(listener.seqs) == list(range(300))  # every reading, none twice
     assert len(listener.seqs) == 300
     t0 = 1_700_000_000_000_000_000
     assert listener.clock_ns and all(t0 <= c <= t0 + 2_990_000_000 for c in listener.clock_ns)

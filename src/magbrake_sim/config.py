@@ -192,7 +192,9 @@ class MagneticCircuitConfig(Strict):
 
 
 class ElectromagneticConfig(Strict):
-    model: str = "magnetic_circuit"
+    # As config/default.yaml: the FEM maps of the default pad (shipped; a YAML that leaves out
+    # electromagnetic.fem gets that pad, so no map is computed).
+    model: str = "flux_map"
     literature: LiteratureConfig = LiteratureConfig()
     lumped: LumpedConfig = LumpedConfig()
     table: TableConfig = TableConfig()

@@ -45,7 +45,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = bag_sub.add_parser("synth", help="synthesise a labelled reference recording from a model")
     p.add_argument("--out", type=Path, required=True, help="bag folder to create")
     p.add_argument("--model", default="magnetic_circuit",
-                   help="electromagnetic model (default: magnetic_circuit; fem once available)")
+                   help="electromagnetic model (default: magnetic_circuit, the shipped reference "
+                        "bag's; flux_map is the default configuration's, fem the complete model)")
     p.add_argument("--rate", type=float, default=1000.0, help="acquisition rate [Hz]")
     p.add_argument("--seed", type=int, default=1, help="noise seed")
     p.add_argument("--config", type=Path, default=None, help="rig configuration YAML")

@@ -62,7 +62,8 @@ def test_wrong_type(tmp_path):
 
 def test_non_monotonic_bh_table(tmp_path):
     (tmp_path / "bh.csv").write_text("H_A_per_m,B_T\n0,0\n100,0.5\n90,0.7\n")
-    path = _write(tmp_path, "electromagnetic: {magnetic_circuit: {core_bh_file: bh.csv}}\n")
+    path = _write(tmp_path, "electromagnetic: {model: magnetic_circuit, "
+                            "magnetic_circuit: {core_bh_file: bh.csv}}\n")
     with pytest.raises(ConfigError, match=r"bh\.csv: line 4: expected H_A_per_m strictly "
                                           r"increasing, found 90\.0 after 100\.0"):
         from magbrake_sim import Rig

@@ -315,3 +315,48 @@ def test_lifecycle_disarms_and_re_arms_the_supply(graph, probe):
     assert call(change, ChangeState.Request(
         transition=Transition(id=Transition.TRANSITION_ACTIVATE))).success
     settle(10.0, "the re-armed supply back at the held 10 V")
+
+
+@pytest.mark.slow
+def test_pause_step_and_resume_with_a_window_of_open_ticks(graph, probe):
+    """Lockstep with the default lookahead: pause stops at the end of the open window, step n
+    runs exactly n more ticks (the participants compute no tick beyond), resume continues."""
+    from std_srvs.srv import Trigger
+
+    from magbrake_msgs.msg import CircuitState, ClockStatus
+    from magbrake_msgs.srv import Step
+
+    from magbrake_sim.nodes.topics import CIRCUIT_STATE, CLOCK_STATUS, SRV_PAUSE, SRV_RESUME, \
+        SRV_STEP
+
+    status = _latest(probe, ClockStatus, CLOCK_STATUS)
+    circuit = _latest(probe, CircuitState, CIRCUIT_STATE)
+    pause = probe.create_client(Trigger, SRV_PAUSE[0])
+    resume = probe.create_client(Trigger, SRV_RESUME[0])
+    step = probe.create_client(Step, SRV_STEP[0])
+    graph.rig("rig", "--one-process", "--duration", "100")
+    probe.spin_until(lambda: status["msg"] is not None and status["msg"].tick > 50 and
+                     pause.service_is_ready() and step.service_is_ready() and
+                     resume.service_is_ready(), DEADLINE_S * 3, "the graph ticking")
+
+    def call(client, request):
+        future = client.call_async(request)
+        probe.spin_until(future.done, DEADLINE_S, "a clock service reply")
+        return future.result()
+
+    def settled(tick=None):
+        msg = status["msg"]
+        return msg.state == ClockStatus.STATE_PAUSED and not msg.waiting_for and \
+            circuit["msg"] is not None and circuit["msg"].tick == msg.tick and \
+            (tick is None or msg.tick == tick)
+
+    assert call(pause, Trigger.Request()).success
+    probe.spin_until(settled, DEADLINE_S, "the paused clock with every open tick done")
+    paused = status["msg"].tick
+    reply = call(step, Step.Request(ticks=5))
+    assert reply.success and reply.tick == paused + 5
+    probe.spin_until(lambda: settled(paused + 5), DEADLINE_S, "five ticks stepped")
+    assert max(m.tick for m in circuit["all"]) == paused + 5  # nothing computed beyond
+    assert call(resume, Trigger.Request()).success
+    probe.spin_until(lambda: status["msg"].state == ClockStatus.STATE_RUNNING and
+                     circuit["msg"].tick > paused + 50, DEADLINE_S, "the resumed graph")

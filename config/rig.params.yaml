@@ -18,6 +18,7 @@ clock:
     stop_when_finished: true        # stop when the test sequence is done
     autostart: true
     resend_timeout_s: 0.5
+    lookahead_ticks: 16             # lockstep: ticks open beyond the newest one every participant finished (1 = strict barrier; same results)
     participants: [supply_circuit, em_solver, pad_dynamics, rig_sensors, test_sequence]
 
 supply_circuit:

@@ -173,9 +173,10 @@ def test_interpolated_rows_follow_exact_rows(model, monkeypatch):
 
 
 def test_compiled_flux_map_kernel_is_the_model():
-    """The compiled flux-map kernel (de Boor on the FITPACK coefficients) equals
-    FluxMapModel.evaluate (scipy's RectBivariateSpline) over currents beyond the map (both
-    signs), gaps from penetration below the map (the linear continuation) to past its end."""
+    """The compiled flux-map kernel (de Boor on the FITPACK coefficients; what
+    FluxMapModel.evaluate runs) equals FluxMapModel.evaluate_reference (scipy's
+    RectBivariateSpline) over currents beyond the map (both signs), gaps from penetration below
+    the map (the linear continuation) to past its end."""
     from magbrake_sim.em import create_model
     from magbrake_sim.em.flux_map_kernel import flux_map_packed
     from magbrake_sim.em.magnetic_circuit import OUT_COLUMNS, state_from_packed
@@ -186,13 +187,15 @@ def test_compiled_flux_map_kernel_is_the_model():
     pose = np.zeros((n, 6))
     gaps = np.r_[em.y_range[0] - 2e-5, em.y_range[0], em.y_range[1], 2 * em.y_range[1]]
     pose[:, 1] = np.r_[gaps, rng.uniform(-2e-5, 1.2e-2, n - gaps.size)]
-    expected = em.evaluate(current, pose)
+    expected = em.evaluate_reference(current, pose)
     params, tables = em.packed()
     out = np.zeros((n, OUT_COLUMNS))
     flux_map_packed(current, pose, params, tables, np.zeros(n), out)
     got = state_from_packed(out)
+    via_model = em.evaluate(current, pose)
     for name in ("flux_linkage_Wb", "incremental_inductance_H", "dflux_dpose", "force_N",
                  "moment_Nm", "energy_J", "coenergy_J"):
         reference = getattr(expected, name)
         np.testing.assert_allclose(getattr(got, name), reference, rtol=1e-10,
                                    atol=1e-12 * max(np.abs(reference).max(), 1.0), err_msg=name)
+        np.testing.assert_array_equal(getattr(via_model, name), getattr(got, name))

@@ -33,6 +33,8 @@ import numpy as np
 from scipy.interpolate import RectBivariateSpline
 
 from ..em.base import ElectromagneticModel, MagneticState
+from ..em.flux_map_kernel import flux_map_packed
+from ..em.magnetic_circuit import OUT_COLUMNS, state_from_packed
 from .mesh import build_mesh
 from .pad import PadGeometry, pad_geometry
 from .post import maxwell_force_and_derivative
@@ -75,6 +77,7 @@ class FluxMapModel(ElectromagneticModel):
         self._spline = RectBivariateSpline(ii, self._s, WW, kx=3, ky=3, s=0)
         self.i_max = float(i[-1])
         self.y_range = (float(y[0]), float(y[-1]))
+        self._packed: tuple[np.ndarray, np.ndarray] | None = None  # the kernel's inputs
 
     def describe(self) -> dict[str, Any]:
         return {"model": self.name, "key": self.fmap.meta.get("key"),
@@ -92,6 +95,18 @@ class FluxMapModel(ElectromagneticModel):
         return np.zeros((self.pads, 1)), tables
 
     def evaluate(self, current_A, pose) -> MagneticState:
+        """The compiled kernel (em/flux_map_kernel.py): the same spline and continuation as
+        :meth:`evaluate_reference`, equal to it to 1e-10 (test), ~6× cheaper per call."""
+        i, x = self._as_inputs(current_A, pose, self.pads)
+        if self._packed is None:
+            self._packed = self.packed()
+        out = np.empty((self.pads, OUT_COLUMNS))
+        flux_map_packed(np.ascontiguousarray(i), np.ascontiguousarray(x), *self._packed,
+                        np.zeros(self.pads), out)
+        return state_from_packed(out, {"model": self.name})
+
+    def evaluate_reference(self, current_A, pose) -> MagneticState:
+        """The model evaluated with scipy's spline (the reference the kernel is tested against)."""
         i, x = self._as_inputs(current_A, pose, self.pads)
         ic = np.clip(i, -self.i_max, self.i_max)
         y = np.clip(x[:, 1], *self.y_range)

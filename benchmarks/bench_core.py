@@ -28,9 +28,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import platform
-import shutil
-import sys
-import tempfile
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -38,6 +35,7 @@ from types import SimpleNamespace
 import numpy as np
 
 import magbrake_sim
+from baseline import import_baseline
 from magbrake_sim.errors import ModelError
 
 WINDOW_S = 0.35
@@ -55,14 +53,7 @@ def package(pkg=magbrake_sim) -> SimpleNamespace:
 
 def load_baseline(src_dir: str) -> SimpleNamespace:
     """An older source tree's package, imported as ``magbrake_baseline`` beside the current."""
-    root = Path(tempfile.mkdtemp(prefix="magbrake_baseline_"))
-    shutil.copytree(Path(src_dir) / "src" / "magbrake_sim", root / "src" / "magbrake_baseline")
-    # Its default configuration is found beside its src/ (the tree's own, else this one's).
-    config = Path(src_dir) / "config"
-    shutil.copytree(config if config.is_dir() else Path(__file__).parents[1] / "config",
-                    root / "config")
-    sys.path.insert(0, str(root / "src"))
-    return package(importlib.import_module("magbrake_baseline"))
+    return package(import_baseline(src_dir))
 
 
 def window_case(model: str, pads: int, method: str, pkg: SimpleNamespace | None = None):

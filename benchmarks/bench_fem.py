@@ -14,12 +14,14 @@ from __future__ import annotations
 
 import argparse
 import functools
+import importlib
 import os
 import platform
 import time
 
 import numpy as np
 
+from baseline import import_baseline
 from magbrake_sim.fem import MagnetostaticProblem, PadGeometry, build_mesh, pad_geometry
 from magbrake_sim.fem.assembly import assemble_tangent
 from magbrake_sim.fem.models import FemModel
@@ -168,18 +170,9 @@ TRAJECTORIES = {"real": real_detachment_window, "synthetic": detachment_trajecto
 
 
 def load_baseline(src_dir: str):
-    """The FemModel class of an older source tree (``git archive REV src/magbrake_sim | tar -x
-    -C DIR`` gives DIR/src/magbrake_sim), imported as the package ``magbrake_baseline`` so that
-    both run side by side in this process."""
-    import importlib
-    import shutil
-    import sys
-    import tempfile
-    root = tempfile.mkdtemp(prefix="magbrake_baseline_")
-    shutil.copytree(os.path.join(src_dir, "src", "magbrake_sim"),
-                    os.path.join(root, "magbrake_baseline"))
-    sys.path.insert(0, root)
-    return importlib.import_module("magbrake_baseline.fem.models").FemModel
+    """The FemModel class of an older source tree (see baseline.import_baseline), so that both
+    run side by side in this process."""
+    return importlib.import_module(f"{import_baseline(src_dir).__name__}.fem.models").FemModel
 
 
 def run_window(model_cls, p: PadGeometry, dt_s: float, trajectory=real_detachment_window,

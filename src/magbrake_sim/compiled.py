@@ -60,7 +60,8 @@ _REJECTION_JACOBIAN_AGE = 4  # accepted steps before a rejection refreshes the J
 _CHAINED_TRANSITIONS = 8  # sequence transitions applied at one instant, at most
 _JACOBIAN_MAX_AGE = 40  # accepted steps before a fresh Jacobian (it is a W-method: any J works)
 _EM_CODES = {MagneticCircuitModel: (0, "magnetic_circuit"), LumpedModel: (1, "lumped"),
-             TableModel: (2, "table"), "flux_map": (3, "flux_map")}
+             TableModel: (2, "table")}
+_FLUX_MAP_CODE = 3  # FluxMapModel (its class lives in the FEM package, see compiled_em)
 # Statuses of a compiled segment.
 _REACHED, _EVENT, _CONTINUE = 0, 1, 2
 # Indices of the integer statistics.
@@ -69,12 +70,12 @@ _ST_STEPS, _ST_REJECTED, _ST_RHS, _ST_JAC, _ST_EVENTS, _ST_ROWS = range(6)
 
 def compiled_em(model) -> tuple[int, np.ndarray, np.ndarray]:
     """(kernel code, packed parameters, tables) of an EM model with a compiled kernel."""
-    # flux_map by name: its class lives in the FEM package, imported only when it is used.
-    entry = _EM_CODES.get(type(model)) or (
-        _EM_CODES["flux_map"] if type(model).__name__ == "FluxMapModel" else None)
+    from .fem.models import FluxMapModel  # the FEM package, only once a compiled run starts
+    codes = {**_EM_CODES, FluxMapModel: (_FLUX_MAP_CODE, "flux_map")}
+    entry = codes.get(type(model))
     if entry is None:
         raise ModelError(f"method 'compiled' needs an EM model with a compiled kernel "
-                         f"({', '.join(name for _, name in _EM_CODES.values())}); "
+                         f"({', '.join(name for _, name in codes.values())}); "
                          f"'{model.name}' has none: use method 'stiff' or 'fixed'")
     params, tables = model.packed()
     return entry[0], np.ascontiguousarray(params, float), np.ascontiguousarray(tables, float)

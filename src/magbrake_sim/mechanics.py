@@ -95,20 +95,21 @@ class PadMechanics:
         n, k = self.pads, self.contact_points.shape[1]
         pose, rate = np.empty((n, 6)), np.empty((n, 6))
         arms, point_velocity = np.empty((n, k, 3)), np.empty((n, k, 3))
+        rot = np.empty((n, 3, 3))
         kernels.kinematics(state.position_m, state.angles_rad, state.velocity_m_s,
                            state.angular_velocity_rad_s, self.com_offset, self.contact_points,
-                           pose, rate, arms, point_velocity, np.empty((n, 3, 3)))
-        return pose, rate, arms, point_velocity
+                           pose, rate, arms, point_velocity, rot)
+        return pose, rate, arms, point_velocity, rot
 
     def face_pose(self, state: MechanicalState) -> tuple[np.ndarray, np.ndarray]:
         """Pose (n, 6) of the face centre (the EM models' input) and its rate (n, 6)."""
-        pose, rate, _, _ = self._kinematics(state)
+        pose, rate = self._kinematics(state)[:2]
         return pose, rate
 
     def contact_forces(self, state: MechanicalState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Contact force and moment about the CoM per pad (n, 3) each, and the normal force
         at each point (n, k)."""
-        _, _, arms, point_velocity = self._kinematics(state)
+        arms, point_velocity = self._kinematics(state)[2:4]
         return self._contact(state, arms, point_velocity)
 
     def _contact(self, state, arms, point_velocity):
@@ -120,11 +121,13 @@ class PadMechanics:
         return force, moment, normal
 
     def applied_loads(self, state: MechanicalState, magnetic: MagneticState,
-                      actuator_force_N: np.ndarray) -> np.ndarray:
-        """Generalised load (n, 6) about the CoM from magnetics, gravity and actuator."""
+                      actuator_force_N: np.ndarray, rot: np.ndarray | None = None) -> np.ndarray:
+        """Generalised load (n, 6) about the CoM from magnetics, gravity and actuator; ``rot``
+        (n, 3, 3): the pads' rotations if already computed (the kinematics gives them)."""
         load = np.empty((self.pads, 6))
-        rot = np.empty((self.pads, 3, 3))
-        kernels.rotations(np.ascontiguousarray(state.angles_rad), rot)
+        if rot is None:
+            rot = np.empty((self.pads, 3, 3))
+            kernels.rotations(np.ascontiguousarray(state.angles_rad), rot)
         kernels.applied_loads(rot, self.com_offset, self.mass, self.gravity,
                               np.ascontiguousarray(magnetic.force_N),
                               np.ascontiguousarray(magnetic.moment_Nm),
@@ -137,8 +140,8 @@ class PadMechanics:
         """(ṙ, θ̇, v̇, ω̇) for the stiff integrator."""
         if kinematics is None:
             kinematics = self._kinematics(state)
-        _, _, arms, point_velocity = kinematics
-        load = self.applied_loads(state, magnetic, actuator_force_N)
+        _, _, arms, point_velocity, rot = kinematics
+        load = self.applied_loads(state, magnetic, actuator_force_N, rot)
         contact_force, contact_moment, _ = self._contact(state, arms, point_velocity)
         load[:, :3] += contact_force
         load[:, 3:] += contact_moment
@@ -148,8 +151,8 @@ class PadMechanics:
     def step(self, dt_s: float, state: MechanicalState, magnetic: MagneticState,
              actuator_force_N: np.ndarray) -> MechanicalState:
         """Semi-implicit Euler (see :func:`kernels.semi_implicit_step`)."""
-        _, _, arms, point_velocity = self._kinematics(state)
-        load = self.applied_loads(state, magnetic, actuator_force_N)
+        _, _, arms, point_velocity, rot = self._kinematics(state)
+        load = self.applied_loads(state, magnetic, actuator_force_N, rot)
         n = self.pads
         out = MechanicalState(np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
                               np.empty((n, 3)))

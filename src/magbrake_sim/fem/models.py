@@ -77,7 +77,7 @@ class FluxMapModel(ElectromagneticModel):
         self._spline = RectBivariateSpline(ii, self._s, WW, kx=3, ky=3, s=0)
         self.i_max = float(i[-1])
         self.y_range = (float(y[0]), float(y[-1]))
-        self._packed: tuple[np.ndarray, np.ndarray] | None = None  # the kernel's inputs
+        self._packed = self.packed()  # the compiled kernel's inputs
 
     def describe(self) -> dict[str, Any]:
         return {"model": self.name, "key": self.fmap.meta.get("key"),
@@ -98,8 +98,6 @@ class FluxMapModel(ElectromagneticModel):
         """The compiled kernel (em/flux_map_kernel.py): the same spline and continuation as
         :meth:`evaluate_reference`, equal to it to 1e-10 (test), ~6× cheaper per call."""
         i, x = self._as_inputs(current_A, pose, self.pads)
-        if self._packed is None:
-            self._packed = self.packed()
         out = np.empty((self.pads, OUT_COLUMNS))
         flux_map_packed(np.ascontiguousarray(i), np.ascontiguousarray(x), *self._packed,
                         np.zeros(self.pads), out)

@@ -65,7 +65,7 @@ _FLUX_MAP_CODE = 3  # FluxMapModel (its class lives in the FEM package, see comp
 # Statuses of a compiled segment.
 _REACHED, _EVENT, _CONTINUE = 0, 1, 2
 # Indices of the integer statistics.
-_ST_STEPS, _ST_REJECTED, _ST_RHS, _ST_JAC, _ST_EVENTS, _ST_ROWS = range(6)
+_ST_STEPS, _ST_REJECTED, _ST_RHS, _ST_JAC, _ST_EVENTS, _ST_ROWS, _ST_FACTOR = range(7)
 
 
 def compiled_em(model) -> tuple[int, np.ndarray, np.ndarray]:
@@ -184,45 +184,55 @@ def _rhs(t, y, frozen_supply, model, ws, dy, power):
 
 # -- linear algebra: per-pad LU plus the rank-1 circuit coupling ----------------------------
 @numba.njit(cache=True)
-def _lu_factor(a, piv):
-    m = a.shape[0]
-    for c in range(m):
-        p = c
-        big = abs(a[c, c])
-        for r in range(c + 1, m):
-            if abs(a[r, c]) > big:
-                big = abs(a[r, c])
-                p = r
-        piv[c] = p
-        if p != c:
-            for q in range(m):
-                a[c, q], a[p, q] = a[p, q], a[c, q]
-        inv = 1.0 / a[c, c]
-        for r in range(c + 1, m):
-            a[r, c] *= inv
-            f = a[r, c]
-            if f != 0.0:
-                for q in range(c + 1, m):
-                    a[r, q] -= f * a[c, q]
+def _index_map(n):
+    """Global index of every pad's local states (see _g), looked up in the solves."""
+    index = np.empty((n, _NL), np.int64)
+    for k in range(n):
+        for l in range(_NL):
+            index[k, l] = _g(n, k, l)
+    return index
 
 
 @numba.njit(cache=True)
-def _lu_solve(a, piv, x):
-    m = a.shape[0]
-    for c in range(m):
-        p = piv[c]
+def _lu_factor(lu, piv, k):
+    """In-place LU with partial pivoting of pad k's reduced 8 × 8 system lu[k, :8, :8]
+    (indexed through k rather than on a view: measurably cheaper at this size)."""
+    for c in range(8):
+        p = c
+        big = abs(lu[k, c, c])
+        for r in range(c + 1, 8):
+            if abs(lu[k, r, c]) > big:
+                big = abs(lu[k, r, c])
+                p = r
+        piv[k, c] = p
+        if p != c:
+            for q in range(8):
+                lu[k, c, q], lu[k, p, q] = lu[k, p, q], lu[k, c, q]
+        inv = 1.0 / lu[k, c, c]
+        for r in range(c + 1, 8):
+            lu[k, r, c] *= inv
+            f = lu[k, r, c]
+            if f != 0.0:
+                for q in range(c + 1, 8):
+                    lu[k, r, q] -= f * lu[k, c, q]
+
+
+@numba.njit(cache=True)
+def _lu_solve(lu, piv, k, x):
+    for c in range(8):
+        p = piv[k, c]
         if p != c:
             x[c], x[p] = x[p], x[c]
-    for r in range(1, m):
+    for r in range(1, 8):
         s = x[r]
         for q in range(r):
-            s -= a[r, q] * x[q]
+            s -= lu[k, r, q] * x[q]
         x[r] = s
-    for r in range(m - 1, -1, -1):
+    for r in range(7, -1, -1):
         s = x[r]
-        for q in range(r + 1, m):
-            s -= a[r, q] * x[q]
-        x[r] = s / a[r, r]
+        for q in range(r + 1, 8):
+            s -= lu[k, r, q] * x[q]
+        x[r] = s / lu[k, r, r]
 
 
 @numba.njit(cache=True, inline="always")
@@ -232,31 +242,31 @@ def _reduced(a):
 
 
 @numba.njit(cache=True)
-def _block_solve(lu, piv, b, local):
+def _block_solve(lu, piv, index, b, local):
     """b <- D⁻¹ b for the block-diagonal W = I − h d J. The position rows of J are exactly
     ṙ = v, θ̇ = ω, so each pad's positions are eliminated: x_p = b_p + h d x_v(p), and an 8 × 8
     system remains for (j, T, v, ω), factored in lu[k, :8, :8]; lu[k, :8, 8:] holds
-    h d ∂f/∂(r, θ) of those rows and lu[k, 8, 0] h d (see _factor)."""
+    h d ∂f/∂(r, θ) of those rows and lu[k, 8, 0] h d (see _factor). ``index`` is _index_map."""
     n = lu.shape[0]
     x = local[_NL:]
     for k in range(n):
         for l in range(_NL):
-            local[l] = b[_g(n, k, l)]
+            local[l] = b[index[k, l]]
         for a in range(8):
             v = local[_reduced(a)]
             for q in range(6):
                 v += lu[k, a, 8 + q] * local[2 + q]
             x[a] = v
-        _lu_solve(lu[k, :8, :8], piv[k, :8], x)
+        _lu_solve(lu, piv, k, x)
         hd = lu[k, 8, 0]
         for q in range(6):
-            b[_g(n, k, 2 + q)] = local[2 + q] + hd * x[2 + q]
+            b[index[k, 2 + q]] = local[2 + q] + hd * x[2 + q]
         for a in range(8):
-            b[_g(n, k, _reduced(a))] = x[a]
+            b[index[k, _reduced(a)]] = x[a]
 
 
 @numba.njit(cache=True)
-def _factor(jac, coupling, h, lu, piv, z, local):
+def _factor(jac, coupling, h, lu, piv, index, z, local):
     """LU of each pad's I − h d J_k, and z = D⁻¹u for the rank-1 term u 1ᵀ (u_k = h d R/L_k
     in pad k's current row). Returns 1 + Σ z_j (Sherman–Morrison denominator)."""
     n = jac.shape[0]
@@ -273,11 +283,11 @@ def _factor(jac, coupling, h, lu, piv, z, local):
             for q in range(6):
                 lu[k, a, 8 + q] = hd * jac[k, ra, 2 + q]
         lu[k, 8, 0] = hd
-        _lu_factor(lu[k, :8, :8], piv[k, :8])
+        _lu_factor(lu, piv, k)
     z[:] = 0.0
     for k in range(n):
         z[k] = hd * coupling[k]
-    _block_solve(lu, piv, z, local)
+    _block_solve(lu, piv, index, z, local)
     total = 1.0
     for k in range(n):
         total += z[k]
@@ -285,10 +295,10 @@ def _factor(jac, coupling, h, lu, piv, z, local):
 
 
 @numba.njit(cache=True)
-def _solve(lu, piv, z, denominator, b, local):
+def _solve(lu, piv, index, z, denominator, b, local):
     """b <- W⁻¹ b (Sherman–Morrison on the block-diagonal LU)."""
     n = lu.shape[0]
-    _block_solve(lu, piv, b, local)
+    _block_solve(lu, piv, index, b, local)
     s = 0.0
     for k in range(n):
         s += b[k]
@@ -511,14 +521,17 @@ def _sample_interpolated(t, s, y0, k1, k2, h, nodes, va, vb, vc, model, row, the
 
 
 @numba.njit(cache=True)
-def _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, z, local, k1, k2, k3, y1, f1,
-          ynew, f2, power, stats, factored):
+def _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, index, z, local, k1, k2, k3, y1,
+          f1, ynew, f2, power, stats, factored):
     """One Rosenbrock-W step: ynew, f2 = f(t + h, ynew), the error estimate in k3 and the
     power at ynew in ``power``."""
     # W is refactored only for a new step size or Jacobian: factored = (h, Jacobian count,
-    # Sherman–Morrison denominator) of the LU in lu/piv/z.
+    # Sherman–Morrison denominator) of the LU in lu/piv/z. (Keeping the LU of a nearby step
+    # size, W = I − h d (h_f / h) J, which a W-method allows, saved 5-7 % but moved the
+    # steady-current instant beyond test_compiled's bound: results_core.md, session 3.)
     if factored[0] != h or factored[1] != stats[_ST_JAC]:
-        factored[2] = _factor(jac, coupling, h, lu, piv, z, local)
+        factored[2] = _factor(jac, coupling, h, lu, piv, index, z, local)
+        stats[_ST_FACTOR] += 1
         factored[0] = h
         factored[1] = stats[_ST_JAC]
     denominator = factored[2]
@@ -526,20 +539,20 @@ def _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, z, local, k1, k2
     hd = h * _D
     for i in range(m):
         k1[i] = f0[i] + hd * dfdt[i]
-    _solve(lu, piv, z, denominator, k1, local)
+    _solve(lu, piv, index, z, denominator, k1, local)
     for i in range(m):
         y1[i] = y[i] + 0.5 * h * k1[i]
     _rhs(t + 0.5 * h, y1, np.nan, model, ws, f1, power)
     for i in range(m):
         k2[i] = f1[i] - k1[i]
-    _solve(lu, piv, z, denominator, k2, local)
+    _solve(lu, piv, index, z, denominator, k2, local)
     for i in range(m):
         k2[i] += k1[i]
         ynew[i] = y[i] + h * k2[i]
     _rhs(t + h, ynew, np.nan, model, ws, f2, power)
     for i in range(m):
         k3[i] = f2[i] - _E32 * (k2[i] - f1[i]) - 2.0 * (k1[i] - f0[i]) + hd * dfdt[i]
-    _solve(lu, piv, z, denominator, k3, local)
+    _solve(lu, piv, index, z, denominator, k3, local)
     for i in range(m):
         k3[i] = h / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i])
     stats[_ST_RHS] += 2
@@ -572,6 +585,7 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
     jac = np.empty((n, _NL, _NL))
     coupling, lu, piv, z = np.empty(n), np.empty((n, _NL, _NL)), np.empty((n, _NL), np.int64), \
         np.empty(m)
+    index = _index_map(n)
     local = np.empty(_NL + 8)  # a pad's local vector, then its reduced unknowns
     factored = np.array([-1.0, -1.0, 0.0])
     power = np.empty(3)
@@ -617,8 +631,8 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
         if t + h >= t_bound - 1e-12 or t + 1.05 * h >= t_bound:
             h = t_bound - t
             last = True
-        _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, z, local, k1, k2, k3, y1, f1,
-              ynew, f2, power, stats, factored)
+        _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, index, z, local, k1, k2, k3,
+              y1, f1, ynew, f2, power, stats, factored)
         err = 0.0
         for i in range(m):
             scale = atol[i] + rtol * max(abs(y[i]), abs(ynew[i]))
@@ -655,8 +669,8 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
                 else:
                     lo = mid
             h = hi * h
-            _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, z, local, k1, k2, k3, y1,
-                  f1, ynew, f2, power, stats, factored)
+            _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, index, z, local, k1, k2,
+                  k3, y1, f1, ynew, f2, power, stats, factored)
             stats[_ST_EVENTS] += 1
         t_new = t + h
         # Energies: trapezoidal rule on the accepted states (both powers are by-products).
@@ -849,8 +863,8 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
     t = state.t_s
     h = 0.0
     max_step = max(sim.output_interval_s * 20, 1e-3)
-    stats = np.zeros(6, np.int64)
-    totals = np.zeros(6, np.int64)
+    stats = np.zeros(7, np.int64)
+    totals = np.zeros(7, np.int64)
     peaks = np.array([-np.inf, 0.0, -np.inf, 0.0])
     thermal = bool(recorder.thermal)
     columns = len(recorder.columns)
@@ -912,6 +926,7 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
     stats_out = {"integrator": "rosenbrock-w (ode23s), compiled", "steps": int(totals[_ST_STEPS]),
                  "rejected_steps": int(totals[_ST_REJECTED]),
                  "rhs_evaluations": int(totals[_ST_RHS]),
-                 "jacobian_evaluations": int(totals[_ST_JAC]), "events": int(totals[_ST_EVENTS]),
+                 "jacobian_evaluations": int(totals[_ST_JAC]),
+                 "factorizations": int(totals[_ST_FACTOR]), "events": int(totals[_ST_EVENTS]),
                  "segments": segments}
     return rig.unpack(t, np.r_[y, energy]), stats_out

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from fem_helpers import assert_models_agree_along
 
 from magbrake_sim.fem import MagnetostaticProblem, PadGeometry, maxwell_force, pad_geometry
 from magbrake_sim.fem.models import FemModel
@@ -169,14 +170,7 @@ def test_predictor_chord_refresh_and_cg_starts_stay_within_newton_tolerance(pape
     currents = np.linspace(4.24, 4.20, 6)
     fast = FemModel(10, paper_pad, step_reuse_rtol=0.0)
     plain = FemModel(10, paper_pad, step_reuse_rtol=0.0, predictor=False)
-    pose = np.zeros((10, 6))
-    for y, i in zip(gaps, currents):
-        pose[:, 1] = y
-        a, b = fast.evaluate(np.full(10, i), pose), plain.evaluate(np.full(10, i), pose)
-        for name in ("flux_linkage_Wb", "incremental_inductance_H", "coenergy_J"):
-            np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=WARM_RTOL)
-        np.testing.assert_allclose(a.force_N[:, 1], b.force_N[:, 1], rtol=WARM_RTOL)
-        np.testing.assert_allclose(a.dflux_dpose[:, 1], b.dflux_dpose[:, 1], rtol=WARM_RTOL)
+    assert_models_agree_along(fast, plain, gaps, currents, WARM_RTOL)
     assert fast.stats["residual_evaluations"] < plain.stats["residual_evaluations"]
 
 

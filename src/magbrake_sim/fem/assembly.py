@@ -1,20 +1,24 @@
-"""Vectorised assembly over all cells and quadrature points at once; COO -> CSR once.
-
-The sparsity pattern of the gauged system is computed once per mesh (:class:`Pattern`); each
-Newton step only sums element values into it with ``np.bincount``.
+"""Assembly: the sparsity pattern of the gauged system is computed once per mesh
+(:class:`Pattern`). The numpy forms (:func:`assemble_tangent`, :func:`assemble_vector`,
+:meth:`MaterialLaw.evaluate`) vectorise over all cells and quadrature points and sum into the
+pattern with ``np.bincount``; they are the reference for the compiled loops of
+:mod:`cell_kernels` (:meth:`MaterialLaw.fields`, :func:`scatter_tangent_data`), which the
+solver runs.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
 
 from ..materials import MU0
+from .cell_kernels import VECTOR_ALL, VECTOR_NONE, cell_fields, scatter_tangent
 from .element import CellBasis
 from .geometry import Material
 
-__all__ = ["Pattern", "MaterialLaw", "assemble_tangent", "assemble_vector"]
+__all__ = ["Pattern", "MaterialLaw", "assemble_tangent", "assemble_vector",
+           "scatter_tangent_data"]
 
 
 @dataclass
@@ -27,6 +31,20 @@ class Pattern:
     inverse: np.ndarray  # position of each kept entry in the CSR data array
     indices: np.ndarray
     indptr: np.ndarray
+    _positions: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(ne, 12, 12) index of each element-matrix entry in the CSR data array (-1: a fixed
+        row or column), for the compiled assembly."""
+        if self._positions is None:
+            pos = np.full(self.keep.size, -1, dtype=np.int64)
+            pos[self.keep] = self.inverse
+            self._positions = pos.reshape(-1, 12, 12)
+        return self._positions
+
+    def csr(self, data: np.ndarray) -> sp.csr_matrix:
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n_free, self.n_free))
 
     @classmethod
     def build(cls, dofs: np.ndarray, free: np.ndarray,
@@ -53,7 +71,7 @@ class Pattern:
     def matrix(self, element_matrices: np.ndarray) -> sp.csr_matrix:
         data = np.bincount(self.inverse, weights=element_matrices.ravel()[self.keep],
                            minlength=self.indices.size)
-        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n_free, self.n_free))
+        return self.csr(data)
 
     def vector(self, element_vectors: np.ndarray, dofs: np.ndarray) -> np.ndarray:
         """Sum (ne, 12) element vectors into the free DOFs."""
@@ -72,6 +90,39 @@ class MaterialLaw:
                           for k, m in enumerate(materials) if m.kind == "nonlinear"]
         self.nonlinear = [(bh, cells) for bh, cells in self.nonlinear if cells.size]
         self.is_linear = not self.nonlinear
+        # the compiled loops' view: per cell ν (linear) or the index of its B-H curve, whose
+        # tables are concatenated
+        self.cell_nu = np.ascontiguousarray(nu[cell_material], dtype=float)
+        self.cell_curve = np.full(cell_material.size, -1, dtype=np.int64)
+        tables = [np.zeros(0)] * 4
+        offsets = [0]
+        for c, (bh, cells) in enumerate(self.nonlinear):
+            self.cell_curve[cells] = c
+            tables = [np.concatenate([t, v]) for t, v in zip(tables, bh.tables())]
+            offsets.append(offsets[-1] + bh.nodes_b.size)
+        self.curve_offsets = np.array(offsets, dtype=np.int64)
+        self.curve_tables = tuple(np.ascontiguousarray(t) for t in tables)
+        self.linear_cells = np.nonzero(self.cell_curve < 0)[0]
+        self.nonlinear_cells = np.nonzero(self.cell_curve >= 0)[0]
+        self.n_points = n_points
+
+    def fields(self, basis: CellBasis, cells: np.ndarray, a_free: np.ndarray,
+               free_index: np.ndarray, vector: np.ndarray | None = None,
+               vector_cells: int = VECTOR_ALL
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """Compiled: B (nk, q, 3), ν, extra, w (nk, q) of the listed cells and Σ w dV [J];
+        with ``vector`` (free DOFs), subtracts the ∫ H · curl N dV of the cells that
+        ``vector_cells`` selects (cell_kernels.VECTOR_*) from it in place. The same numbers as
+        :meth:`evaluate` on ``basis.curl`` and :func:`assemble_vector`."""
+        nk, nq = cells.size, basis.dx.shape[1]
+        B = np.empty((nk, nq, 3))
+        nu, extra, w = np.empty((nk, nq)), np.empty((nk, nq)), np.empty((nk, nq))
+        energy = cell_fields(cells, a_free, free_index, basis.dofs, basis.curls, basis.dx,
+                             self.cell_nu, self.cell_curve, self.curve_offsets,
+                             *self.curve_tables, B, nu, extra, w,
+                             vector if vector is not None else np.zeros(0),
+                             vector_cells if vector is not None else VECTOR_NONE)
+        return B, nu, extra, w, float(energy)
 
     def evaluate(self, B: np.ndarray):
         """Return (nu, dnu_extra, energy): H = nu B, tangent = nu I + extra b̂ b̂ᵀ, w [J/m³].
@@ -118,6 +169,16 @@ def assemble_vector(basis: CellBasis, field_q: np.ndarray) -> np.ndarray:
     """Element vectors (ne, 12): ∫ field · curl N_a (field at the points, (ne, q, 3))."""
     weighted = (field_q * basis.dx[:, :, None])[:, :, :, None]  # (ne, q, 3, 1)
     return np.matmul(basis.curls, weighted)[..., 0].sum(axis=1)
+
+
+def scatter_tangent_data(basis: CellBasis, pattern: Pattern, cells: np.ndarray,
+                         nu: np.ndarray, extra: np.ndarray, B: np.ndarray,
+                         data: np.ndarray) -> np.ndarray:
+    """Compiled: adds the element tangents of ``cells`` (ν, extra (ne, q), B (ne, q, 3) of
+    every cell) into the CSR data array ``data`` of ``pattern``; the same sums as
+    :func:`assemble_tangent` then :meth:`Pattern.matrix`."""
+    scatter_tangent(cells, basis.curls, basis.dx, nu, extra, B, pattern.positions, data)
+    return data
 
 
 def air_reluctivity() -> float:

@@ -13,8 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ModelError
+from .cell_kernels import cell_curls
 
-__all__ = ["gauss_points", "ref_curls", "jacobians", "CellBasis", "map_points"]
+__all__ = ["gauss_points", "ref_curls", "jacobians", "CellBasis", "map_points", "physical_curls",
+           "physical_curls_reference"]
 
 _G = 0.5 - 0.5 / np.sqrt(3.0)  # 2-point Gauss abscissae on [0, 1]: _G and 1 - _G
 
@@ -94,17 +96,48 @@ def jacobians(corners: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.einsum("qnj,eni->eqij", grad, corners)
 
 
-def physical_curls(corners: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """curl N (ne, q, 12, 3) and det J (ne, q) at reference points."""
-    J = jacobians(corners, points)
-    det = np.linalg.det(J)
+def _check_det(det: np.ndarray) -> None:
     if np.any(det <= 0):
         raise ModelError(f"mesh: {int(np.sum(np.any(det <= 0, axis=1)))} inverted or "
                          f"degenerate cells (the pose moves the mesh too far; remesh)")
+
+
+def physical_curls_reference(corners: np.ndarray,
+                             points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """curl N (ne, q, 12, 3) and det J (ne, q) at reference points, by numpy broadcasting
+    (the reference :func:`physical_curls` is tested against)."""
+    J = jacobians(corners, points)
+    det = np.linalg.det(J)
+    _check_det(det)
     rc = ref_curls(points)  # (q, 12, 3)
     # J @ curl̂ for every cell and point at once (matmul beats einsum here)
     curls = np.matmul(J, np.swapaxes(rc, 1, 2)[None]).swapaxes(2, 3) / det[:, :, None, None]
     return np.ascontiguousarray(curls), det
+
+
+_REFERENCE_TABLES: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _reference_tables(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(shape gradients (q, 8, 3), reference curls (q, 12, 3)) at ``points``, cached (a few
+    point sets are used: the cells' Gauss points and the enclosure faces')."""
+    key = np.ascontiguousarray(points, dtype=float).tobytes()
+    if key not in _REFERENCE_TABLES:
+        _REFERENCE_TABLES[key] = (np.ascontiguousarray(_shape(points)[1]),
+                                  np.ascontiguousarray(ref_curls(points)))
+    return _REFERENCE_TABLES[key]
+
+
+def physical_curls(corners: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """curl N (ne, q, 12, 3) and det J (ne, q) at reference points (compiled loop,
+    :func:`cell_kernels.cell_curls`; equal to :func:`physical_curls_reference` to round-off)."""
+    grad, rc = _reference_tables(points)
+    ne, nq = corners.shape[0], points.shape[0]
+    curls, det = np.empty((ne, nq, 12, 3)), np.empty((ne, nq))
+    if ne and cell_curls(np.ascontiguousarray(corners, dtype=float), grad, rc, curls,
+                         det) <= 0.0:
+        _check_det(det)
+    return curls, det
 
 
 @dataclass

@@ -143,7 +143,7 @@ class FemModel(ElectromagneticModel):
                  pose_derivatives: bool | str = True, fd_step_m: float = 2e-6,
                  rtol: float = 2.5e-6, exact_inductance: bool = True,
                  warm_remesh: bool = True, step_reuse_rtol: float = 1e-5,
-                 predictor: bool = True) -> None:
+                 predictor: bool = True, compiled: bool = True) -> None:
         super().__init__(pads)
         self.pad = pad or PadGeometry()
         self.remesh_fraction = remesh_fraction
@@ -167,6 +167,8 @@ class FemModel(ElectromagneticModel):
         self.step_reuse_rtol = step_reuse_rtol
         # Newton starts from the secant extrapolation of the last two solves (else the last)
         self.predictor = predictor
+        # the compiled split residual (False: the numpy forms over every cell, the reference)
+        self.compiled = compiled
         self._anchor: tuple[float, np.ndarray, dict[str, Any]] | None = None
         self.stats = {"solves": 0, "newton_iterations": 0, "remeshes": 0, "step_reuses": 0}
 
@@ -276,7 +278,8 @@ class FemModel(ElectromagneticModel):
         # chord factor: the exact tangent's at the last solution if it was factorised, else
         # the (older) one that preconditioned its tangent solves
         reuse = None if last is None else (last._factor or last._precond)
-        sol = prob.solve({"winding": current}, a0=a0, rtol=self.rtol, reuse=reuse)
+        sol = prob.solve({"winding": current}, a0=a0, rtol=self.rtol, reuse=reuse,
+                         compiled=self.compiled)
         if last is not None:  # CG starts for ∂A/∂i: the previous step's (same DOFs)
             sol.unit_guess = dict(last._unit)
         chord_steps = len(sol.newton.residuals) - 1

@@ -3,6 +3,17 @@
 Weak form over the cotree edges: ∫ H(curl A) · curl N dV = Σ_coils i ∫ τ · curl N dV, which
 is the stationarity of the convex energy Π(A) = ∫ w(B) dV - Σ i ∫ τ · B dV. Newton uses the
 exact tangent; the line search decreases Π.
+
+The solver's residual and tangent split the cells: the linear ones (air, coil, linear iron)
+contribute a constant matrix K_lin (assembled once per mesh; a moved mesh recomputes only the
+cells its motion changed), so R(a) = f - K_lin a - R_nl(a) and K_t = K_lin + K_nl, with
+element vectors and matrices of the saturating cells only (compiled loops,
+:mod:`cell_kernels`). B, ν and w are still evaluated in every cell: Π = ∫ w dV - fᵀ a summed
+from the positive energy densities stays accurate to round-off, which the line search needs
+near convergence (½ aᵀ K_lin a from the matrix carries the cancellation of K_lin a, ~1e-11
+relative here, and stalled chord iterations). ``solve(compiled=False)`` runs the numpy forms
+over every cell instead (the reference; test/fem/test_kernels.py checks both agree to
+round-off).
 """
 from __future__ import annotations
 
@@ -11,7 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from .assembly import MaterialLaw, Pattern, assemble_tangent, assemble_vector
+from .assembly import (MaterialLaw, Pattern, assemble_tangent, assemble_vector,
+                       scatter_tangent_data)
+from .cell_kernels import VECTOR_NONLINEAR
 from .element import CellBasis
 from .gauge import free_dofs
 from .geometry import Body, Geometry
@@ -168,6 +181,50 @@ class MagnetostaticProblem:
             cache[coil] = np.any(self.tau[coil] != 0.0, axis=(1, 2))
         return cache[coil]
 
+    # --- the linear cells' constant tangent ------------------------------------------------
+    def _scatter_linear(self, cells: np.ndarray, data: np.ndarray) -> np.ndarray:
+        nu = self.law.nu_const  # (ne, q): the linear cells' constant ν
+        return scatter_tangent_data(self.basis, self.pattern, cells, nu, np.zeros_like(nu),
+                                    np.zeros(nu.shape + (3,)), data)
+
+    def _linear_data_except(self, changed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(K_lin data of the linear cells not in ``changed``, the linear cells in it), cached
+        per set of changed cells (a translation of one body always changes the same ones)."""
+        cache = self.__dict__.setdefault("_linear_except_cache", {})
+        key = changed.tobytes()
+        if key not in cache:
+            lin = self.law.linear_cells
+            inside = np.isin(lin, changed)
+            cache[key] = (self._scatter_linear(lin[~inside],
+                                               np.zeros(self.pattern.indices.size)), lin[inside])
+        return cache[key]
+
+    def linear_tangent_data(self) -> np.ndarray:
+        """CSR data (over the pattern) of K_lin = Σ_linear cells ∫ ν curl N_a · curl N_b dV; a
+        moved problem adds its changed cells to its reference's others (round-off)."""
+        data = self.__dict__.get("_linear_data")
+        if data is None:
+            ref = self.reference_problem
+            if ref is not None and ref is not self and self.changed_cells is not None:
+                base, cells = ref._linear_data_except(self.changed_cells)
+                data = self._scatter_linear(cells, base.copy())
+            else:
+                data = self._scatter_linear(self.law.linear_cells,
+                                            np.zeros(self.pattern.indices.size))
+            self._linear_data = data
+        return data
+
+    def tangent_matrix(self, state: tuple, compiled: bool = True):
+        """The exact tangent -∂R/∂a at the fields ``state`` = (B, ν, extra, w) of every cell
+        (compiled: K_lin plus the saturating cells; else every cell by numpy)."""
+        B, nu, extra, _ = state
+        if compiled:
+            data = self.linear_tangent_data().copy()
+            scatter_tangent_data(self.basis, self.pattern, self.law.nonlinear_cells, nu, extra,
+                                 B, data)
+            return self.pattern.csr(data)
+        return self.pattern.matrix(assemble_tangent(self.basis, nu, extra, B))
+
     # --- solve -----------------------------------------------------------------------------
     def _full(self, a_free: np.ndarray) -> np.ndarray:
         x = np.zeros(self.mesh.n_edges)
@@ -181,39 +238,58 @@ class MagnetostaticProblem:
             f += float(currents_A.get(coil.name, coil.current_A)) * self.source_unit[coil.name]
         return f
 
+    def residual_function(self, f: np.ndarray, compiled: bool = True):
+        """R(a) = f - ∫ H(curl A) · curl N dV at free-DOF values a, returned with the energy
+        Π(a) [J] and the fields (B, ν, extra, w) of every cell: compiled (K_lin a plus the
+        saturating cells' vectors) or by the numpy forms over every cell (the reference)."""
+        if not compiled:
+            def residual_reference(a):
+                B = self.basis.curl(self._full(a))
+                nu, extra, w = self.law.evaluate(B)
+                H = nu[:, :, None] * B
+                R = f - self.pattern.vector(assemble_vector(self.basis, H), self.basis.dofs)
+                energy = float(np.sum(w * self.basis.dx) - f @ a)
+                return R, energy, (B, nu, extra, w)
+            return residual_reference
+
+        K_lin = self.pattern.csr(self.linear_tangent_data())
+        cells, free_index = np.arange(self.mesh.n_cells), self.pattern.free_index
+
+        def residual_compiled(a):
+            R = f - K_lin @ a
+            B, nu, extra, w, energy = self.law.fields(self.basis, cells, a, free_index, R,
+                                                      VECTOR_NONLINEAR)
+            return R, energy - float(f @ a), (B, nu, extra, w)
+        return residual_compiled
+
     def solve(self, currents_A: dict[str, float] | None = None, *, a0: np.ndarray | None = None,
               rtol: float = DEFAULT_RTOL, max_iterations: int = 30, strict: bool = True,
-              reuse: Factor | None = None, precondition_tangent: bool = True) -> "Solution":
+              reuse: Factor | None = None, precondition_tangent: bool = True,
+              compiled: bool = True) -> "Solution":
         """Solve for the coil currents [A] (default: each coil's ``current_A``).
 
         ``precondition_tangent``: later K_t solves (inductance, ∂A/∂i) run conjugate
         gradients preconditioned with Newton's last factor instead of factorising K_t.
 
         ``a0``: warm start (free DOFs of a previous solution on the same topology).
+        ``compiled``: the split residual of compiled loops (see the module docstring);
+        False: the numpy forms over every cell (the reference).
         """
         currents = {c.name: float((currents_A or {}).get(c.name, c.current_A))
                     for c in self.geometry.coils}
         f = self.rhs(currents)
 
-        def residual(a):
-            B = self.basis.curl(self._full(a))
-            nu, extra, w = self.law.evaluate(B)
-            H = nu[:, :, None] * B
-            R = f - self.pattern.vector(assemble_vector(self.basis, H), self.basis.dofs)
-            energy = float(np.sum(w * self.basis.dx) - f @ a)
-            return R, energy, (B, nu, extra, w)
-
-        def tangent(state):
-            B, nu, extra, _ = state
-            return self.pattern.matrix(assemble_tangent(self.basis, nu, extra, B))
+        residual = self.residual_function(f, compiled)
 
         start = np.zeros(self.dofs) if a0 is None else np.asarray(a0, float)
-        result = newton(residual, tangent, float(np.linalg.norm(f)), start,
+        result = newton(residual, lambda state: self.tangent_matrix(state, compiled),
+                        float(np.linalg.norm(f)), start,
                         linear=self.law.is_linear, rtol=rtol, max_iterations=max_iterations,
                         backend=self.backend, strict=strict, reuse=reuse)
         if result.factor is None and self.law.is_linear and reuse is not None:
             result.factor = reuse
-        sol = Solution(self, currents, result, result.state)  # type: ignore[attr-defined]
+        sol = Solution(self, currents, result, result.state,  # type: ignore[attr-defined]
+                       compiled=compiled)
         if result.factor is None and precondition_tangent:
             sol._precond = result.last_factor
         return sol
@@ -224,12 +300,13 @@ class Solution:
     accounted for)."""
 
     def __init__(self, problem: MagnetostaticProblem, currents_A: dict[str, float],
-                 newton_result: NewtonResult, state: Any) -> None:
+                 newton_result: NewtonResult, state: Any, *, compiled: bool = True) -> None:
         self.problem = problem
         self.currents_A = currents_A
         self.newton = newton_result
         self.a = newton_result.a
         self.B, self.nu, self.extra, self.w = state
+        self.compiled = compiled  # K_t assembled by the compiled loops (else numpy)
         self._factor = newton_result.factor
         # a factor of a nearby tangent on this topology (preconditioner for K_t solves)
         self._precond: Factor | None = None
@@ -264,6 +341,10 @@ class Solution:
         return float(np.sum(np.einsum("eqi,eqi->eq", self.B, tau) * self.problem.basis.dx)
                      ) * self.problem.copies
 
+    def tangent_matrix(self):
+        """The exact tangent K_t at this solution (CSR over the free DOFs)."""
+        return self.problem.tangent_matrix((self.B, self.nu, self.extra, self.w), self.compiled)
+
     def _tangent_solve(self, F: np.ndarray, guesses: list | None = None) -> np.ndarray:
         """K_t⁻¹ F at this solution. Without a factor of K_t but with one of a nearby tangent
         on the same topology (the chord factor Newton started from), preconditioned conjugate
@@ -271,8 +352,7 @@ class Solution:
         factorisation (fallback: factorise when CG stalls)."""
         F = np.asarray(F, float)
         if self._factor is None and self._precond is not None:
-            K = self.problem.pattern.matrix(assemble_tangent(self.problem.basis, self.nu,
-                                                             self.extra, self.B))
+            K = self.tangent_matrix()
             cols = F.reshape(F.shape[0], -1)
             out = np.empty_like(cols)
             for j in range(cols.shape[1]):
@@ -290,9 +370,7 @@ class Solution:
     def tangent_factor(self) -> Factor:
         """Factor of the exact tangent at this solution (reused when the problem is linear)."""
         if self._factor is None:
-            K = self.problem.pattern.matrix(assemble_tangent(self.problem.basis, self.nu,
-                                                             self.extra, self.B))
-            self._factor = factorize(K, self.problem.backend)
+            self._factor = factorize(self.tangent_matrix(), self.problem.backend)
         return self._factor
 
     def incremental_inductance_H(self) -> dict[str, dict[str, float]]:

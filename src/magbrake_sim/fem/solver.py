@@ -25,6 +25,11 @@ BACKENDS = ("superlu", "superlu_mmd", "superlu_colamd", "pardiso")
 DEFAULT_RTOL = 2.5e-6
 _ARMIJO_C = 1e-4  # sufficient-decrease constant of the energy line search
 _MAX_HALVINGS = 12
+# Relative size of the energy's round-off (its sum over cells, a few thousand ulps): a step
+# whose energy change is below it cannot be judged by the energy, and is accepted when it
+# lowers the residual norm (near tight tolerances, 1e-11, the Armijo test on round-off noise
+# otherwise halves steps at random and stalls)
+ENERGY_ROUND_OFF = 1e-12
 # K_t solves (∂A/∂i for the inductance and reciprocity) by conjugate gradients preconditioned
 # with a nearby tangent's factor: relative residual reached, else factorise
 TANGENT_CG_RTOL = 1e-8
@@ -153,10 +158,14 @@ def newton(residual: Callable[[np.ndarray], tuple[np.ndarray, float, object]],
             steps += 1
         slope = float(R @ d)
         t = 1.0
+        norm_R = float(np.linalg.norm(R))
         for _ in range(_MAX_HALVINGS):
             R_new, e_new, s_new = residual(a + t * d)
             if e_new <= energy - _ARMIJO_C * t * slope or linear:
                 break
+            if abs(e_new - energy) <= ENERGY_ROUND_OFF * abs(energy) \
+                    and float(np.linalg.norm(R_new)) < norm_R:
+                break  # the energy cannot resolve this step; the residual decides
             t *= 0.5
         a = a + t * d
         R, energy, state = R_new, e_new, s_new

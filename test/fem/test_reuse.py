@@ -24,7 +24,7 @@ from magbrake_sim.fem.models import FemModel
 from magbrake_sim.fem.post import maxwell_force_and_derivative
 
 PAPER = dict(min_size_m=0.01, max_size_m=0.06, growth_rate=3.0)
-CG_RTOL = 1e-8  # L_inc, ∂ψ/∂y: CG (residual 1e-8; measured 5e-12) vs factorised tangent
+CG_RTOL = 1e-8  # L_inc, ∂ψ/∂y: CG (residual TANGENT_CG_RTOL = 1e-6; measured 2e-9) vs factorised
 DEFORM_FORCE_RTOL = 0.02  # deformed vs remeshed: the force's mesh error at this resolution
 DEFORM_FLUX_RTOL = 2e-3
 WARM_RTOL = 1e-4  # warm vs cold remesh: both converged to the Newton tolerance 2.5e-6
@@ -217,3 +217,20 @@ def test_round_off_in_the_pose_keeps_the_quarter_model(paper_pad) -> None:
     assert list(noisy._problems) == [("quarter", 3e-4)]
     np.testing.assert_array_equal(a.force_N, b.force_N)
     np.testing.assert_array_equal(a.flux_linkage_Wb, b.flux_linkage_Wb)
+
+
+CG_WINDOW_RTOL = 1e-6  # L_inc, ∂ψ/∂y: CG at TANGENT_CG_RTOL vs 1e-10 (measured 3e-8 here, 2e-7
+# on the real 1 ms window of benchmarks/results_fem.md)
+
+
+def test_tangent_cg_tolerance_along_an_opening(paper_pad) -> None:
+    """Along a detachment's opening (stale chord factors precondition the CG, from the
+    extrapolated ∂A/∂i of the last two steps): L_inc and ∂ψ/∂y at the default CG tolerance
+    against a CG run ten thousand times tighter, within CG_WINDOW_RTOL (ψ, F, W' unchanged)."""
+    from magbrake_sim.fem.solver import TANGENT_CG_RTOL
+
+    gaps = np.concatenate([np.full(3, 1e-4), np.linspace(2e-4, 2.2e-3, 8)])
+    currents = 4.18 + 3.0 * np.sin(np.linspace(0.0, 2.0, gaps.size))
+    default, tight = FemModel(10, paper_pad), FemModel(10, paper_pad, tangent_cg_rtol=1e-10)
+    assert TANGENT_CG_RTOL >= 1e-6
+    assert_models_agree_along(default, tight, gaps, currents, CG_WINDOW_RTOL)

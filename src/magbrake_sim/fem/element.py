@@ -8,6 +8,7 @@ Physical fields by the covariant Piola map: N = J^-T N̂, curl N = J curl̂ N̂ 
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,12 +22,16 @@ __all__ = ["gauss_points", "ref_curls", "jacobians", "CellBasis", "map_points", 
 _G = 0.5 - 0.5 / np.sqrt(3.0)  # 2-point Gauss abscissae on [0, 1]: _G and 1 - _G
 
 
+@functools.lru_cache(maxsize=4)
 def gauss_points(n_dim: int = 3) -> tuple[np.ndarray, np.ndarray]:
-    """2-point Gauss rule per direction on [0, 1]^n_dim: points (q, n_dim), weights (q,)."""
+    """2-point Gauss rule per direction on [0, 1]^n_dim: points (q, n_dim), weights (q,)
+    (cached: read-only arrays)."""
     g = np.array([_G, 1.0 - _G])
     grids = np.meshgrid(*([g] * n_dim), indexing="ij")
     pts = np.stack([m.ravel("F") for m in grids], axis=1)
-    return pts, np.full(len(pts), 0.5 ** n_dim)
+    w = np.full(len(pts), 0.5 ** n_dim)
+    pts.flags.writeable = w.flags.writeable = False
+    return pts, w
 
 
 def _lin(t, s):
@@ -86,13 +91,13 @@ def _shape(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def map_points(corners: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Physical points (ne, q, 3) of reference points (q, 3) in cells with corners (ne, 8, 3)."""
-    phi, _ = _shape(points)
+    phi = _reference_tables(points)[2]
     return np.einsum("qn,eni->eqi", phi, corners)
 
 
 def jacobians(corners: np.ndarray, points: np.ndarray) -> np.ndarray:
     """J[e, q, i, j] = ∂x_i/∂ξ_j (ne, q, 3, 3)."""
-    _, grad = _shape(points)
+    grad = _reference_tables(points)[0]
     return np.einsum("qnj,eni->eqij", grad, corners)
 
 
@@ -115,23 +120,25 @@ def physical_curls_reference(corners: np.ndarray,
     return np.ascontiguousarray(curls), det
 
 
-_REFERENCE_TABLES: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+_REFERENCE_TABLES: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
 
-def _reference_tables(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(shape gradients (q, 8, 3), reference curls (q, 12, 3)) at ``points``, cached (a few
-    point sets are used: the cells' Gauss points and the enclosure faces')."""
+def _reference_tables(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(shape gradients (q, 8, 3), reference curls (q, 12, 3), shape functions (q, 8)) at
+    ``points``, cached (a few point sets are used: the cells' Gauss points and the enclosure
+    faces')."""
     key = np.ascontiguousarray(points, dtype=float).tobytes()
     if key not in _REFERENCE_TABLES:
-        _REFERENCE_TABLES[key] = (np.ascontiguousarray(_shape(points)[1]),
-                                  np.ascontiguousarray(ref_curls(points)))
+        phi, grad = _shape(points)
+        _REFERENCE_TABLES[key] = (np.ascontiguousarray(grad),
+                                  np.ascontiguousarray(ref_curls(points)), phi)
     return _REFERENCE_TABLES[key]
 
 
 def physical_curls(corners: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """curl N (ne, q, 12, 3) and det J (ne, q) at reference points (compiled loop,
     :func:`cell_kernels.cell_curls`; equal to :func:`physical_curls_reference` to round-off)."""
-    grad, rc = _reference_tables(points)
+    grad, rc, _ = _reference_tables(points)
     ne, nq = corners.shape[0], points.shape[0]
     curls, det = np.empty((ne, nq, 12, 3)), np.empty((ne, nq))
     if ne and cell_curls(np.ascontiguousarray(corners, dtype=float), grad, rc, curls,

@@ -13,10 +13,10 @@ deformed for nearby poses (warm start from the previous solution, chord iteratio
 previous tangent factor) and remeshed when the gap changes by more than ``remesh_fraction``
 (a remesh with the same grid shape and DOFs warm-starts from the latest solution and factor).
 L_inc and ∂A/∂i come from one tangent solve by conjugate gradients preconditioned with
-Newton's last factor (no factorisation at the solution; tolerance in solver.TANGENT_CG_RTOL),
-started from the previous step's ∂A/∂i, and force and ∂(F, M)/∂i from one pass over the
-enclosure, whose rigidly moved cells keep the reference mesh's curls. Newton starts from the
-secant extrapolation of the last two solves; a chord solve that needed more than
+Newton's last factor (no factorisation at the solution; tolerance ``tangent_cg_rtol``,
+default solver.TANGENT_CG_RTOL), and force and ∂(F, M)/∂i from one pass over the enclosure,
+whose rigidly moved cells keep the reference mesh's curls. Newton and the CG start from the
+secant extrapolation of the last two solves (A and ∂A/∂i); a chord solve that needed more than
 ``CHORD_REFRESH_STEPS`` steps factorises the tangent at its solution for the next steps. A
 step whose pose equals the last solve's (in contact: clamped to the contact gap) and whose
 current is within ``step_reuse_rtol`` of it takes that solve's results updated to first
@@ -39,6 +39,7 @@ from .mesh import build_mesh
 from .pad import PadGeometry, pad_geometry
 from .post import maxwell_force_and_derivative
 from .problem import MagnetostaticProblem, Solution
+from .solver import TANGENT_CG_RTOL
 from .tables import DEFAULT_GRID, FluxForceMap, TableGrid, cached_map
 
 __all__ = ["FluxMapModel", "FemModel", "flux_map_from_config", "fem_from_config"]
@@ -47,6 +48,7 @@ _LOG_SHIFT_M = 2e-4  # y_s in s = log(y + y_s): resolves the sub-millimetre rang
 # FemModel: a chord solve taking more steps than this factorises the tangent at its solution
 CHORD_REFRESH_STEPS = 8  # measured on the real window: 3-10 within noise, never: slower
 PREDICTOR_MAX = 2.0  # secant extrapolation of Newton's start: at most this many last steps
+IDENTICAL_POSE_ATOL = 1e-12  # [m, rad] pads whose poses differ by less are solved once
 SYMMETRY_SNAP = 1e-12  # [m, rad] pose components below this are zero (keeps the symmetry)
 
 
@@ -143,7 +145,8 @@ class FemModel(ElectromagneticModel):
                  pose_derivatives: bool | str = True, fd_step_m: float = 2e-6,
                  rtol: float = 2.5e-6, exact_inductance: bool = True,
                  warm_remesh: bool = True, step_reuse_rtol: float = 1e-5,
-                 predictor: bool = True, compiled: bool = True) -> None:
+                 predictor: bool = True, compiled: bool = True,
+                 tangent_cg_rtol: float = TANGENT_CG_RTOL) -> None:
         super().__init__(pads)
         self.pad = pad or PadGeometry()
         self.remesh_fraction = remesh_fraction
@@ -169,6 +172,7 @@ class FemModel(ElectromagneticModel):
         self.predictor = predictor
         # the compiled split residual (False: the numpy forms over every cell, the reference)
         self.compiled = compiled
+        self.tangent_cg_rtol = tangent_cg_rtol  # CG tangent solves' relative residual
         self._anchor: tuple[float, np.ndarray, dict[str, Any]] | None = None
         self.stats = {"solves": 0, "newton_iterations": 0, "remeshes": 0, "step_reuses": 0}
 
@@ -209,16 +213,28 @@ class FemModel(ElectromagneticModel):
         rel[1] = y - key[1]
         return key, prob, rel
 
-    def _predict(self, last: Solution, current: float, pose: np.ndarray) -> np.ndarray:
-        """Newton's start: the last solution, extrapolated along the secant of the last two
-        solves when they and this one share the DOF numbering (projection of the input change
-        (i, pose) on the previous one, at most ``PREDICTOR_MAX`` times it). Only the start
-        changes: the solve converges to the same tolerance."""
+    def _predict(self, last: Solution, current: float, pose: np.ndarray
+                 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Newton's start and the CG starts of the unit solutions K_t⁻¹ f (∂A/∂i): the last
+        solve's, extrapolated along the secant of the last two solves when they and this one
+        share the DOF numbering (projection of the input change (i, pose) on the previous
+        one, at most ``PREDICTOR_MAX`` times it). Only the starts change: the solve and the
+        CG converge to the same tolerances."""
+        t = self._secant_step(last, current, pose)
+        if t == 0.0:
+            return last.a, dict(last._unit)
+        s1 = self._history[0][2]
+        units = {n: u + t * (u - s1._unit[n]) if n in s1._unit else u
+                 for n, u in last._unit.items()}
+        return last.a + t * (last.a - s1.a), units
+
+    def _secant_step(self, last: Solution, current: float, pose: np.ndarray) -> float:
+        """The extrapolation factor of :meth:`_predict` (0: no extrapolation)."""
         if not self.predictor or len(self._history) < 2 or self._history[-1][2] is not last:
-            return last.a
+            return 0.0
         (i1, p1, s1), (i2, p2, s2) = self._history
         if not _same_dofs(s1.problem, last.problem):
-            return last.a
+            return 0.0
         scale = np.concatenate([[max(abs(i2), 1e-9)], np.full(3, max(p2[1], 1e-4)),
                                 np.full(3, 1e-3)])
         q1, q2 = np.concatenate([[i1], p1]) / scale, np.concatenate([[i2], p2]) / scale
@@ -226,9 +242,8 @@ class FemModel(ElectromagneticModel):
         d_old = q2 - q1
         n2 = float(d_old @ d_old)
         if n2 == 0.0:
-            return last.a
-        t = float(np.clip((q - q2) @ d_old / n2, 0.0, PREDICTOR_MAX))
-        return last.a + t * (last.a - s1.a)
+            return 0.0
+        return float(np.clip((q - q2) @ d_old / n2, 0.0, PREDICTOR_MAX))
 
     def _step_reuse(self, current: float, pose: np.ndarray) -> dict[str, Any] | None:
         """The last solve's results at ``current`` if the pose is the same and the current
@@ -274,14 +289,13 @@ class FemModel(ElectromagneticModel):
             if _same_dofs(prev.problem, prob):
                 last = prev
                 self.stats["warm_remeshes"] = self.stats.get("warm_remeshes", 0) + 1
-        a0 = None if last is None else self._predict(last, current, pose)
+        a0, unit_guess = (None, {}) if last is None else self._predict(last, current, pose)
         # chord factor: the exact tangent's at the last solution if it was factorised, else
         # the (older) one that preconditioned its tangent solves
         reuse = None if last is None else (last._factor or last._precond)
         sol = prob.solve({"winding": current}, a0=a0, rtol=self.rtol, reuse=reuse,
-                         compiled=self.compiled)
-        if last is not None:  # CG starts for ∂A/∂i: the previous step's (same DOFs)
-            sol.unit_guess = dict(last._unit)
+                         compiled=self.compiled, tangent_rtol=self.tangent_cg_rtol)
+        sol.unit_guess = unit_guess  # CG starts for ∂A/∂i (same DOFs)
         chord_steps = len(sol.newton.residuals) - 1
         if sol.newton.iterations == 0 and chord_steps > CHORD_REFRESH_STEPS \
                 and self.exact_inductance:
@@ -335,8 +349,8 @@ class FemModel(ElectromagneticModel):
             hit = None
             for ci, cp, res in done:  # identical-pad reuse
                 scale = max(abs(ci), 1e-12)
-                if abs(ci - i[k]) <= self.reuse_rtol * scale and np.allclose(
-                        cp, x[k], rtol=0, atol=1e-12):
+                if abs(ci - i[k]) <= self.reuse_rtol * scale and float(
+                        np.max(np.abs(cp - x[k]))) <= IDENTICAL_POSE_ATOL:
                     hit = res
                     break
             if hit is None:

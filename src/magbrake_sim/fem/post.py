@@ -64,14 +64,22 @@ class _Face:
         else:
             curls, edges = reuse.curls.copy(), reuse.edges
             nda = reuse.nda.reshape(nf, nq, 3).copy()
-            for s in (0, 1):
-                rows = np.nonzero(np.isin(self.cells[s], changed))[0]
+            for s, rows in enumerate(reuse.changed_rows(changed)):
                 if rows.size:
                     curls[s, rows] = physical_curls(corners[s][rows], self.ref[s])[0]
                     if s == 0:
                         nda[rows] = nda_of(corners[0][rows])
         return _Face(self.axis, self.outward, self.cells, self.ref, curls, edges,
                      map_points(corners[0], self.ref[0]).reshape(-1, 3), nda.reshape(-1, 3))
+
+    def changed_rows(self, changed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rows (face cells) on side 0 and side 1 that are among the ``changed`` cells, cached
+        per set (a translation of one body always changes the same cells)."""
+        cache = self.__dict__.setdefault("_rows_cache", {})
+        key = changed.tobytes()
+        if key not in cache:
+            cache[key] = tuple(np.nonzero(np.isin(self.cells[s], changed))[0] for s in (0, 1))
+        return cache[key]
 
     def field(self, e: np.ndarray) -> np.ndarray:
         """B on the face points (nf·q, 3): the average of the two cells' curls of ``e``."""

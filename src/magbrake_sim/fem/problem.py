@@ -265,11 +265,12 @@ class MagnetostaticProblem:
     def solve(self, currents_A: dict[str, float] | None = None, *, a0: np.ndarray | None = None,
               rtol: float = DEFAULT_RTOL, max_iterations: int = 30, strict: bool = True,
               reuse: Factor | None = None, precondition_tangent: bool = True,
-              compiled: bool = True) -> "Solution":
+              compiled: bool = True, tangent_rtol: float = TANGENT_CG_RTOL) -> "Solution":
         """Solve for the coil currents [A] (default: each coil's ``current_A``).
 
         ``precondition_tangent``: later K_t solves (inductance, ∂A/∂i) run conjugate
-        gradients preconditioned with Newton's last factor instead of factorising K_t.
+        gradients preconditioned with Newton's last factor instead of factorising K_t, to
+        relative residual ``tangent_rtol``.
 
         ``a0``: warm start (free DOFs of a previous solution on the same topology).
         ``compiled``: the split residual of compiled loops (see the module docstring);
@@ -292,6 +293,7 @@ class MagnetostaticProblem:
                        compiled=compiled)
         if result.factor is None and precondition_tangent:
             sol._precond = result.last_factor
+            sol.tangent_rtol = tangent_rtol
         return sol
 
 
@@ -310,6 +312,7 @@ class Solution:
         self._factor = newton_result.factor
         # a factor of a nearby tangent on this topology (preconditioner for K_t solves)
         self._precond: Factor | None = None
+        self.tangent_rtol = TANGENT_CG_RTOL  # relative residual of the CG tangent solves
         self._unit: dict[str, np.ndarray] = {}  # K_t⁻¹ f_k by coil
         # starts for the CG tangent solves (K_t⁻¹ f_k of a nearby solution, same DOFs)
         self.unit_guess: dict[str, np.ndarray] = {}
@@ -348,7 +351,7 @@ class Solution:
     def _tangent_solve(self, F: np.ndarray, guesses: list | None = None) -> np.ndarray:
         """K_t⁻¹ F at this solution. Without a factor of K_t but with one of a nearby tangent
         on the same topology (the chord factor Newton started from), preconditioned conjugate
-        gradients on the exact K_t to relative residual ``TANGENT_CG_RTOL`` replace a fresh
+        gradients on the exact K_t to relative residual ``tangent_rtol`` replace a fresh
         factorisation (fallback: factorise when CG stalls)."""
         F = np.asarray(F, float)
         if self._factor is None and self._precond is not None:
@@ -356,7 +359,7 @@ class Solution:
             cols = F.reshape(F.shape[0], -1)
             out = np.empty_like(cols)
             for j in range(cols.shape[1]):
-                x = pcg(K, cols[:, j], self._precond, rtol=TANGENT_CG_RTOL,
+                x = pcg(K, cols[:, j], self._precond, rtol=self.tangent_rtol,
                         max_iterations=TANGENT_CG_MAX_ITERATIONS,
                         x0=guesses[j] if guesses is not None else None)
                 if x is None:

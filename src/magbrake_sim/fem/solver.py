@@ -32,7 +32,10 @@ _MAX_HALVINGS = 12
 ENERGY_ROUND_OFF = 1e-12
 # K_t solves (∂A/∂i for the inductance and reciprocity) by conjugate gradients preconditioned
 # with a nearby tangent's factor: relative residual reached, else factorise
-TANGENT_CG_RTOL = 1e-8
+# (1e-6: L_inc = fᵀx and ∂(F, M)/∂i err by ~rtol² in the energy norm; measured within 2e-9
+# of the factorised tangent, and 2e-7 on the real window against 1e-8 with stale
+# preconditioners, test/fem/test_reuse.py)
+TANGENT_CG_RTOL = 1e-6
 TANGENT_CG_MAX_ITERATIONS = 25
 
 

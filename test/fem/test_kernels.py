@@ -109,3 +109,25 @@ def test_in_loop_model_compiled_equals_numpy(problems) -> None:
                               SOLVE_RTOL)
     assert fast.stats["newton_iterations"] == ref.stats["newton_iterations"]
     assert fast.stats["remeshes"] == ref.stats["remeshes"] > 1
+
+
+@pytest.mark.parametrize("symmetry,pose", [("quarter", [0, 3e-4, 0, 0, 0, 0]),
+                                           ("half", [0, 3e-4, 0, 0, 0, 2e-3])])
+def test_maxwell_stress_sums_equal_numpy(symmetry, pose) -> None:
+    """Force, moment and their derivative along ∂A/∂i from the compiled face sums (symmetry
+    images as sign/offset maps) equal the numpy path with explicitly mirrored points; the
+    half model's pitch gives a non-zero moment and F_x."""
+    from magbrake_sim.fem.post import maxwell_force_and_derivative
+
+    p = PadGeometry(**PAPER, symmetry=symmetry)
+    prob = MagnetostaticProblem(pad_geometry(p, 0.002), p.mesh_controls())
+    sol = prob.moved("pad", pose).solve({"winding": CURRENT_A})
+    d = sol.dflux_dcurrent_solution("winding")
+    got = maxwell_force_and_derivative(sol, "pad", d)
+    ref = maxwell_force_and_derivative(sol, "pad", d, compiled=False)
+    for g, r in zip(got, ref):
+        scale = np.max(np.abs(r.force_N))
+        np.testing.assert_allclose(g.force_N, r.force_N, rtol=0, atol=ROUND_OFF * scale)
+        np.testing.assert_allclose(g.moment_Nm, r.moment_Nm, rtol=0,
+                                   atol=ROUND_OFF * scale * 0.1)  # lever arms below 0.1 m
+    assert maxwell_force_and_derivative(sol, "pad")[1] is None

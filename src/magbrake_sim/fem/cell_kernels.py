@@ -11,6 +11,9 @@
 - :func:`scatter_tangent`: element tangents ∫ curl N_a · (ν I + extra b̂ b̂ᵀ) curl N_b dV of
   the listed cells summed straight into the CSR data array of the cached pattern (numpy
   reference: ``assemble_tangent`` + ``Pattern.matrix``).
+- :func:`face_stress`: the Maxwell stress force and moment (and their derivative along δA)
+  on one enclosure face plane with its symmetry images (numpy reference:
+  ``post.maxwell_force_and_derivative(compiled=False)``).
 test/fem/test_kernels.py checks each against its reference to 1e-12 (round-off).
 """
 from __future__ import annotations
@@ -22,7 +25,7 @@ import numpy as np
 
 from ..materials import _bh_scalar
 
-__all__ = ["cell_curls", "cell_fields", "scatter_tangent", "VECTOR_NONE", "VECTOR_ALL",
+__all__ = ["cell_curls", "cell_fields", "scatter_tangent", "face_stress", "VECTOR_NONE", "VECTOR_ALL",
            "VECTOR_NONLINEAR"]
 
 SMALL_B_T = 1e-12  # |B| below this: ν is the curve's initial slope (as MaterialLaw.evaluate)
@@ -158,3 +161,61 @@ def scatter_tangent(cells, curls, dx, nu, extra, B, positions, data):
                 p = positions[e, a, b]
                 if p >= 0:
                     data[p] += K[a, b] if a <= b else K[b, a]
+
+
+@numba.njit(cache=True)
+def face_stress(curls, edges, nda, points, a_free, d_free, free_index, image_signs,
+                image_offsets, ref, with_derivative, out):
+    """Maxwell stress on one enclosure face plane, summed over its symmetry images.
+
+    B at each face point is the average of the two cells' curls (``curls`` (2, nf, q, 12, 3),
+    ``edges`` (2, nf, 12)) of the free-DOF values ``a_free`` (δB of ``d_free`` likewise);
+    T n dA = (B (B·n dA) - ½ |B|² n dA) / μ0 and its derivative along δA. Each image maps a
+    point p to s ∘ p + o and a traction t to s ∘ t (``image_signs``, ``image_offsets``
+    (n_images, 3); the first is the identity). Adds force, moment about ``ref``, and their
+    derivatives to ``out`` (4, 3)."""
+    nf, nq = curls.shape[1], curls.shape[2]
+    inv_mu0 = 1.0 / (4e-7 * np.pi)
+    ae = np.empty((2, 12))
+    de = np.empty((2, 12))
+    B = np.empty(3)
+    dB = np.empty(3)
+    t = np.empty((2, 3))
+    for f in range(nf):
+        for s in range(2):
+            for a in range(12):
+                i = free_index[edges[s, f, a]]
+                ae[s, a] = a_free[i] if i >= 0 else 0.0
+                de[s, a] = d_free[i] if (i >= 0 and with_derivative) else 0.0
+        for q in range(nq):
+            for c in range(3):
+                b = 0.0
+                db = 0.0
+                for s in range(2):
+                    for a in range(12):
+                        b += curls[s, f, q, a, c] * ae[s, a]
+                        db += curls[s, f, q, a, c] * de[s, a]
+                B[c] = 0.5 * b
+                dB[c] = 0.5 * db
+            n = f * nq + q
+            bn = B[0] * nda[n, 0] + B[1] * nda[n, 1] + B[2] * nda[n, 2]
+            dbn = dB[0] * nda[n, 0] + dB[1] * nda[n, 1] + dB[2] * nda[n, 2]
+            bb = B[0] * B[0] + B[1] * B[1] + B[2] * B[2]
+            bdb = B[0] * dB[0] + B[1] * dB[1] + B[2] * dB[2]
+            for c in range(3):
+                t[0, c] = (B[c] * bn - 0.5 * bb * nda[n, c]) * inv_mu0
+                t[1, c] = (dB[c] * bn + B[c] * dbn - bdb * nda[n, c]) * inv_mu0
+            for m in range(image_signs.shape[0]):
+                r0 = image_signs[m, 0] * points[n, 0] + image_offsets[m, 0] - ref[0]
+                r1 = image_signs[m, 1] * points[n, 1] + image_offsets[m, 1] - ref[1]
+                r2 = image_signs[m, 2] * points[n, 2] + image_offsets[m, 2] - ref[2]
+                for k in range(2 if with_derivative else 1):
+                    t0 = image_signs[m, 0] * t[k, 0]
+                    t1 = image_signs[m, 1] * t[k, 1]
+                    t2 = image_signs[m, 2] * t[k, 2]
+                    out[2 * k, 0] += t0
+                    out[2 * k, 1] += t1
+                    out[2 * k, 2] += t2
+                    out[2 * k + 1, 0] += r1 * t2 - r2 * t1
+                    out[2 * k + 1, 1] += r2 * t0 - r0 * t2
+                    out[2 * k + 1, 2] += r0 * t1 - r1 * t0

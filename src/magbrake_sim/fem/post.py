@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..materials import MU0
+from .cell_kernels import face_stress
 from .element import gauss_points, jacobians, map_points, physical_curls
 from .problem import MagnetostaticProblem, Solution
 
@@ -154,18 +155,30 @@ def maxwell_force(sol: Solution, body_name: str,
 
 
 def maxwell_force_and_derivative(sol: Solution, body_name: str,
-                                 d_edges: np.ndarray | None = None
+                                 d_edges: np.ndarray | None = None, *, compiled: bool = True
                                  ) -> tuple[BodyForce, BodyForce | None]:
-    """The stress-tensor force and moment, and (with ``d_edges``) their derivative along δA,
-    from one pass over the enclosure's faces (the same numbers as two maxwell_force calls)."""
+    """The stress-tensor force and moment, and (with ``d_edges``, free DOFs) their derivative
+    along δA, from one pass over the enclosure's faces (the same numbers as two maxwell_force
+    calls). ``compiled``: the face sums in :func:`cell_kernels.face_stress`; False: numpy
+    broadcasting with explicitly mirrored points (the reference)."""
     prob = sol.problem
     geo, mesh = prob.geometry, prob.reference_mesh
-    body = prob.body(body_name)
+    ref = geo.reference_point(prob.body(body_name)) + prob.pose.get(body_name, np.zeros(6))[:3]
+    faces = _enclosure_faces(prob, body_name)
+    if compiled:
+        signs, offsets = _images(mesh.symmetry)
+        out = np.zeros((4, 3))
+        d_free = d_edges if d_edges is not None else np.zeros(0)
+        for face in faces:
+            face_stress(face.curls, face.edges, face.nda, face.points, sol.a, d_free,
+                        prob.pattern.free_index, signs, offsets, ref, d_edges is not None, out)
+        return (BodyForce(out[0], out[1]),
+                BodyForce(out[2], out[3]) if d_edges is not None else None)
     edges = [sol.edge_values()]
     if d_edges is not None:
         edges.append(prob._full(d_edges))
     P, T, dT = [], [], []
-    for face in _enclosure_faces(prob, body_name):
+    for face in faces:
         B = face.field(edges[0])
         nda = face.nda
         bn = np.einsum("ni,ni->n", B, nda)
@@ -176,12 +189,24 @@ def maxwell_force_and_derivative(sol: Solution, body_name: str,
             dT.append((dB * bn[:, None] + B * dbn[:, None]
                        - np.einsum("ni,ni->n", B, dB)[:, None] * nda) / MU0)
         P.append(face.points)
-    ref = geo.reference_point(body) + prob.pose.get(body_name, np.zeros(6))[:3]
-    out = []
+    result = []
     for tr in (T, dT) if d_edges is not None else (T,):
         pts, t = _mirror(np.concatenate(P), np.concatenate(tr), mesh.symmetry)
-        out.append(BodyForce(t.sum(axis=0), np.cross(pts - ref, t).sum(axis=0)))
-    return out[0], (out[1] if d_edges is not None else None)
+        result.append(BodyForce(t.sum(axis=0), np.cross(pts - ref, t).sum(axis=0)))
+    return result[0], (result[1] if d_edges is not None else None)
+
+
+def _images(symmetry) -> tuple[np.ndarray, np.ndarray]:
+    """The symmetry images as p -> s ∘ p + o (polar vectors t -> s ∘ t): (signs, offsets),
+    (2^k, 3) each, the identity first; the same set :func:`_mirror` builds point by point."""
+    signs, offsets = [np.ones(3)], [np.zeros(3)]
+    for s in symmetry:
+        for sg, of in list(zip(signs, offsets)):
+            sg2, of2 = sg.copy(), of.copy()
+            sg2[s.axis], of2[s.axis] = -sg[s.axis], 2 * s.value - of[s.axis]
+            signs.append(sg2)
+            offsets.append(of2)
+    return np.array(signs), np.array(offsets)
 
 
 def body_forces(sol: Solution) -> dict[str, BodyForce]:

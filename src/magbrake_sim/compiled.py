@@ -5,7 +5,8 @@ table and the default configuration's flux_map).
 Method: the Rosenbrock-W triple of Shampine and Reichelt (MATLAB's ode23s): L-stable,
 second order for *any* Jacobian approximation W (so a Jacobian may be reused over many
 steps), an embedded third-order error estimate, first-same-as-last (two right-hand sides per
-step) and a C1-accurate dense output. Per step it solves three linear systems with
+step, plus one for ∂f/∂t, which unlike the Jacobian is re-evaluated at every step: the
+forcing moves with t, and a stale ∂f/∂t doubles the steps) and a C1-accurate dense output. Per step it solves three linear systems with
 W = I − h d J, d = 1/(2 + √2). The Jacobian is the per-pad block (14 × 14: current,
 temperature, 12 mechanical states) by finite differences, every pad at once, plus the only
 coupling between pads, the rank-1 common-resistance term −R_c/L_k of the parallel circuit,
@@ -308,6 +309,15 @@ def _solve(lu, piv, index, z, denominator, b, local):
 
 
 @numba.njit(cache=True)
+def _time_derivative(t, y, f0, model, ws, fs, dfdt, power):
+    """dfdt = ∂f/∂t at (t, y) by a forward difference, f0 = f(t, y); leaves ws at t + δt."""
+    dt = math.sqrt(np.finfo(np.float64).eps) * max(abs(t), 1e-3)
+    _rhs(t + dt, y, np.nan, model, ws, fs, power)
+    for i in range(y.shape[0]):
+        dfdt[i] = (fs[i] - f0[i]) / dt
+
+
+@numba.njit(cache=True)
 def _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power, stats):
     """Per-pad block Jacobian by forward differences (each local column perturbed on every
     pad at once: pads are coupled only through Σ j, held fixed here and restored exactly as
@@ -332,13 +342,10 @@ def _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power
             for r in range(_NL):
                 jac[k, r, l] = (fs[_g(n, k, r)] - f0[_g(n, k, r)]) / step
     slope = sc[0] + foldback(0.0, supply, sc[1])[1]
+    _time_derivative(t, y, f0, model, ws, fs, dfdt, power)
     # Base evaluation again: leaves ws (inductance, warm start) at (t, y).
-    dt = eps * max(abs(t), 1e-3)
-    _rhs(t + dt, y, np.nan, model, ws, fs, power)
     _rhs(t, y, np.nan, model, ws, f0, power)
     stats[_ST_RHS] += 2
-    for i in range(y.shape[0]):
-        dfdt[i] = (fs[i] - f0[i]) / dt
     emout = ws[8]
     for k in range(n):
         coupling[k] = slope / emout[k, 1]
@@ -784,6 +791,12 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
             _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power, stats)
             jac_age = 0
             jac_fresh = True
+        else:
+            # The Jacobian may serve many steps, ∂f/∂t may not: the forcing (ramp, servo
+            # reference, supply profile) moves with t, and a stale ∂f/∂t costs the W-method's
+            # error estimate its accuracy (lumped: 268 steps with it, 125 with a fresh one).
+            _time_derivative(t, y, f0, model, ws, fs, dfdt, power)
+            stats[_ST_RHS] += 1
         factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.8 * err ** (-1.0 / 3.0)))
         h *= factor
     else:

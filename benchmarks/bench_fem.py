@@ -243,7 +243,8 @@ def section_in_loop(p: PadGeometry, dt_s: float, label: str, configs, repeats: i
               f"{st.get('residual_evaluations', '-')}, remeshes {st['remeshes']}; max "
               f"relative change vs cold solves at {len(refs)} steps: F {d[0]:.1e}, psi "
               f"{d[1]:.1e}, L_inc {d[2]:.1e}; vs {first} at every step: F {vs[0]:.1e}, psi "
-              f"{vs[1]:.1e}, L_inc {vs[2]:.1e}", flush=True)
+              f"{vs[1]:.1e}, L_inc {vs[2]:.1e}; load average now {os.getloadavg()[0]:.1f}",
+              flush=True)
 
 
 def main() -> None:

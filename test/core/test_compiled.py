@@ -173,7 +173,7 @@ def test_interpolated_rows_follow_exact_rows(model, monkeypatch):
 
 
 def test_compiled_flux_map_kernel_is_the_model():
-    """The compiled flux-map kernel (de Boor on the FITPACK coefficients; what
+    """The compiled flux-map kernel (bicubic patches from the FITPACK coefficients; what
     FluxMapModel.evaluate runs) equals FluxMapModel.evaluate_reference (scipy's
     RectBivariateSpline) over currents beyond the map (both signs), gaps from penetration below
     the map (the linear continuation) to past its end."""

@@ -5,10 +5,13 @@ The model (:class:`magbrake_sim.fem.models.FluxMapModel`) is a bicubic tensor-pr
 of the co-energy W'(i, s), s = log(y + y_s) (scipy's RectBivariateSpline, FITPACK
 coefficients); ψ = ∂W'/∂i, ∂ψ/∂i, F_y = ∂W'/∂y and ∂ψ/∂y are its derivatives, so force and
 flux linkage stay energy-consistent. Below the map (contact penetration) W' continues
-linearly in y with the edge force. This kernel evaluates the same spline with de Boor's
-basis-function derivatives (The NURBS Book, algorithm A2.3) and applies the same clipping and
-continuation: it equals ``FluxMapModel.evaluate`` to rounding (test/fem/test_registry.py).
-No physics is defined here that the Python model does not define.
+linearly in y with the edge force. The spline is converted once (:func:`power_basis_tables`)
+from B-spline coefficients to one bicubic polynomial per knot patch in local coordinates
+(basis-function derivatives at each span's left end by de Boor's algorithm, The NURBS Book
+A2.3), so an evaluation is two interval searches and a few dozen multiply-adds, without the
+divisions of de Boor's recursion (about 4× cheaper). The kernel applies the same clipping and
+continuation as ``FluxMapModel.evaluate_reference`` and equals it to rounding
+(test/core/test_compiled.py). No physics is defined here that the Python model does not define.
 """
 from __future__ import annotations
 
@@ -16,25 +19,6 @@ import numba
 import numpy as np
 
 _DEGREE = 3
-
-
-@numba.njit(cache=True)
-def _span(knots, x):
-    """Index l of the knot interval [t_l, t_l+1) holding x, clamped to the spline's range."""
-    k = _DEGREE
-    count = knots.shape[0] - k - 1  # basis functions
-    if x >= knots[count]:
-        return count - 1
-    if x <= knots[k]:
-        return k
-    lo, hi = k, count
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if x >= knots[mid]:
-            lo = mid
-        else:
-            hi = mid
-    return lo
 
 
 @numba.njit(cache=True)
@@ -80,19 +64,92 @@ def _basis_derivatives(knots, span, x, orders, ders, ndu, left, right, a):
         factor *= k - d
 
 
+_HEADER = 6  # n_i_spans, n_s_spans, i_max, y_min, y_max, y_s
+
+
+@numba.njit(cache=True)
+def _span_polynomials(knots, span, poly, ders, ndu, left, right, a):
+    """poly[q, d]: coefficient of u^d, u = x − knots[span], of the basis function span − 3 + q
+    on [knots[span], knots[span + 1]) (its Taylor coefficients at the span's left end)."""
+    _basis_derivatives(knots, span, knots[span], _DEGREE, ders, ndu, left, right, a)
+    factorial = 1.0
+    for d in range(_DEGREE + 1):
+        if d > 0:
+            factorial *= d
+        for q in range(_DEGREE + 1):
+            poly[q, d] = ders[d, q] / factorial
+
+
+@numba.njit(cache=True)
+def _patch_coefficients(knots_i, knots_s, coefficients, out):
+    """out[j, m, a, b]: coefficient of u^a v^b of the spline on patch (j, m), u = i − t_i[j+3],
+    v = s − t_s[m+3] (the patch's lower corner); empty spans (repeated knots) get zeros, and
+    the evaluation never selects them."""
+    k = _DEGREE
+    cols = knots_s.shape[0] - k - 1
+    ders = np.empty((k + 1, k + 1))
+    ndu, left, right, a = np.empty((4, 4)), np.empty(4), np.empty(4), np.empty((2, 4))
+    poly_i, poly_s = np.empty((k + 1, k + 1)), np.empty((k + 1, k + 1))
+    out[:] = 0.0
+    for j in range(out.shape[0]):
+        li = j + k
+        if knots_i[li + 1] <= knots_i[li]:
+            continue
+        _span_polynomials(knots_i, li, poly_i, ders, ndu, left, right, a)
+        for m in range(out.shape[1]):
+            ls = m + k
+            if knots_s[ls + 1] <= knots_s[ls]:
+                continue
+            _span_polynomials(knots_s, ls, poly_s, ders, ndu, left, right, a)
+            for da in range(k + 1):
+                for db in range(k + 1):
+                    total = 0.0
+                    for q in range(k + 1):
+                        row = (li - k + q) * cols + (ls - k)
+                        for r in range(k + 1):
+                            total += coefficients[row + r] * poly_i[q, da] * poly_s[r, db]
+                    out[j, m, da, db] = total
+
+
+def power_basis_tables(knots_i: np.ndarray, knots_s: np.ndarray, coefficients: np.ndarray,
+                       i_max_A: float, y_range_m: tuple[float, float],
+                       log_shift_m: float) -> np.ndarray:
+    """The tables :func:`flux_map_packed` takes, from a bicubic FITPACK spline of W'(i, s):
+    [n_i_spans, n_s_spans, i_max, y_min, y_max, y_s, breaks_i, breaks_s, patches (16 each)]."""
+    k = _DEGREE
+    knots_i, knots_s = np.asarray(knots_i, float), np.asarray(knots_s, float)
+    breaks_i, breaks_s = knots_i[k:knots_i.size - k], knots_s[k:knots_s.size - k]
+    patches = np.empty((breaks_i.size - 1, breaks_s.size - 1, k + 1, k + 1))
+    _patch_coefficients(knots_i, knots_s, np.asarray(coefficients, float), patches)
+    return np.concatenate([[breaks_i.size - 1, breaks_s.size - 1, i_max_A, *y_range_m,
+                            log_shift_m], breaks_i, breaks_s, patches.ravel()])
+
+
+@numba.njit(cache=True, inline="always")
+def _interval(breaks, x):
+    """Index j of [breaks[j], breaks[j+1]) holding x, clamped to the first and last interval."""
+    last = breaks.shape[0] - 2
+    if x >= breaks[last]:
+        return last
+    lo, hi = 0, last
+    while hi > lo:
+        mid = (lo + hi + 1) // 2
+        if x >= breaks[mid]:
+            lo = mid
+        else:
+            hi = mid - 1
+    return lo
+
+
 @numba.njit(cache=True)
 def flux_map_packed(current, pose, params, tables, guess, out):
     """The flux_map model over n pads (see the module docstring). params (n, 1): unused
-    (identical pads); tables: [nx, ny, i_max, y_min, y_max, y_s, knots_i (nx), knots_s (ny),
-    coefficients ((nx − 4)(ny − 4))]."""
-    nx, ny = int(tables[0]), int(tables[1])
+    (identical pads); tables: :func:`power_basis_tables`."""
+    n_i, n_s = int(tables[0]), int(tables[1])
     i_max, y_min, y_max, shift = tables[2], tables[3], tables[4], tables[5]
-    tx = tables[6:6 + nx]
-    ty = tables[6 + nx:6 + nx + ny]
-    coef = tables[6 + nx + ny:]
-    cols = ny - _DEGREE - 1
-    dx, dy = np.empty((3, 4)), np.empty((2, 4))
-    ndu, left, right, a = np.empty((4, 4)), np.empty(4), np.empty(4), np.empty((2, 4))
+    breaks_i = tables[_HEADER:_HEADER + n_i + 1]
+    breaks_s = tables[_HEADER + n_i + 1:_HEADER + n_i + n_s + 2]
+    patches = tables[_HEADER + n_i + n_s + 2:]
     for p in range(current.shape[0]):
         i = current[p]
         ic = min(max(i, -i_max), i_max)
@@ -100,24 +157,30 @@ def flux_map_packed(current, pose, params, tables, guess, out):
         y = min(max(gap, y_min), y_max)
         s = np.log(y + shift)
         ds_dy = 1.0 / (y + shift)
-        lx, ly = _span(tx, ic), _span(ty, s)
-        _basis_derivatives(tx, lx, ic, 2, dx, ndu, left, right, a)
-        _basis_derivatives(ty, ly, s, 1, dy, ndu, left, right, a)
-        # S^(a, b) = Σ c[q, r] N_q^(a)(i) M_r^(b)(s) for (a, b) in (0..2) × (0..1)
-        w = np.zeros((3, 2))
-        for q in range(4):
-            row = (lx - _DEGREE + q) * cols + (ly - _DEGREE)
-            for r in range(4):
-                c = coef[row + r]
-                for da in range(3):
-                    for db in range(2):
-                        w[da, db] += c * dx[da, q] * dy[db, r]
-        fy = w[0, 1] * ds_dy
-        dpsi_dy = w[1, 1] * ds_dy
+        j, m = _interval(breaks_i, ic), _interval(breaks_s, s)
+        u, v = ic - breaks_i[j], s - breaks_s[m]
+        base = (j * n_s + m) * 16
+        # g_a(v) = Σ_b P[a, b] v^b and its v-derivative, then Horner in u for Σ_a g_a u^a
+        # and its first two u-derivatives (p2, q2: half the second).
+        p0 = p1 = p2 = q0 = q1 = q2 = 0.0
+        for a in range(3, -1, -1):
+            row = base + 4 * a
+            g = ((patches[row + 3] * v + patches[row + 2]) * v + patches[row + 1]) * v \
+                + patches[row]
+            gv = (3.0 * patches[row + 3] * v + 2.0 * patches[row + 2]) * v + patches[row + 1]
+            p2 = p2 * u + p1
+            p1 = p1 * u + p0
+            p0 = p0 * u + g
+            q2 = q2 * u + q1
+            q1 = q1 * u + q0
+            q0 = q0 * u + gv
+        # W', ∂W'/∂i = ψ, ∂²W'/∂i², and their s-derivatives.
+        fy = q0 * ds_dy
+        dpsi_dy = q1 * ds_dy
         below = min(gap - y_min, 0.0)
-        coenergy = w[0, 0] + fy * below
-        psi = w[1, 0] + dpsi_dy * below
-        inductance = w[2, 0] + w[2, 1] * ds_dy * below
+        coenergy = p0 + fy * below
+        psi = p1 + dpsi_dy * below
+        inductance = 2.0 * p2 + 2.0 * q2 * ds_dy * below
         for c in range(out.shape[1]):
             out[p, c] = 0.0
         out[p, 0] = psi

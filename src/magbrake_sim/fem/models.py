@@ -33,7 +33,7 @@ import numpy as np
 from scipy.interpolate import RectBivariateSpline
 
 from ..em.base import ElectromagneticModel, MagneticState
-from ..em.flux_map_kernel import flux_map_packed
+from ..em.flux_map_kernel import flux_map_packed, power_basis_tables
 from ..em.magnetic_circuit import OUT_COLUMNS, state_from_packed
 from .mesh import build_mesh
 from .pad import PadGeometry, pad_geometry
@@ -92,8 +92,8 @@ class FluxMapModel(ElectromagneticModel):
         knots_i, knots_s, coefficients = self._spline.tck
         if tuple(self._spline.degrees) != (3, 3):
             raise ValueError("the compiled flux-map kernel evaluates bicubic splines only")
-        tables = np.concatenate([[knots_i.size, knots_s.size, self.i_max, *self.y_range,
-                                  _LOG_SHIFT_M], knots_i, knots_s, coefficients])
+        tables = power_basis_tables(knots_i, knots_s, coefficients, self.i_max, self.y_range,
+                                    _LOG_SHIFT_M)
         return np.zeros((self.pads, 1)), tables
 
     def evaluate(self, current_A, pose) -> MagneticState:

@@ -18,9 +18,10 @@ round-off).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
+import scipy.sparse as sp
 
 from .assembly import (MaterialLaw, Pattern, assemble_tangent, assemble_vector,
                        scatter_tangent_data)
@@ -214,7 +215,7 @@ class MagnetostaticProblem:
             self._linear_data = data
         return data
 
-    def tangent_matrix(self, state: tuple, compiled: bool = True):
+    def tangent_matrix(self, state: tuple, compiled: bool = True) -> sp.csr_matrix:
         """The exact tangent -∂R/∂a at the fields ``state`` = (B, ν, extra, w) of every cell
         (compiled: K_lin plus the saturating cells; else every cell by numpy)."""
         B, nu, extra, _ = state
@@ -238,7 +239,8 @@ class MagnetostaticProblem:
             f += float(currents_A.get(coil.name, coil.current_A)) * self.source_unit[coil.name]
         return f
 
-    def residual_function(self, f: np.ndarray, compiled: bool = True):
+    def residual_function(self, f: np.ndarray, compiled: bool = True
+                          ) -> Callable[[np.ndarray], tuple[np.ndarray, float, tuple]]:
         """R(a) = f - ∫ H(curl A) · curl N dV at free-DOF values a, returned with the energy
         Π(a) [J] and the fields (B, ν, extra, w) of every cell: compiled (K_lin a plus the
         saturating cells' vectors) or by the numpy forms over every cell (the reference)."""
@@ -344,7 +346,7 @@ class Solution:
         return float(np.sum(np.einsum("eqi,eqi->eq", self.B, tau) * self.problem.basis.dx)
                      ) * self.problem.copies
 
-    def tangent_matrix(self):
+    def tangent_matrix(self) -> sp.csr_matrix:
         """The exact tangent K_t at this solution (CSR over the free DOFs)."""
         return self.problem.tangent_matrix((self.B, self.nu, self.extra, self.w), self.compiled)
 

@@ -3,7 +3,7 @@ separate processes and in one process, and in real-time mode at 1 kHz the achiev
 overrun fraction and tick jitter; growth with pad count; executors and lookahead side by side.
 
     .venv/bin/python benchmarks/bench_nodes.py [--pads 1,10,100] [--model lumped] [--quick]
-        [--rounds N] [--no-compare] [--baseline-src DIR]
+        [--rounds N] [--no-compare] [--baseline-src DIR] [--cases NAME,...] [--no-pads]
 
 Each case starts `magbrake_sim.nodes.rig` in its own ROS domain (discovery limited to
 localhost) and listens from this process to /magbrake/clock/tick and the clock's latched
@@ -19,7 +19,9 @@ Part 1 (10 pads) compares, alternating within each round so that the machine's l
 opening one tick at a time (lookahead 1) against a window of open ticks (lookahead 16, the
 default), without and with the recorder (``rig --out``), and with ``--baseline-src DIR`` the
 graph of another source tree (e.g. ``git archive <commit> | tar -x -C DIR``), started with
-``PYTHONPATH=DIR/src`` and its own defaults. Part 2 is the pad-count table at the defaults.
+``PYTHONPATH=DIR/src`` and its own defaults; ``--cases`` picks some of them (names in CASES),
+e.g. ``--cases baseline,now --rounds 8`` for a longer like-for-like comparison. Part 2 is the
+pad-count table at the defaults.
 """
 from __future__ import annotations
 
@@ -117,8 +119,9 @@ class Listener:
 def run_case(listener: Listener, config: Path, *, one_process: bool, mode: str, dt_s: float,
              duration_s: float, executor: str = "events", lookahead: int | None = None,
              record: bool = False, out: Path | None = None, baseline_src: Path | None = None,
-             timeout_s: float = 600.0) -> dict:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+             extra_env: dict[str, str] | None = None, timeout_s: float = 600.0) -> dict:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               **(extra_env or {}))
     cmd = [sys.executable, "-m", "magbrake_sim.nodes.rig", "--quiet", "--config", str(config),
            "--mode", mode, "--dt", str(dt_s), "--duration", str(duration_s)]
     if baseline_src is not None:  # another tree: its own options and defaults
@@ -166,29 +169,52 @@ def _fmt(value, fmt: str, scale: float = 1.0) -> str:
     return fmt % (value * scale) if isinstance(value, (int, float)) else "-"
 
 
+# Part 1's cases: name -> (executor, lookahead, recorder, environment). "baseline" is the
+# graph of --baseline-src at its own defaults; "no-background" is "now" without SCHED_BATCH
+# for rig_sensors (common.background_priority).
+CASES: dict[str, tuple[str, int, bool, dict[str, str]]] = {
+    "baseline": ("baseline", 0, False, {}),
+    "default-1": ("default", 1, False, {}),
+    "events-1": ("events", 1, False, {}),
+    "default-16": ("default", 16, False, {}),
+    "now": ("events", 16, False, {}),
+    "now-recorder": ("events", 16, True, {}),
+    "no-background": ("events", 16, False, {"MAGBRAKE_BACKGROUND": "0"}),
+}
+DEFAULT_CASES = ["baseline", "default-1", "events-1", "default-16", "now", "now-recorder"]
+
+
 def compare(listener: Listener, config: Path, duration_s: float, rounds: int,
-            folder: Path, baseline_src: Path | None) -> None:
+            folder: Path, baseline_src: Path | None, names: list[str]) -> None:
     """Part 1: executor x lookahead (x recorder), 10 pads, separate processes, lockstep."""
-    cases = [("default", 1, False), ("events", 1, False), ("default", 16, False),
-             ("events", 16, False), ("events", 16, True)]
-    if baseline_src is not None:
-        cases.insert(0, ("baseline", 0, False))
+    names = [n for n in names if n != "baseline" or baseline_src is not None]
     print("\nPart 1: separate processes, lockstep, 10 pads; "
           f"{rounds} round(s), cases alternating; load average {os.getloadavg()[0]:.1f}")
-    print(f"{'executor':9s} {'lookahead':>9s} {'recorder':>8s} {'ticks/s':>9s} "
+    print(f"{'case':14s} {'executor':9s} {'lookahead':>9s} {'recorder':>8s} {'ticks/s':>9s} "
           f"{'CPU/tick':>9s} {'load':>5s}")
+    results: dict[str, list[tuple[float, float]]] = {n: [] for n in names}
     for r in range(rounds):
-        for executor, lookahead, record in cases:
+        for name in names:
+            executor, lookahead, record, extra_env = CASES[name]
             res = run_case(listener, config, one_process=False, mode="lockstep", dt_s=1e-3,
-                           duration_s=duration_s * (0.3 if executor in ("default", "baseline")
-                                                    else 1.0),
+                           duration_s=duration_s * (0.3 if executor == "default" else 1.0),
                            executor=executor, lookahead=lookahead, record=record,
-                           out=folder / f"cmp_{r}_{executor}_{lookahead}_{record}",
+                           out=folder / f"cmp_{r}_{name}", extra_env=extra_env,
                            baseline_src=baseline_src if executor == "baseline" else None)
-            print(f"{executor:9s} {lookahead:9d} {('yes' if record else 'no'):>8s} "
+            if "ticks_per_s" in res:
+                results[name].append((res["ticks_per_s"], res["cpu_ms_per_tick"]))
+            print(f"{name:14s} {executor:9s} {lookahead:9d} {('yes' if record else 'no'):>8s} "
                   f"{_fmt(res.get('ticks_per_s'), '%9.1f')} "
                   f"{_fmt(res.get('cpu_ms_per_tick'), '%7.2fms')} {os.getloadavg()[0]:5.1f}",
                   flush=True)
+    if rounds > 1:
+        print("\nmedian over the rounds (range):")
+        for name, runs in results.items():
+            if runs:
+                ticks, cpu = np.array(runs).T
+                print(f"{name:14s} {np.median(ticks):7.1f} ticks/s ({ticks.min():.0f}-"
+                      f"{ticks.max():.0f})  {np.median(cpu):5.2f} ms CPU/tick "
+                      f"({cpu.min():.2f}-{cpu.max():.2f})")
 
 
 def pad_table(listener: Listener, pads_list: list[int], model: str, scale: float,
@@ -223,6 +249,9 @@ def main() -> int:
     parser.add_argument("--no-compare", action="store_true", help="skip part 1")
     parser.add_argument("--baseline-src", type=Path, default=None,
                         help="part 1 also runs the graph of this source tree (its src/)")
+    parser.add_argument("--cases", default=",".join(DEFAULT_CASES),
+                        help="part 1's cases, alternating in each round: " + ", ".join(CASES))
+    parser.add_argument("--no-pads", action="store_true", help="skip part 2")
     args = parser.parse_args()
     listener = Listener()
     scale = 0.3 if args.quick else 1.0
@@ -230,9 +259,14 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         if not args.no_compare:
+            names = [n.strip() for n in args.cases.split(",") if n.strip()]
+            unknown = sorted(set(names) - set(CASES))
+            if unknown:
+                parser.error(f"--cases: unknown {', '.join(unknown)} (known: {', '.join(CASES)})")
             compare(listener, _rig_config(10, args.model, folder), 1.0 * scale, args.rounds,
-                    folder, args.baseline_src)
-        pad_table(listener, [int(p) for p in args.pads.split(",")], args.model, scale, folder)
+                    folder, args.baseline_src, names)
+        if not args.no_pads:
+            pad_table(listener, [int(p) for p in args.pads.split(",")], args.model, scale, folder)
     listener.close()
     return 0
 

@@ -1,4 +1,5 @@
-"""Command validation, watchdog, instruments, frames: the plain parts of the nodes (no ROS)."""
+"""Command validation, watchdog, instruments, frames, message reuse: the plain parts of the nodes
+(no ROS graph)."""
 from __future__ import annotations
 
 import math
@@ -85,3 +86,21 @@ def test_quaternion_matches_the_core_rotation():
                   [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
                   [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
     np.testing.assert_allclose(r, rotation_matrices(angles)[0], atol=1e-12)
+
+
+def test_message_ring_refills_a_message_only_after_the_ticks_kept_for_resending():
+    from magbrake_msgs.msg import CircuitState
+
+    from magbrake_sim.nodes.common import (MAX_LOOKAHEAD_TICKS, RESEND_MARGIN_TICKS, RING_TICKS,
+                                           MessageRing, farray, set_stamp, time_ns_of)
+
+    assert RING_TICKS > MAX_LOOKAHEAD_TICKS + RESEND_MARGIN_TICKS
+    ring = MessageRing(CircuitState)
+    first = ring.at(5, tick=5, pad_current_a=farray([1.0, 2.0]))
+    set_stamp(first.header, 5 * MS + 3 * 1_000_000_000)
+    kept = {ring.at(k, tick=k) is first for k in range(6, 5 + RING_TICKS)}
+    assert kept == {False}  # no other tick within the ring reuses it
+    assert first.tick == 5 and list(first.pad_current_a) == [1.0, 2.0]
+    assert time_ns_of(first.header.stamp) == 5 * MS + 3 * 1_000_000_000
+    again = ring.at(5 + RING_TICKS, tick=5 + RING_TICKS)
+    assert again is first and again.tick == 5 + RING_TICKS

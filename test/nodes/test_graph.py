@@ -360,3 +360,29 @@ def test_pause_step_and_resume_with_a_window_of_open_ticks(graph, probe):
     assert call(resume, Trigger.Request()).success
     probe.spin_until(lambda: status["msg"].state == ClockStatus.STATE_RUNNING and
                      circuit["msg"].tick > paused + 50, DEADLINE_S, "the resumed graph")
+
+
+@pytest.mark.slow
+def test_lockstep_runs_on_after_the_sequence_when_stop_when_finished_is_off(graph, rig_config,
+                                                                            tmp_path):
+    """``stop_when_finished: false``: the clock keeps opening ticks after the test sequence
+    reported it finished, up to end_time_s (it used to stop opening them at the finishing
+    tick while staying RUNNING, so the run never ended)."""
+    import yaml
+
+    from magbrake_sim.nodes.rig import default_params_file
+
+    params = yaml.safe_load(default_params_file().read_text())
+    params["clock"]["ros__parameters"]["stop_when_finished"] = False
+    params_file = tmp_path / "rig.params.yaml"
+    params_file.write_text(yaml.safe_dump(params))
+    # One detachment: the sequence finishes at 0.906 s of simulated time (1 ms tick).
+    config = rig_config(**{"sequence.detachments": 1})
+    duration_s = 1.2
+    proc = graph.rig("on", "--one-process", "--params", str(params_file), "--config",
+                     str(config), "--duration", str(duration_s), "--out", str(tmp_path / "on"),
+                     "--no-plot")
+    graph.wait(proc, RUN_TIMEOUT_S)
+    summary = _summary(tmp_path / "on")
+    assert summary["detachments"], "the sequence did not run"
+    assert summary["clock"]["ticks"] == round(duration_s / TICK_S) + 1

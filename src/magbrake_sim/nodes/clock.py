@@ -193,7 +193,7 @@ class ClockNode(Node):
             return
         if not self.realtime:
             limit = done + self.lookahead
-            for cap in (self.end_tick, self.step_target, self.finish_tick):
+            for cap in (self.end_tick, self.step_target, stop):
                 if cap is not None:
                     limit = min(limit, cap)
             if limit > self.tick:

@@ -38,10 +38,10 @@ from .qos import qos_of
 from .topics import DIAGNOSTICS, STEP_DONE, TICK
 
 __all__ = ["MAX_LOOKAHEAD_TICKS", "ACK_STRIDE_TICKS", "EXECUTOR_ENV", "make_executor",
-           "spin_until_shutdown", "freeze_heap", "single_thread_blas", "spin_node", "ParamSpec",
-           "declare", "farray", "nparray", "stamp_of", "time_ns_of", "load_rig_config",
-           "magnetic_from_msg", "Participant", "LifecycleParticipant", "DiagnosticsReporter",
-           "STEADY", "RuntimeStats"]
+           "spin_until_shutdown", "freeze_heap", "single_thread_blas", "background_priority",
+           "BACKGROUND_ENV", "spin_node", "ParamSpec", "declare", "farray", "nparray", "stamp_of",
+           "set_stamp", "time_ns_of", "load_rig_config", "magnetic_from_msg", "MessageRing",
+           "Participant", "LifecycleParticipant", "DiagnosticsReporter", "STEADY", "RuntimeStats"]
 
 STEADY = ClockType.STEADY_TIME
 DIAGNOSTICS_PERIOD_S = 1.0  # wall-clock period of /diagnostics
@@ -189,12 +189,38 @@ def single_thread_blas() -> list[str]:
     return changed
 
 
-def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> None:
-    """main() of a node executable: init, spin until Ctrl-C or external shutdown."""
+BACKGROUND_ENV = "MAGBRAKE_BACKGROUND"  # 0: no SCHED_BATCH for off-critical-path nodes
+
+
+def background_priority() -> bool:
+    """Put this process (and the threads it creates from now on) under SCHED_BATCH, unless
+    MAGBRAKE_BACKGROUND=0. For a node off the lockstep critical path (rig_sensors): woken by
+    every circuit and pad state, a batch task does not preempt the running one, so the nodes
+    that the next tick waits for (EM solver, test sequence, circuit) get the core first and the
+    instruments run in the gaps (benchmarks/results_nodes.md). It keeps its nice level, hence
+    its fair share of CPU under load. Unprivileged; call before rclpy.init (DDS threads inherit
+    it). Returns whether it was applied."""
+    import os
+
+    if os.environ.get(BACKGROUND_ENV, "1") == "0" or not hasattr(os, "SCHED_BATCH"):
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+    except OSError:  # pragma: no cover - refused by the system: run as a normal task
+        return False
+    return True
+
+
+def spin_node(factory: Callable[[], Node], args: list[str] | None = None, *,
+              background: bool = False) -> None:
+    """main() of a node executable: init, spin until Ctrl-C or external shutdown.
+    ``background``: the node is off the critical path (:func:`background_priority`)."""
     from rclpy.executors import ExternalShutdownException
 
     import rclpy
 
+    if background:
+        background_priority()
     try:
         with rclpy.init(args=args):
             single_thread_blas()
@@ -226,6 +252,40 @@ def nparray(field: Any, shape: tuple[int, ...] | None = None) -> np.ndarray:
 
 def stamp_of(t_ns: int) -> Time:
     return Time(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))
+
+
+def set_stamp(header: Any, t_ns: int) -> None:
+    """Set ``header.stamp`` to ``t_ns`` in place (no new Time message)."""
+    stamp = header.stamp
+    stamp.sec, stamp.nanosec = int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000)
+
+
+# Message objects are reused after this many ticks: more than a participant keeps for
+# re-publication (the largest window plus the margin), so a kept message is never refilled.
+RING_TICKS = 2 * (MAX_LOOKAHEAD_TICKS + RESEND_MARGIN_TICKS)
+
+
+class MessageRing:
+    """Per-tick message objects of one type, built once and refilled.
+
+    Building a generated message runs its ``__init__`` in Python (a default for every field,
+    nested headers, checks); refilling the fields of one built earlier costs a third of that.
+    ``publish`` serialises at once, so a message can be refilled as soon as it is no longer
+    kept for re-publication (:data:`RING_TICKS`). Every field must be set on each use."""
+
+    def __init__(self, msg_type: type) -> None:
+        self._type = msg_type
+        self._ring: dict[int, Any] = {}
+
+    def at(self, tick: int, /, **fields: Any) -> Any:
+        """The message of ``tick`` with ``fields`` set (through the generated setters)."""
+        slot = tick % RING_TICKS
+        msg = self._ring.get(slot)
+        if msg is None:
+            msg = self._ring[slot] = self._type()
+        for name, value in fields.items():
+            setattr(msg, name, value)
+        return msg
 
 
 def time_ns_of(stamp: Time) -> int:
@@ -305,6 +365,7 @@ class _Participating:
         self.dt_ns = 0
         self.inbox: dict[str, dict[int, Any]] = {}
         self._sent: dict[int, list[tuple[Any, Any]]] = {}
+        self._pruned_below = 0  # every tick below this is gone from _sent and the inbox
         self.runtime = RuntimeStats()
         self.finished = False  # set by a participant that wants the run to end after this tick
         self._reported_finished = False
@@ -318,14 +379,18 @@ class _Participating:
     # -- inputs --------------------------------------------------------------------------
     def add_input(self, key: str, msg_type: type, topic: Any) -> None:
         """Subscribe ``topic``; messages are kept by their ``tick`` field under ``key``."""
-        box: dict[int, Any] = {}
-        self.inbox[key] = box
+        self.inbox[key] = {}
 
         def on_message(msg: Any) -> None:
-            if msg.tick > self.done_tick - self.history_ticks:
-                box.setdefault(int(msg.tick), msg)
-                self.try_advance()
+            self.keep(key, int(msg.tick), msg)
+            self.try_advance()
         self.create_subscription(msg_type, topic.name, on_message, qos_of(topic))
+
+    def keep(self, key: str, tick: int, value: Any) -> None:
+        """Store the input ``value`` of ``tick`` under ``key`` (the first one wins), unless it
+        is older than the ticks kept (:meth:`_prune` has dropped those already)."""
+        if tick > self.done_tick - self.history_ticks:
+            self.inbox[key].setdefault(tick, value)
 
     def has(self, key: str, tick: int) -> bool:
         return tick < 0 or tick in self.inbox[key]
@@ -365,6 +430,11 @@ class _Participating:
             outputs = self.compute(tick)
             for pub, out in outputs:
                 pub.publish(out)
+            later = self.compute_after(tick)  # off the critical path: after the publication
+            for pub, out in later:
+                pub.publish(out)
+            if later:
+                outputs = outputs + later
             elapsed = time.perf_counter() - start
             self.runtime.add(elapsed)
             self.done_tick = tick
@@ -376,12 +446,15 @@ class _Participating:
                 self._ack(tick, elapsed)
 
     def _prune(self, tick: int) -> None:
+        # Ticks leave the history in order, so drop them by key instead of scanning every box
+        # on every tick; keep() refuses inputs older than that.
         oldest = tick - self.history_ticks
-        for key in [k for k in self._sent if k < oldest]:
-            del self._sent[key]
-        for box in self.inbox.values():
-            for key in [k for k in box if k < oldest]:
-                del box[key]
+        boxes = list(self.inbox.values())
+        for old in range(self._pruned_below, oldest):
+            self._sent.pop(old, None)
+            for box in boxes:
+                box.pop(old, None)
+        self._pruned_below = max(self._pruned_below, oldest)
 
     def _ack(self, tick: int, elapsed_s: float) -> None:
         ack = StepDone(node=self.get_name(), tick=tick, compute_time_s=elapsed_s,
@@ -395,6 +468,11 @@ class _Participating:
 
     def compute(self, tick: int) -> list[tuple[Any, Any]]:
         raise NotImplementedError
+
+    def compute_after(self, tick: int) -> list[tuple[Any, Any]]:
+        """Outputs of tick n that no participant waits for (/tf, status), built and published
+        after those of :meth:`compute`; kept for re-publication alike."""
+        return []
 
 
 class Participant(_Participating, Node):

@@ -16,8 +16,8 @@ import numpy as np
 from magbrake_msgs.msg import CircuitState, MagneticState, PadState, SolverStats
 
 from ..em import MODEL_NAMES, MagneticState as CoreMagneticState, create_model
-from .common import (DiagnosticsReporter, ParamSpec, Participant, declare, farray, load_rig_config,
-                    nparray, spin_node, stamp_of)
+from .common import (DiagnosticsReporter, MessageRing, ParamSpec, Participant, declare, farray,
+                     load_rig_config, nparray, set_stamp, spin_node)
 from .qos import qos_of
 from .topics import CIRCUIT_STATE, MAGNETIC_LOADS, MAGNETIC_STATE, PAD_STATE, RAIL_FRAME
 
@@ -30,25 +30,30 @@ PARAMS = [
 ]
 
 
+_KNOWN_STATS = frozenset({"iterations", "residual", "converged"})
+
+
 def to_msg(state: CoreMagneticState, model: str, tick: int, t_ns: int, current_A: np.ndarray,
-           compute_time_s: float) -> MagneticState:
-    """magbrake_msgs/MagneticState from the core's MagneticState."""
+           compute_time_s: float, msg: MagneticState | None = None) -> MagneticState:
+    """magbrake_msgs/MagneticState from the core's MagneticState: a new message, or ``msg``
+    (one of a :class:`MessageRing`) with every field set again."""
     stats = state.stats or {}
-    known = {"iterations", "residual", "converged"}
     extra = {k: float(v) for k, v in stats.items()
-             if k not in known and isinstance(v, (int, float, np.floating, np.integer))}
-    solver = SolverStats(iterations=int(stats.get("iterations", 0)),
-                         residual=float(stats.get("residual", 0.0)),
-                         converged=bool(stats.get("converged", True)),
-                         compute_time_s=compute_time_s, keys=list(extra),
-                         values=farray(list(extra.values())))
-    msg = MagneticState(
-        tick=tick, model=model, current_a=farray(current_A), force_n=farray(state.force_N),
-        moment_nm=farray(state.moment_Nm), flux_linkage_wb=farray(state.flux_linkage_Wb),
-        incremental_inductance_h=farray(state.incremental_inductance_H),
-        dflux_dpose=farray(state.dflux_dpose), energy_j=farray(state.energy_J),
-        coenergy_j=farray(state.coenergy_J), solver=solver)
-    msg.header.stamp = stamp_of(t_ns)
+             if k not in _KNOWN_STATS and isinstance(v, (int, float, np.floating, np.integer))}
+    msg = MagneticState() if msg is None else msg
+    msg.tick, msg.model = tick, model
+    msg.current_a, msg.force_n = farray(current_A), farray(state.force_N)
+    msg.moment_nm, msg.flux_linkage_wb = farray(state.moment_Nm), farray(state.flux_linkage_Wb)
+    msg.incremental_inductance_h = farray(state.incremental_inductance_H)
+    msg.dflux_dpose = farray(state.dflux_dpose)
+    msg.energy_j, msg.coenergy_j = farray(state.energy_J), farray(state.coenergy_J)
+    solver: SolverStats = msg.solver
+    solver.iterations = int(stats.get("iterations", 0))
+    solver.residual = float(stats.get("residual", 0.0))
+    solver.converged = bool(stats.get("converged", True))
+    solver.compute_time_s = compute_time_s
+    solver.keys, solver.values = list(extra), farray(list(extra.values()))
+    set_stamp(msg.header, t_ns)
     msg.header.frame_id = RAIL_FRAME
     return msg
 
@@ -71,6 +76,8 @@ class EmSolverNode(Participant):
                                                qos_of(MAGNETIC_LOADS))
         self.state_pub = self.create_publisher(MagneticState, MAGNETIC_STATE.name,
                                                qos_of(MAGNETIC_STATE))
+        self.loads_messages = MessageRing(MagneticState)
+        self.state_messages = MessageRing(MagneticState)
         self.diagnostics = DiagnosticsReporter(self, f"magbrake em ({self.model.name})",
                                                self._diagnostics)
         self.get_logger().info(f"model {self.model.name} for {self.n} pads")
@@ -78,11 +85,12 @@ class EmSolverNode(Participant):
         self.model.evaluate(np.zeros(self.n), np.zeros((self.n, 6)))
         self.join()
 
-    def _evaluate(self, tick: int, current_A: np.ndarray, pose: np.ndarray) -> MagneticState:
+    def _evaluate(self, tick: int, current_A: np.ndarray, pose: np.ndarray,
+                  ring: MessageRing) -> MagneticState:
         start = time.perf_counter()
         state = self.model.evaluate(current_A, pose)
         msg = to_msg(state, self.model.name, tick, self.t_ns(tick), current_A,
-                     time.perf_counter() - start)
+                     time.perf_counter() - start, ring.at(tick))
         self.max_residual = max(self.max_residual, msg.solver.residual)
         self.unconverged += not msg.solver.converged
         return msg
@@ -94,7 +102,7 @@ class EmSolverNode(Participant):
                 self.has("circuit", tick) and self.has("pads", tick - 1):
             current = nparray(self.get("circuit", tick).pad_current_a)
             pose = nparray(self.get("pads", tick - 1).pose, (self.n, 6))
-            msg = self._evaluate(tick, current, pose)
+            msg = self._evaluate(tick, current, pose, self.loads_messages)
             self.loads_pub.publish(msg)
             self.loads_tick = tick
             self._loads_msg = msg
@@ -107,7 +115,7 @@ class EmSolverNode(Participant):
     def compute(self, tick: int) -> list[tuple[Any, Any]]:
         current = nparray(self.get("circuit", tick).pad_current_a)
         pose = nparray(self.get("pads", tick).pose, (self.n, 6))
-        outputs = [(self.state_pub, self._evaluate(tick, current, pose))]
+        outputs = [(self.state_pub, self._evaluate(tick, current, pose, self.state_messages))]
         if tick > 0:  # re-published with the state when the tick is repeated
             outputs.insert(0, (_Republish(self.loads_pub), self._loads_msg))
         return outputs

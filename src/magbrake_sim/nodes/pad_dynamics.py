@@ -18,8 +18,8 @@ from magbrake_msgs.msg import ActuatorCommand, MagneticState, PadState
 
 from ..mechanics import PadMechanics
 from .commands import CommandGate
-from .common import (DiagnosticsReporter, ParamSpec, Participant, declare, farray, load_rig_config,
-                    magnetic_from_msg, spin_node, stamp_of)
+from .common import (DiagnosticsReporter, MessageRing, ParamSpec, Participant, declare, farray,
+                     load_rig_config, magnetic_from_msg, set_stamp, spin_node, stamp_of)
 from .qos import qos_of
 from .supply_circuit import COMMAND_PARAMS, CommandInput, validate_command_params
 from .topics import ACTUATOR_COMMAND, MAGNETIC_LOADS, MARKERS, PAD_STATE, RAIL_FRAME, TF, pad_frame
@@ -74,6 +74,8 @@ class PadDynamicsNode(Participant):
                                  qos_of(ACTUATOR_COMMAND))
         self.add_input("loads", MagneticState, MAGNETIC_LOADS)
         self.pub = self.create_publisher(PadState, PAD_STATE.name, qos_of(PAD_STATE))
+        self.messages = MessageRing(PadState)
+        self._pose = np.zeros((self.n, 6))  # of the newest tick computed, for /tf
         self.tf_pub = None if TFMessage is None else self.create_publisher(
             TFMessage, TF.name, qos_of(TF))
         self.markers_pub = self.create_publisher(MarkerArray, MARKERS.name, qos_of(MARKERS))
@@ -94,17 +96,22 @@ class PadDynamicsNode(Participant):
             self.state = self.mechanics.step(self.dt_ns * 1e-9, self.state, loads, force)
         pose, rate = self.mechanics.face_pose(self.state)
         contact, _, normal = self.mechanics.contact_forces(self.state)
-        msg = PadState(tick=tick, pose=farray(pose), twist=farray(rate), gap_m=farray(pose[:, 1]),
-                       contact_force_n=farray(contact), actuator_force_n=farray(force),
-                       in_contact=[bool(c) for c in np.any(normal > 0.0, axis=1)])
-        t_ns = self.t_ns(tick)
-        msg.header.stamp = stamp_of(t_ns)
+        msg = self.messages.at(
+            tick, tick=tick, pose=farray(pose), twist=farray(rate), gap_m=farray(pose[:, 1]),
+            contact_force_n=farray(contact), actuator_force_n=farray(force),
+            in_contact=np.any(normal > 0.0, axis=1).tolist())
+        set_stamp(msg.header, self.t_ns(tick))
         msg.header.frame_id = RAIL_FRAME
-        outputs: list[tuple[Any, Any]] = [(self.pub, msg)]
-        if self.tf_pub is not None and self.p["tf_rate_hz"] > 0 and t_ns >= self._next_tf_ns:
-            self._next_tf_ns = t_ns + int(1e9 / self.p["tf_rate_hz"])
-            outputs.append((self.tf_pub, self._transforms(pose, t_ns)))
-        return outputs
+        self._pose = pose
+        return [(self.pub, msg)]
+
+    def compute_after(self, tick: int) -> list[tuple[Any, Any]]:
+        # /tf: nobody in the exchange waits for it, so it is built after the pad state is out.
+        t_ns = self.t_ns(tick)
+        if self.tf_pub is None or self.p["tf_rate_hz"] <= 0 or t_ns < self._next_tf_ns:
+            return []
+        self._next_tf_ns = t_ns + int(1e9 / self.p["tf_rate_hz"])
+        return [(self.tf_pub, self._transforms(self._pose, t_ns))]
 
     def _pad_x_m(self, k: int) -> float:
         return (k - (self.n - 1) / 2) * self.p["pad_spacing_m"]

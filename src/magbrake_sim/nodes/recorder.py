@@ -68,7 +68,7 @@ class RecorderNode(Participant):
     def _command(self, key: str, msg: Any) -> None:
         stamp = time_ns_of(msg.header.stamp)
         if self.dt_ns and stamp % self.dt_ns == 0:
-            self.inbox[key].setdefault(stamp // self.dt_ns, msg)
+            self.keep(key, stamp // self.dt_ns, msg)
             self.try_advance()
 
     def _on_status(self, msg: SequenceStatus) -> None:

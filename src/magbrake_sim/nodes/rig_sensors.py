@@ -6,11 +6,10 @@ from __future__ import annotations
 
 from typing import Any
 
-
 from magbrake_msgs.msg import CircuitState, InstrumentReadings, PadState
 
-from .common import (DiagnosticsReporter, ParamSpec, Participant, declare, farray, nparray,
-                    spin_node, stamp_of)
+from .common import (DiagnosticsReporter, MessageRing, ParamSpec, Participant, declare, farray,
+                     nparray, set_stamp, spin_node)
 from .instruments import Acquisition, Channel
 from .qos import qos_of
 from .topics import CIRCUIT_STATE, INSTRUMENT_READINGS, PAD_STATE, RAIL_FRAME
@@ -56,6 +55,7 @@ class RigSensorsNode(Participant):
         self.add_input("pads", PadState, PAD_STATE)
         self.pub = self.create_publisher(InstrumentReadings, INSTRUMENT_READINGS.name,
                                          qos_of(INSTRUMENT_READINGS))
+        self.messages = MessageRing(InstrumentReadings)
         self.diagnostics = DiagnosticsReporter(self, "magbrake instruments",
                                                lambda: (0, "acquiring", self.runtime.report()))
         self.join()
@@ -72,18 +72,21 @@ class RigSensorsNode(Participant):
             "displacement": nparray(pads.gap_m)})
         if sample is None:
             return []
-        msg = InstrumentReadings(
-            sequence=self.acquisition.sequence - 1, ammeter_current_a=float(sample["ammeter"][0]),
+        msg = self.messages.at(
+            tick, sequence=self.acquisition.sequence - 1,
+            ammeter_current_a=float(sample["ammeter"][0]),
             supply_voltage_v=float(sample["supply_voltage"][0]),
             load_cell_force_n=farray(sample["load_cell"]),
             displacement_m=farray(sample["displacement"]))
-        msg.header.stamp = stamp_of(self.t_ns(tick))
+        set_stamp(msg.header, self.t_ns(tick))
         msg.header.frame_id = RAIL_FRAME
         return [(self.pub, msg)]
 
 
 def main(args: list[str] | None = None) -> None:
-    spin_node(RigSensorsNode, args)
+    # Off the critical path: no participant waits for the instruments (the clock's window does,
+    # 16 ticks later), so they yield the core to the nodes that do.
+    spin_node(RigSensorsNode, args, background=True)
 
 
 if __name__ == "__main__":

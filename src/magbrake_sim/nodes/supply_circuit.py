@@ -26,8 +26,9 @@ from magbrake_msgs.msg import CircuitState, ClockStatus, MagneticState, PadState
 
 from ..circuit import SupplyCircuit
 from .commands import CommandGate, Watchdog
-from .common import (DiagnosticsReporter, LifecycleParticipant, ParamSpec, Participant, declare,
-                    farray, load_rig_config, nparray, spin_node, stamp_of, time_ns_of)
+from .common import (DiagnosticsReporter, LifecycleParticipant, MessageRing, ParamSpec,
+                     Participant, declare, farray, load_rig_config, nparray, set_stamp, spin_node,
+                     time_ns_of)
 from .qos import qos_of
 from .topics import CIRCUIT_STATE, CLOCK_STATUS, MAGNETIC_STATE, PAD_STATE, SUPPLY_COMMAND
 
@@ -110,7 +111,7 @@ class CommandInput:
                                     throttle_duration_sec=ERROR_LOG_THROTTLE_S)
         if self.lockstep and node.dt_ns and stamp_ns % node.dt_ns == 0 and reason != "stale":
             # The command of tick k (valid, or refused: then the held one) releases tick k+1.
-            node.inbox[self.key].setdefault(stamp_ns // node.dt_ns, gate.held.copy())
+            node.keep(self.key, stamp_ns // node.dt_ns, gate.held.copy())
         node.try_advance()
 
     def ready(self, tick: int) -> bool:
@@ -159,6 +160,7 @@ class SupplyCircuitNode(LifecycleParticipant):
         self.add_input("magnetic", MagneticState, MAGNETIC_STATE)
         self.add_input("pads", PadState, PAD_STATE)
         self.pub = self.create_publisher(CircuitState, CIRCUIT_STATE.name, qos_of(CIRCUIT_STATE))
+        self.messages = MessageRing(CircuitState)
         self.diagnostics = DiagnosticsReporter(self, "magbrake supply circuit", self._diagnostics)
         self.armed = False
         self.join()
@@ -198,12 +200,12 @@ class SupplyCircuitNode(LifecycleParticipant):
                 self.dt_ns * 1e-9, voltage, self.j, self.temperature_C,
                 nparray(mag.incremental_inductance_h), emf)
         supply = self.circuit.supply_current(self.j)
-        msg = CircuitState(
-            tick=tick, supply_voltage_v=self.circuit.effective_supply_voltage(voltage, supply),
+        msg = self.messages.at(
+            tick, tick=tick, supply_voltage_v=self.circuit.effective_supply_voltage(voltage, supply),
             ammeter_current_a=supply, pad_current_a=farray(self.circuit.pad_currents(self.j)),
             winding_temperature_k=farray(self.temperature_C + KELVIN_OFFSET),
             winding_resistance_ohm=farray(self.circuit.resistance_ohm(self.temperature_C)))
-        msg.header.stamp = stamp_of(self.t_ns(tick))
+        set_stamp(msg.header, self.t_ns(tick))
         return [(self.pub, msg)]
 
     def _diagnostics(self) -> tuple[int, str, dict[str, str]]:

@@ -18,8 +18,8 @@ from magbrake_msgs.msg import (ActuatorCommand, CircuitState, PadState, Sequence
 
 from ..circuit import SupplyProfile
 from ..sequence import Observation, TestSequence
-from .common import (DiagnosticsReporter, ParamSpec, Participant, declare, farray, load_rig_config,
-                    nparray, spin_node, stamp_of)
+from .common import (DiagnosticsReporter, MessageRing, ParamSpec, Participant, declare, farray,
+                     load_rig_config, nparray, set_stamp, spin_node, stamp_of)
 from .qos import qos_of
 from .topics import (ACTUATOR_COMMAND, CIRCUIT_STATE, PAD_STATE, RAIL_FRAME, SEQUENCE_STATUS,
                      SUPPLY_COMMAND)
@@ -54,6 +54,8 @@ class TestSequenceNode(Participant):
                                                   qos_of(ACTUATOR_COMMAND))
         self.status_pub = self.create_publisher(SequenceStatus, SEQUENCE_STATUS.name,
                                                 qos_of(SEQUENCE_STATUS))
+        self.supply_messages = MessageRing(SupplyCommand)
+        self.actuator_messages = MessageRing(ActuatorCommand)
         self.diagnostics = DiagnosticsReporter(self, "magbrake test sequence", self._diagnostics)
         self.join()
 
@@ -77,19 +79,25 @@ class TestSequenceNode(Participant):
                 (current - self.previous_current_A) / dt_s))
         self.previous_current_A = current
         force = self.sequence.actuator_force(t_s, pose[:, 1], rate[:, 1])
-        stamp = stamp_of(self.t_ns(tick))
-        supply = SupplyCommand(supply_voltage_v=self.profile(t_s))
-        supply.header.stamp = stamp
-        actuator = ActuatorCommand(force_n=farray(force))
-        actuator.header.stamp = stamp
+        t_ns = self.t_ns(tick)
+        # The supply command first: the circuit's next tick waits for it (the pads' next tick
+        # waits for the EM loads, which come after the circuit).
+        supply = self.supply_messages.at(tick, supply_voltage_v=self.profile(t_s))
+        set_stamp(supply.header, t_ns)
+        actuator = self.actuator_messages.at(tick, force_n=farray(force))
+        set_stamp(actuator.header, t_ns)
         actuator.header.frame_id = RAIL_FRAME
-        outputs: list[tuple[Any, Any]] = [(self.supply_pub, supply), (self.actuator_pub, actuator)]
-        key = (self.sequence.phase, len(self.sequence.detachments))
-        if key != self._reported:
-            self._reported = key
-            outputs.append((self.status_pub, self._status(tick, self.sequence.phase)))
         self.finished = self.sequence.finished
-        return outputs
+        return [(self.supply_pub, supply), (self.actuator_pub, actuator)]
+
+    def compute_after(self, tick: int) -> list[tuple[Any, Any]]:
+        if not self.enabled:
+            return []
+        key = (self.sequence.phase, len(self.sequence.detachments))
+        if key == self._reported:
+            return []
+        self._reported = key
+        return [(self.status_pub, self._status(tick, self.sequence.phase))]
 
     def _status(self, tick: int, phase: str) -> SequenceStatus:
         seq = self.sequence

@@ -4,6 +4,7 @@ The physics core (this package's top-level modules and ``em``) imports no ROS: c
 simulate it in process, and get its time series and summary. ``magbrake_sim.nodes`` wraps the
 same sub-models in ROS 2 nodes.
 """
+from . import _numba_cache  # noqa: F401  (first: numba's cache directory, see the module)
 from .config import RigConfig, load_config
 from .errors import ConfigError, MagbrakeError, ModelError, SolverError
 from .rig import Rig, RigState

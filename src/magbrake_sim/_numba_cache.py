@@ -1,0 +1,62 @@
+"""numba's on-disk cache, keyed by the sources of every module that holds compiled kernels.
+
+numba invalidates a cached function when *its own* source file changes, not when a kernel it
+calls (and inlines) from another module does: after an edit of kernels.py or
+em/flux_map_kernel.py alone, compiled.py's cached integrator kept running the old mechanics or
+the old flux-map evaluation (seen in session 3: compiled and Python right-hand sides then
+disagree). Caching into a directory named by a digest of all kernel modules' sources makes any
+such edit start a fresh cache. A user's own ``NUMBA_CACHE_DIR`` is left alone.
+
+Imported first by the package's ``__init__``, before any kernel is decorated; the directory is
+also put in the environment, so node processes started by ``magbrake rig`` share it.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import numba
+
+_PACKAGE = Path(__file__).resolve().parent
+
+
+def kernel_sources_digest(package: Path = _PACKAGE) -> str:
+    """Digest of the package's modules that use numba (path and contents)."""
+    digest = hashlib.sha256()
+    for path in sorted(package.rglob("*.py")):
+        text = path.read_bytes()
+        if b"numba" in text:
+            digest.update(path.relative_to(package).as_posix().encode())
+            digest.update(text)
+    return digest.hexdigest()[:16]
+
+
+def _writable_dir(path: Path) -> bool:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".write-test"
+        probe.touch()
+        probe.unlink()
+        return True
+    except OSError:
+        return False
+
+
+def configure() -> str:
+    """Point numba's cache at a directory for the current kernel sources; returns it."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return os.environ["NUMBA_CACHE_DIR"]
+    name = f"numba-{kernel_sources_digest()}"
+    target = _PACKAGE / "__pycache__" / name  # beside the sources, as numba's default
+    if not _writable_dir(target):
+        root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        target = root / "magbrake" / name
+        target.mkdir(parents=True, exist_ok=True)
+    # The environment too: numba's compiler reloads its configuration from it.
+    os.environ["NUMBA_CACHE_DIR"] = str(target)
+    numba.config.CACHE_DIR = str(target)
+    return str(target)
+
+
+CACHE_DIR = configure()

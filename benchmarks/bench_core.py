@@ -56,21 +56,27 @@ def load_baseline(src_dir: str) -> SimpleNamespace:
     return package(import_baseline(src_dir))
 
 
-def window_case(model: str, pads: int, method: str, pkg: SimpleNamespace | None = None):
+def window_case(model: str, pads: int, method: str, pkg: SimpleNamespace | None = None,
+                settle_model: str | None = None, changes: dict | None = None):
+    """A timed run of the window (a closure returning (wall, result, CPU time)). The rig is
+    settled with ``settle_model`` (default: ``model``; bench_fem settles the complete model's
+    runs with flux_map, its tables) and ``changes`` are extra configuration changes of the
+    timed run (e.g. ``simulation.fixed_step_s``)."""
     pkg = pkg or package()
     load_config, simulate, create_model, compiled = (pkg.load_config, pkg.simulate,
                                                      pkg.create_model, pkg.compiled)
     exact_rows = method == "compiled_exact"
     method = "compiled" if exact_rows else method
+    settle_model = settle_model or model
     cfg = load_config(None).with_changes(**{
-        "pads.count": pads, "electromagnetic.model": model,
+        "pads.count": pads, "electromagnetic.model": settle_model,
         "pads.defaults.thermal.enabled": False})
     settled = simulate(cfg.with_changes(**{"sequence.enabled": False}), duration_s=0.4)
     state = settled.final_state
     current = settled.timeseries["pad1_current_A"][-1]
     # The breakaway force: the largest pull over the gap (at contact for the magnetic
     # circuit; near 0.1 mm for the table, whose L'(y) is steepest there), plus the weight.
-    em = create_model(model, cfg.with_changes(**{"pads.count": 1}))
+    em = create_model(settle_model, cfg.with_changes(**{"pads.count": 1}))
     poses = np.zeros((1, 6))
     pull = []
     for gap in np.linspace(0.0, 1e-3, 101):
@@ -80,7 +86,8 @@ def window_case(model: str, pads: int, method: str, pkg: SimpleNamespace | None 
     run_cfg = cfg.with_changes(**{
         "sequence.detachments": 1, "sequence.contact_min_s": 0.0,
         "sequence.pull_start_N": 0.8 * hold, "sequence.pull_rate_N_per_s": 0.2 * hold / 0.1,
-        "sequence.lift_time_s": 1.0, "simulation.method": method})
+        "sequence.lift_time_s": 1.0, "simulation.method": method,
+        "electromagnetic.model": model, **(changes or {})})
 
     def run():
         compiled.EXACT_ROWS = exact_rows

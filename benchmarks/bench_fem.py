@@ -247,6 +247,32 @@ def section_in_loop(p: PadGeometry, dt_s: float, label: str, configs, repeats: i
               flush=True)
 
 
+def coupled(steps: tuple[float, ...], repeats: int = 1) -> None:
+    """Section 6: the complete model in the coupled simulation (``simulate(model="fem",
+    method="fixed")``, the partitioned scheme the ROS graph runs per tick) on the same kind of
+    window as bench_core (settled in contact with flux_map, then a pull ramp that detaches
+    the pads ~0.1 s in), beside flux_map at the same step. The scheme evaluates the model
+    twice per step (loads at the new currents and old pose, then the state at the new pose),
+    so after the detachment it solves about twice per step where section 4 solves once."""
+    from bench_core import window_case
+    print("## 6. Coupled simulation: simulate(method='fixed') on the 0.35 s window, 10 pads")
+    print(f"{'model':9s} {'step_s':>8s} {'wall_s':>7s} {'wall/sim':>9s} {'cpu/sim':>8s} "
+          f"{'FEM solves':>10s} {'peak_A':>8s} {'t_peak_s':>9s} {'detach_N':>9s} {'load':>5s}")
+    for dt in steps:
+        for model in ("flux_map", "fem"):
+            run = window_case(model, 10, "fixed", settle_model="flux_map",
+                              changes={"simulation.fixed_step_s": dt})
+            best = min((run() for _ in range(repeats)), key=lambda r: r[0])
+            wall, result, cpu = best
+            s = result.summary
+            solves = getattr(result.rig.em, "stats", {}).get("solves", "")
+            first = s["pad_detachments"][0] if s["pad_detachments"] else {"load_cell_N": np.nan}
+            print(f"{model:9s} {dt:8.1e} {wall:7.2f} {wall / WINDOW_S:9.2f} "
+                  f"{cpu / WINDOW_S:8.2f} {solves!s:>10s} {s['peak_current_A']:8.2f} "
+                  f"{s['t_peak_current_s']:9.4f} {first['load_cell_N']:9.1f} "
+                  f"{os.getloadavg()[0]:5.1f}", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="small sizes only")
@@ -260,6 +286,9 @@ def main() -> None:
                     help="section 4: paper-resolution mesh only")
     ap.add_argument("--steps", default="0.005,0.01",
                     help="section 4: time steps [s], comma-separated")
+    ap.add_argument("--coupled", action="store_true",
+                    help="section 6 only: the complete model in the coupled simulation at "
+                         "--steps, beside flux_map")
     ap.add_argument("--trajectory", choices=sorted(TRAJECTORIES), default="real",
                     help="section 4: the default rig's simulated detachment (real) or the "
                          "synthetic one of earlier results")
@@ -271,6 +300,8 @@ def main() -> None:
     loop = dict(baseline_src=args.baseline_src, repeats=args.repeats,
                 default_mesh=not args.skip_default_mesh, trajectory=args.trajectory,
                 steps=tuple(float(v) for v in args.steps.split(",")))
+    if args.coupled:
+        return coupled(loop["steps"], args.repeats)
     if args.only_loop:
         return in_loop(**loop)
     section_paper_resolution()

@@ -22,6 +22,18 @@ graph of another source tree (e.g. ``git archive <commit> | tar -x -C DIR``), st
 ``PYTHONPATH=DIR/src`` and its own defaults; ``--cases`` picks some of them (names in CASES),
 e.g. ``--cases baseline,now --rounds 8`` for a longer like-for-like comparison. Part 2 is the
 pad-count table at the defaults.
+
+``--own-work`` measures instead what the nodes themselves cost per tick, without transport or
+scheduling (which dominate the figures above and make them vary with the machine's load): the
+five participants are built in one process and driven by a synchronous bus that replaces DDS
+delivery. Every publication still goes through rclpy's ``publish`` (message conversion and
+serialisation, to a topic without subscribers) and is delivered from its bytes, as a message
+rclpy deserialises (what a subscription's conversion does) or, to a raw subscription, as the
+bytes themselves, one callback at a time;
+Ticks open 8 ticks at a time, as the clock does. CPU time per tick is the thread time of the
+callbacks, by the node whose callback ran (its publications included, the bus's own
+serialisation excluded). With ``--baseline-src`` the same bus drives the other tree's nodes, alternating, and
+the final circuit currents of both are compared (the bus is deterministic).
 """
 from __future__ import annotations
 
@@ -165,6 +177,132 @@ def run_case(listener: Listener, config: Path, *, one_process: bool, mode: str, 
     return result
 
 
+OWN_WORK_TICKS = 1500  # ticks driven by the synchronous bus (1.5 s simulated: both detachments)
+OWN_WORK_OPEN = 8  # ticks opened per Tick, as the clock does with its window
+OUTLIER_FACTOR = 5.0  # an 8-tick window costing more than this times the median compiled code
+
+
+def own_work_child(config: Path, ticks: int) -> dict:
+    """Drive the five participants of this interpreter's magbrake_sim through a synchronous
+    bus (see the module docstring); returns thread CPU per tick, by node."""
+    import collections
+    import json as _json  # noqa: F401  (kept local: the child prints JSON)
+
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from magbrake_msgs.msg import Tick
+    from magbrake_sim.nodes.em_solver import EmSolverNode
+    from magbrake_sim.nodes.pad_dynamics import PadDynamicsNode
+    from magbrake_sim.nodes.rig_sensors import RigSensorsNode
+    from magbrake_sim.nodes.supply_circuit import SupplyCircuitNode
+    from magbrake_sim.nodes.test_sequence import TestSequenceNode
+    from magbrake_sim.nodes.topics import TICK
+
+    rclpy.init(domain_id=DOMAIN_ID)
+    cfg = [Parameter("config_file", value=str(config))]
+    nodes = {"supply_circuit": SupplyCircuitNode(parameter_overrides=cfg),
+             "em_solver": EmSolverNode(parameter_overrides=cfg),
+             "pad_dynamics": PadDynamicsNode(parameter_overrides=cfg),
+             "rig_sensors": RigSensorsNode(parameter_overrides=[]),
+             "test_sequence": TestSequenceNode(parameter_overrides=cfg)}
+    receivers: dict[str, list] = collections.defaultdict(list)  # topic -> (node, type, callback)
+    for name, node in nodes.items():
+        for sub in node.subscriptions:
+            receivers[sub.topic_name].append((name, None if sub.raw else sub.msg_type,
+                                              sub.callback))
+    queue: collections.deque = collections.deque()
+    cpu = collections.Counter()
+    bus = [0]  # thread time of the bus's own serialisation, not the nodes' work
+
+    for node in nodes.values():
+        for pub in node.publishers:
+            real = pub.publish
+
+            def publish(msg, _real=real, _topic=pub.topic_name):
+                _real(msg)
+                if receivers.get(_topic):
+                    start = time.thread_time_ns()
+                    queue.append((_topic, serialize_message(msg)))
+                    bus[0] += time.thread_time_ns() - start
+            pub.publish = publish
+
+    def deliver(topic: str, data: bytes) -> None:
+        for name, msg_type, callback in receivers[topic]:
+            bus[0] = 0
+            start = time.thread_time_ns()
+            callback(data if msg_type is None else deserialize_message(data, msg_type))
+            cpu[name] += time.thread_time_ns() - start - bus[0]
+
+    def open_to(tick: int) -> None:
+        msg = Tick(tick=tick, dt_s=1e-3)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = tick // 1000, (tick % 1000) * 1_000_000
+        deliver(TICK.name, serialize_message(msg))
+        while queue:
+            deliver(*queue.popleft())
+
+    open_to(0)
+    opened = 2 * OWN_WORK_OPEN
+    windows = []  # (thread time, by node) of each Tick's 8 ticks
+    while opened <= ticks:
+        cpu.clear()
+        start = time.thread_time_ns()
+        open_to(opened)
+        windows.append((time.thread_time_ns() - start, dict(cpu)))
+        opened += OWN_WORK_OPEN
+    # Windows in which a model compiled a code path on first use (numba, seconds) are not
+    # per-tick work: drop those far above the median.
+    windows = [(sum(by.values()), by) for _, by in windows]  # without the bus's serialisation
+    typical = float(np.median([w for w, _ in windows]))
+    kept = [(w, by) for w, by in windows if w <= OUTLIER_FACTOR * typical]
+    n_ticks = OWN_WORK_OPEN * len(kept)
+    by_node = collections.Counter()
+    for _, by in kept:
+        by_node.update(by)
+    circuit = nodes["supply_circuit"]
+    result = {"ticks": min(node.done_tick for node in nodes.values()),
+              "cpu_us_per_tick": sum(w for w, _ in kept) / 1e3 / n_ticks,
+              "windows_dropped": len(windows) - len(kept),
+              "by_node_us": {k: v / 1e3 / n_ticks for k, v in by_node.items()},
+              "final_branch_currents": [float(x) for x in circuit.j]}
+    for node in nodes.values():
+        node.destroy_node()
+    rclpy.shutdown()
+    return result
+
+
+def own_work(config: Path, rounds: int, baseline_src: Path | None) -> None:
+    """The nodes' own work per tick (``--own-work``), this tree and the baseline alternating."""
+    import json
+
+    trees = [("now", None)] + ([("baseline", baseline_src)] if baseline_src is not None else [])
+    print(f"\nNodes' own work per tick (synchronous bus, {OWN_WORK_TICKS} ticks, 10 pads); "
+          f"load average {os.getloadavg()[0]:.1f}")
+    runs: dict[str, list[dict]] = {name: [] for name, _ in trees}
+    for r in range(rounds):
+        for name, src in trees:
+            env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID),
+                       ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+            if src is not None:
+                env["PYTHONPATH"] = str(src / "src")
+            out = subprocess.run([sys.executable, __file__, "--own-work-child", str(config)],
+                                 env=env, cwd=REPO, capture_output=True, text=True, check=True)
+            res = json.loads(out.stdout.strip().splitlines()[-1])
+            runs[name].append(res)
+            nodes = "  ".join(f"{k} {v:.0f}" for k, v in sorted(res["by_node_us"].items()))
+            print(f"{r} {name:9s} {res['cpu_us_per_tick']:7.1f} µs/tick  ({nodes}; "
+                  f"{res['windows_dropped']} windows dropped)  load {os.getloadavg()[0]:.1f}",
+                  flush=True)
+    for name, rs in runs.items():
+        per_tick = sorted(x["cpu_us_per_tick"] for x in rs)
+        print(f"{name:9s} median {per_tick[len(per_tick) // 2]:.1f} µs/tick "
+              f"(range {per_tick[0]:.1f}-{per_tick[-1]:.1f})")
+    if "baseline" in runs:
+        same = runs["now"][0]["final_branch_currents"] == runs["baseline"][0]["final_branch_currents"]
+        print(f"final circuit currents identical to the baseline's: {same}")
+
+
 def _fmt(value, fmt: str, scale: float = 1.0) -> str:
     return fmt % (value * scale) if isinstance(value, (int, float)) else "-"
 
@@ -252,7 +390,18 @@ def main() -> int:
     parser.add_argument("--cases", default=",".join(DEFAULT_CASES),
                         help="part 1's cases, alternating in each round: " + ", ".join(CASES))
     parser.add_argument("--no-pads", action="store_true", help="skip part 2")
+    parser.add_argument("--own-work", action="store_true", help="only the nodes' own work per "
+                        "tick (synchronous bus, no DDS delivery), --rounds times")
+    parser.add_argument("--own-work-child", type=Path, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.own_work_child is not None:
+        import json
+        print(json.dumps(own_work_child(args.own_work_child, OWN_WORK_TICKS)))
+        return 0
+    if args.own_work:
+        with tempfile.TemporaryDirectory() as tmp:
+            own_work(_rig_config(10, args.model, Path(tmp)), args.rounds, args.baseline_src)
+        return 0
     listener = Listener()
     scale = 0.3 if args.quick else 1.0
     print(f"{os.cpu_count()} cores, load average {os.getloadavg()}")

@@ -4,6 +4,7 @@ neither stale nor in the future; otherwise it is rejected, counted by reason, an
 valid command stays in force. A watchdog says when valid commands stopped arriving."""
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -33,10 +34,14 @@ class CommandGate:
         """Why the command is refused, or None when it is valid."""
         if self.length is not None and values.size != self.length:
             return "wrong_length"
-        if not np.all(np.isfinite(values)):
-            return "non_finite"
-        if np.any(values < self.lower) or np.any(values > self.upper):
-            return "out_of_range"
+        if values.size:
+            # Two reductions instead of four array passes (this runs on every tick): min and
+            # max propagate NaN, so both are finite exactly when every value is.
+            lo, hi = float(values.min()), float(values.max())
+            if not (math.isfinite(lo) and math.isfinite(hi)):
+                return "non_finite"
+            if lo < self.lower or hi > self.upper:
+                return "out_of_range"
         if self.frame is not None and frame_id != self.frame:
             return "wrong_frame"
         if stamp_ns < now_ns - self.max_age_ns:

@@ -34,6 +34,7 @@ from magbrake_msgs.msg import StepDone, Tick
 
 from ..config import RigConfig, load_config
 from ..em.base import MagneticState
+from .cdr import CdrReader
 from .qos import qos_of
 from .topics import DIAGNOSTICS, STEP_DONE, TICK
 
@@ -374,7 +375,15 @@ class _Participating:
     def join(self) -> None:
         """Subscribe to the ticks: call last in the subclass constructor, after any warm-up
         (JIT compilation), since the clock starts once every participant subscribed."""
-        self.create_subscription(Tick, TICK.name, self._on_tick, qos_of(TICK))
+        self.subscribe_decoded(Tick, TICK, self._on_tick)
+
+    def subscribe_decoded(self, msg_type: type, topic: Any, callback: Callable[[Any], None]) -> Any:
+        """Subscribe ``topic`` for ``callback``, which gets the message decoded from its bytes by
+        :class:`.cdr.CdrReader` (same field names; arrays for sequences): a third to a half of
+        the cost of rclpy building the message object, on every input of every tick."""
+        read = CdrReader(msg_type)
+        return self.create_subscription(msg_type, topic.name, lambda data: callback(read(data)),
+                                        qos_of(topic), raw=True)
 
     # -- inputs --------------------------------------------------------------------------
     def add_input(self, key: str, msg_type: type, topic: Any) -> None:
@@ -384,7 +393,7 @@ class _Participating:
         def on_message(msg: Any) -> None:
             self.keep(key, int(msg.tick), msg)
             self.try_advance()
-        self.create_subscription(msg_type, topic.name, on_message, qos_of(topic))
+        self.subscribe_decoded(msg_type, topic, on_message)
 
     def keep(self, key: str, tick: int, value: Any) -> None:
         """Store the input ``value`` of ``tick`` under ``key`` (the first one wins), unless it

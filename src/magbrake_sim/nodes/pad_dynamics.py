@@ -70,8 +70,7 @@ class PadDynamicsNode(Participant):
         gate = CommandGate("actuator_force", -limit, limit, held=np.zeros(self.n),
                            length=self.n, frame=RAIL_FRAME)
         self.command = CommandInput(self, gate, self.p, lambda m: m.force_n, "command")
-        self.create_subscription(ActuatorCommand, ACTUATOR_COMMAND.name, self.command.offer,
-                                 qos_of(ACTUATOR_COMMAND))
+        self.subscribe_decoded(ActuatorCommand, ACTUATOR_COMMAND, self.command.offer)
         self.add_input("loads", MagneticState, MAGNETIC_LOADS)
         self.pub = self.create_publisher(PadState, PAD_STATE.name, qos_of(PAD_STATE))
         self.messages = MessageRing(PadState)

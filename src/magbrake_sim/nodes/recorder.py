@@ -56,11 +56,10 @@ class RecorderNode(Participant):
         self.add_input("magnetic", MagneticState, MAGNETIC_STATE)
         if commands_from_sequence:
             self.inbox["supply"], self.inbox["actuator"] = {}, {}
-            self.create_subscription(SupplyCommand, SUPPLY_COMMAND.name,
-                                     lambda m: self._command("supply", m), qos_of(SUPPLY_COMMAND))
-            self.create_subscription(ActuatorCommand, ACTUATOR_COMMAND.name,
-                                     lambda m: self._command("actuator", m),
-                                     qos_of(ACTUATOR_COMMAND))
+            self.subscribe_decoded(SupplyCommand, SUPPLY_COMMAND,
+                                   lambda m: self._command("supply", m))
+            self.subscribe_decoded(ActuatorCommand, ACTUATOR_COMMAND,
+                                   lambda m: self._command("actuator", m))
         self.create_subscription(SequenceStatus, SEQUENCE_STATUS.name, self._on_status,
                                  qos_of(SEQUENCE_STATUS))
         self.join()

@@ -155,8 +155,7 @@ class SupplyCircuitNode(LifecycleParticipant):
         gate = CommandGate("supply_voltage", self.p["min_supply_voltage_v"],
                            self.p["max_supply_voltage_v"], held=safe.copy(), length=1)
         self.command = CommandInput(self, gate, self.p, lambda m: [m.supply_voltage_v], "command")
-        self.create_subscription(SupplyCommand, SUPPLY_COMMAND.name, self.command.offer,
-                                 qos_of(SUPPLY_COMMAND))
+        self.subscribe_decoded(SupplyCommand, SUPPLY_COMMAND, self.command.offer)
         self.add_input("magnetic", MagneticState, MAGNETIC_STATE)
         self.add_input("pads", PadState, PAD_STATE)
         self.pub = self.create_publisher(CircuitState, CIRCUIT_STATE.name, qos_of(CIRCUIT_STATE))

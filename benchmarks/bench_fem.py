@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from baseline import import_baseline
-from magbrake_sim.fem import MagnetostaticProblem, PadGeometry, build_mesh, pad_geometry
+from magbrake_sim.fem import MagnetostaticProblem, PadGeometry, air_gap_m, build_mesh, pad_geometry
 from magbrake_sim.fem.assembly import assemble_tangent
 from magbrake_sim.fem.models import FemModel
 from magbrake_sim.fem.post import maxwell_force
@@ -204,7 +204,7 @@ def cold_references(p: PadGeometry, dt_s: float, samples: int = 5,
     i, y = trajectory(t)
     refs = {}
     for k in np.linspace(0, len(t) - 1, samples).astype(int):
-        prob = MagnetostaticProblem(pad_geometry(p, max(y[k], p.contact_gap_m)),
+        prob = MagnetostaticProblem(pad_geometry(p, air_gap_m(p, y[k])),
                                     p.mesh_controls())
         sol = prob.solve({"winding": float(i[k])}, precondition_tangent=False)
         refs[int(k)] = np.array([maxwell_force(sol, "pad").force_N[1],

@@ -89,8 +89,8 @@ electromagnetic:
       rail_head_width_m: 0.072     # [paper] UIC 60 head (flat top: crown radii ignored)
       rail_head_height_m: 0.051    # [assumed] UIC 60 head simplified to a 72 × 51 mm box
       rail_length_m: 0.300         # [assumed] rail fraction under one pad
-      contact_gap_m: 1.0e-4        # [assumed] residual air of touching rough faces: y = 0
-                                   #   is solved at 0.1 mm (the map's first row)
+      contact_gap_m: 1.0e-4        # [assumed] residual air of touching rough faces: the
+                                   #   FEM solves gap y at air gap y + 0.1 mm (as g0 above)
       pad_bh_csv: bh_m19_silicon_steel.csv    # [paper] 3 % Si steel (Fig. 8's kind)
       rail_bh_csv: bh_1018_carbon_steel.csv   # [assumed] no published R260 rail curve
       symmetry: quarter            # [derived] the normal problem is symmetric in x and z

@@ -107,11 +107,12 @@ def test_contact_points_restore_a_tilted_pad(default_cfg):
 
 
 # (step [s], peak-current tolerance) per model. The magnetic circuit's error is not monotone
-# below 1e-4 s (below); the flux map's is first order (measured: -1.1 % at 1e-4 s, -0.53 % at
-# 2.5e-5 s, -0.26 % at 1.25e-5 s), and its peak lags by 1.6-3.3 steps (≤ 1.6e-4 s). Last:
-# the bound on the peak's time shift as (steps, seconds), the larger applies.
+# below 1e-4 s (below); the flux map's is first order (measured with the maps of 2026-12-13:
+# -0.39 % at 1e-4 s, -0.48 % at 5e-5 s, -0.18 % at 2.5e-5 s, -0.03 % at 1.25e-5 s), and its
+# broad peak lags by 7.1-8.0 steps (0.75 ms at 1e-4 s, 0.089 ms at 1.25e-5 s: first order).
+# Last: the bound on the peak's time shift as (steps, seconds), the larger applies.
 FIXED_STEP_CASES = {"magnetic_circuit": (((1e-4, 0.005), (2.5e-5, 0.0025)), (3, 0.0)),
-                    "flux_map": (((1e-4, 0.015), (2.5e-5, 0.0075)), (0, 2e-4))}
+                    "flux_map": (((1e-4, 0.015), (2.5e-5, 0.0075)), (10, 0.0))}
 
 
 @pytest.mark.parametrize("model", sorted(FIXED_STEP_CASES))

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from magbrake_sim.cli import main
-from magbrake_sim.fem import MagnetostaticProblem, PadGeometry, maxwell_force, pad_geometry
+from magbrake_sim.fem import (MagnetostaticProblem, PadGeometry, air_gap_m, maxwell_force,
+                              pad_geometry)
 from magbrake_sim.fem.models import FemModel, FluxMapModel
 from magbrake_sim.fem.tables import TableGrid, compute_map, fit_alpha
 
@@ -66,8 +67,9 @@ def test_fem_model_reuses_identical_pads_and_matches_direct_solve(coarse) -> Non
     st = model.evaluate(np.array([8.0, 8.0, 8.0]), pose)
     assert st.stats["unique_solves"] == 2
     assert st.flux_linkage_Wb[0] == st.flux_linkage_Wb[1]
-    direct = MagnetostaticProblem(pad_geometry(pad, 0.0021), pad.mesh_controls()).solve(
-        {"winding": 8.0})
+    # the models solve the mechanics' gap y at the air gap y + contact_gap_m
+    direct = MagnetostaticProblem(pad_geometry(pad, air_gap_m(pad, 0.0021)),
+                                  pad.mesh_controls()).solve({"winding": 8.0})
     # pad 3 used the deformed 2 mm mesh: remeshing at 2.1 mm changes results by mesh error only
     assert st.flux_linkage_Wb[2] == pytest.approx(direct.flux_linkage_Wb("winding"), rel=0.01)
     assert st.force_N[2, 1] == pytest.approx(maxwell_force(direct, "pad").force_N[1], rel=0.03)

@@ -48,3 +48,39 @@ def test_default_rig_uses_the_shipped_flux_maps():
     assert fmap.meta["key"] == key and fmap.meta["pad"] == _pad_of(cfg).to_dict()
     model = create_model("flux_map", cfg.with_changes(**{"pads.count": 1}))
     assert model.describe()["key"] == key
+
+
+# The shipped map against the complete model between its rows, near contact where the force
+# falls fastest (the map before its rows at 0.1-0.3 mm missed the FEM force there by up to
+# 50 %, and by 94 % at contact and 11 A). Measured when set, over 0.05-1.25 mm at 4.17 and
+# 11 A: force ≤ 4.0 % (4.17 A at 0.05 and 0.15 mm, the steepest), ψ ≤ 0.8 %.
+MAP_FORCE_RTOL = 0.06
+MAP_FLUX_RTOL = 0.015
+
+
+@pytest.mark.parametrize("gap_m", [5e-5, 1.5e-4, 2.5e-4, 4e-4])
+def test_shipped_map_matches_the_complete_model_between_its_rows(gap_m):
+    """Off the grid in gap (and in current: 4.17 A is the steady current per pad, 11 A the
+    peak after detachment), FluxMapModel against a direct solve on the map's own mesh at the
+    same air gap: spline interpolation error only."""
+    from magbrake_sim.fem import MagnetostaticProblem, air_gap_m, maxwell_force, pad_geometry
+    from magbrake_sim.fem.models import _pad_of
+
+    cfg = load_config(None).with_changes(**{"pads.count": 2})
+    pad = _pad_of(cfg)
+    model = create_model("flux_map", cfg)
+    pose = np.zeros((2, 6))
+    pose[:, 1] = gap_m
+    currents = np.array([4.17, 11.0])
+    got = model.evaluate(currents, pose)
+    prob = MagnetostaticProblem(pad_geometry(pad, air_gap_m(pad, gap_m)), pad.mesh_controls())
+    a0 = None
+    for k, i in enumerate(currents):
+        sol = prob.solve({"winding": float(i)}, a0=a0)
+        a0 = sol.a
+        force = maxwell_force(sol, "pad").force_N[1]
+        psi = sol.flux_linkage_Wb("winding")
+        assert got.force_N[k, 1] == pytest.approx(force, rel=MAP_FORCE_RTOL), \
+            f"{i} A, {gap_m * 1e3} mm: map {got.force_N[k, 1]:.1f} N, FEM {force:.1f} N"
+        assert got.flux_linkage_Wb[k] == pytest.approx(psi, rel=MAP_FLUX_RTOL), \
+            f"{i} A, {gap_m * 1e3} mm: map {got.flux_linkage_Wb[k]:.5f} Wb, FEM {psi:.5f} Wb"

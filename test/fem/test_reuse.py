@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 from fem_helpers import assert_models_agree_along
 
-from magbrake_sim.fem import MagnetostaticProblem, PadGeometry, maxwell_force, pad_geometry
+from magbrake_sim.fem import (MagnetostaticProblem, PadGeometry, air_gap_m, maxwell_force,
+                              pad_geometry)
 from magbrake_sim.fem.models import FemModel
 from magbrake_sim.fem.post import maxwell_force_and_derivative
 
@@ -78,7 +79,8 @@ def test_identical_pads_one_solve_per_step_and_wide_deformation(paper_pad) -> No
         b = narrow.evaluate(np.full(10, i), pose)
         assert a.stats["unique_solves"] == 1 and b.stats["unique_solves"] == 1
         assert np.all(a.force_N == a.force_N[0]) and np.all(a.flux_linkage_Wb == a.flux_linkage_Wb[0])
-        cold = MagnetostaticProblem(pad_geometry(paper_pad, y), paper_pad.mesh_controls()).solve(
+        cold = MagnetostaticProblem(pad_geometry(paper_pad, air_gap_m(paper_pad, y)),
+                                    paper_pad.mesh_controls()).solve(
             {"winding": i}, precondition_tangent=False)
         ref = np.array([maxwell_force(cold, "pad").force_N[1], cold.flux_linkage_Wb("winding"),
                         cold.incremental_inductance_H()["winding"]["winding"]])
@@ -136,7 +138,7 @@ STEP_REUSE_DERIVATIVE_RTOL = 3e-5  # L_inc, ∂ψ/∂y: first order in Δi/i ≤
 
 
 def test_step_reuse_in_contact_matches_solving_every_step(paper_pad) -> None:
-    """In contact (the pose clamped to the contact gap) with the current drifting by less
+    """In contact (the same residual air gap) with the current drifting by less
     than step_reuse_rtol = 1e-5: the first-order update of the last solve against solving
     at every step."""
     reuse, solve = FemModel(10, paper_pad), FemModel(10, paper_pad, step_reuse_rtol=0.0)
@@ -214,7 +216,7 @@ def test_round_off_in_the_pose_keeps_the_quarter_model(paper_pad) -> None:
     off = pose + np.array([[1.5e-30, 0.0, 4.6e-31, 4.1e-31, -1.3e-30, -8.1e-31]])
     assert np.all(np.abs(off - pose) < SYMMETRY_SNAP)
     a, b = exact.evaluate([8.0], pose), noisy.evaluate([8.0], off)
-    assert list(noisy._problems) == [("quarter", 3e-4)]
+    assert list(noisy._problems) == [("quarter", air_gap_m(paper_pad, 3e-4))]
     np.testing.assert_array_equal(a.force_N, b.force_N)
     np.testing.assert_array_equal(a.flux_linkage_Wb, b.flux_linkage_Wb)
 

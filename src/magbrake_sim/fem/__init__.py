@@ -10,11 +10,11 @@ maps), models (EM models), cli.
 """
 from .geometry import Body, Box, Coil, Geometry, Material, SymmetryPlane
 from .mesh import HexMesh, MeshControls, build_mesh
-from .pad import PadGeometry, pad_geometry
+from .pad import PadGeometry, air_gap_m, pad_geometry
 from .post import BodyForce, body_forces, maxwell_force, virtual_work_force
 from .problem import MagnetostaticProblem, Solution
 
 __all__ = ["Body", "Box", "Coil", "Geometry", "Material", "SymmetryPlane", "HexMesh",
-           "MeshControls", "build_mesh", "PadGeometry", "pad_geometry", "BodyForce",
+           "MeshControls", "build_mesh", "PadGeometry", "air_gap_m", "pad_geometry", "BodyForce",
            "body_forces", "maxwell_force", "virtual_work_force", "MagnetostaticProblem",
            "Solution"]

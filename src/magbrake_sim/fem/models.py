@@ -7,6 +7,11 @@ so force and flux linkage stay energy-consistent by construction (reciprocity ho
 for the interpolant). The grid is mirrored to negative currents (W' is even in i).
 Normal problem only: x, z, and the angles do not enter; force x, z and moments are zero.
 
+Both models take the mechanics' gap y (0 at contact) and solve the pad at the air gap
+y + ``contact_gap_m`` (:func:`magbrake_sim.fem.pad.air_gap_m`: the residual air of the
+touching rough faces, like the magnetic circuit's g0), so F(y) and ψ(y) are smooth from
+contact on and the maps' rows and ``fem`` answer the same question at every gap.
+
 ``FemModel`` solves the pad at each pad's current and pose: identical pads (same current and
 pose within ``reuse_rtol``) are solved once; each pose keeps a reference mesh that is
 deformed for nearby poses (warm start from the previous solution, chord iterations with the
@@ -18,7 +23,7 @@ default solver.TANGENT_CG_RTOL), and force and ∂(F, M)/∂i from one pass over
 whose rigidly moved cells keep the reference mesh's curls. Newton and the CG start from the
 secant extrapolation of the last two solves (A and ∂A/∂i); a chord solve that needed more than
 ``CHORD_REFRESH_STEPS`` steps factorises the tangent at its solution for the next steps. A
-step whose pose equals the last solve's (in contact: clamped to the contact gap) and whose
+step whose pose equals the last solve's (in contact: the same residual air gap) and whose
 current is within ``step_reuse_rtol`` of it takes that solve's results updated to first
 order in the current (test/fem/test_reuse.py states and checks the tolerances of every
 reuse, including ``remesh_fraction=1.5`` against remeshing at 0.25).
@@ -36,7 +41,7 @@ from ..em.base import ElectromagneticModel, MagneticState
 from ..em.flux_map_kernel import flux_map_packed, power_basis_tables
 from ..em.magnetic_circuit import OUT_COLUMNS, state_from_packed
 from .mesh import build_mesh
-from .pad import PadGeometry, pad_geometry
+from .pad import PadGeometry, air_gap_m, pad_geometry
 from .post import maxwell_force_and_derivative
 from .problem import MagnetostaticProblem, Solution
 from .solver import TANGENT_CG_RTOL
@@ -164,7 +169,7 @@ class FemModel(ElectromagneticModel):
         self._history: list[tuple[float, np.ndarray, Solution]] = []  # the last two solves
         # a remesh of the same topology starts from the latest solution and factor
         self.warm_remesh = warm_remesh
-        # a pose equal to the last solve's (after clamping to the contact gap) and a current
+        # a pose equal to the last solve's (in contact: the same residual air gap) and a current
         # within step_reuse_rtol of its current: that solve's results, updated to first order
         # in the current (exact derivatives L_inc, ∂(F, M)/∂i); 0 = always solve
         self.step_reuse_rtol = step_reuse_rtol
@@ -191,7 +196,7 @@ class FemModel(ElectromagneticModel):
 
     def _reference(self, pose: np.ndarray) -> tuple[tuple, MagnetostaticProblem, np.ndarray]:
         sym = self._symmetry(pose)
-        y = max(float(pose[1]), self.pad.contact_gap_m)
+        y = float(pose[1])  # the air gap (see _solve_one)
         best = None
         for key, prob in self._problems.items():
             if key[0] == sym and abs(y - key[1]) <= self.remesh_fraction * key[1]:
@@ -269,7 +274,7 @@ class FemModel(ElectromagneticModel):
 
     def _solve_one(self, current: float, pose: np.ndarray) -> dict[str, Any]:
         pose = np.array(pose, float)
-        pose[1] = max(float(pose[1]), self.pad.contact_gap_m)  # the smallest modelled gap
+        pose[1] = air_gap_m(self.pad, float(pose[1]))  # from here on pose[1] is the air gap
         # round-off of the mechanics (1e-30 m, rad) must not cost a full model: components
         # below SYMMETRY_SNAP are zero (their effect, ~SYMMETRY_SNAP / gap relative, is far
         # below the Newton tolerance)

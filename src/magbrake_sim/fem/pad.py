@@ -26,7 +26,7 @@ from ..materials import BHCurve
 from .geometry import Body, Box, Coil, Geometry, Material, SymmetryPlane
 from .mesh import MeshControls
 
-__all__ = ["PadGeometry", "pad_geometry", "data_path"]
+__all__ = ["PadGeometry", "air_gap_m", "pad_geometry", "data_path"]
 
 
 def data_path(name: str) -> Path:
@@ -40,6 +40,15 @@ def data_path(name: str) -> Path:
         if cand.is_file():
             return cand
     raise ConfigError(f"B-H table {name!r} not found in the package data or ../shared/data")
+
+
+def air_gap_m(pad: "PadGeometry", gap_m: float) -> float:
+    """The magnetic air gap of a pad whose face is ``gap_m`` above the rail (the mechanics'
+    gap, ≤ 0 in contact): the residual air of the touching rough faces, ``contact_gap_m``,
+    plus the separation, as the magnetic circuit's residual gap g0 (so the field and the force
+    are smooth functions of the gap from contact on). In contact (penetrations of a few µm
+    under the penalty contact) the air gap is the residual one."""
+    return pad.contact_gap_m + max(float(gap_m), 0.0)
 
 
 @dataclass(frozen=True)
@@ -61,7 +70,7 @@ class PadGeometry:
     rail_length_m: float = 0.300
     air_margin_m: float = 0.08  # far boundary distance from the parts
     enclosure_margin_m: float = 0.005  # Maxwell-stress surface distance from the pad/rail
-    contact_gap_m: float = 1e-4  # smallest modelled gap: residual air of touching rough faces
+    contact_gap_m: float = 1e-4  # residual air of touching rough faces (see air_gap_m)
     pad_bh_csv: str = "bh_m19_silicon_steel.csv"
     rail_bh_csv: str = "bh_1018_carbon_steel.csv"
     pad_mu_r: float | None = None  # linear pad iron instead of the B-H curve
@@ -109,7 +118,8 @@ def _material(name: str, csv: str, mu_r: float | None) -> Material:
 
 
 def pad_geometry(p: PadGeometry, gap_m: float, current_A: float = 0.0) -> Geometry:
-    """Geometry of one pad at air gap ``gap_m`` (clamped to ``contact_gap_m``) over its rail."""
+    """Geometry of one pad at air gap ``gap_m`` (at least ``contact_gap_m``) over its rail;
+    the models call it with :func:`air_gap_m` of the mechanics' gap."""
     if gap_m < 0:
         raise ConfigError(f"pad: expected gap_m >= 0, found {gap_m}")
     g = max(float(gap_m), p.contact_gap_m)

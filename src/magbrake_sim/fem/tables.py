@@ -28,14 +28,14 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import least_squares
 
-from .pad import PadGeometry, pad_geometry
+from .pad import PadGeometry, air_gap_m, pad_geometry
 from .post import maxwell_force
 from .problem import MagnetostaticProblem
 
 __all__ = ["TableGrid", "FluxForceMap", "compute_map", "fit_alpha", "write_tables",
            "table_key", "cached_map", "DEFAULT_GRID"]
 
-_FORMAT_VERSION = 1  # bump when the engine changes results
+_FORMAT_VERSION = 2  # bump when the engine changes results (2: gaps above the residual air gap)
 Y2_M = 0.35  # Section 4: the gap where the field is dispersed in air
 
 
@@ -46,9 +46,12 @@ class TableGrid:
     reference_current_A: float = 5.0  # i for L = Φ / i (about the rig's steady current)
 
 
+# Gaps are the mechanics' (0 = contact; the air gap adds the pad's residual contact_gap_m),
+# dense below 1 mm where the force falls fastest (a cubic in log(y + y_s) between 0 and
+# 0.5 mm alone missed the FEM force there by up to 50 %).
 DEFAULT_GRID = TableGrid(
-    gaps_m=(0.0, 0.0005, 0.001, 0.002, 0.004, 0.007, 0.012, 0.02, 0.035, 0.06, 0.1, 0.17,
-            0.35),
+    gaps_m=(0.0, 0.0001, 0.0002, 0.0003, 0.0005, 0.0007, 0.001, 0.0015, 0.002, 0.003, 0.004,
+            0.007, 0.012, 0.02, 0.035, 0.06, 0.1, 0.17, 0.35),
     currents_A=(0.0, 1.0, 2.5, 5.0, 7.5, 10.0, 15.0, 25.0, 40.0, 70.0, 100.0))
 
 
@@ -106,7 +109,7 @@ def compute_map(pad: PadGeometry, grid: TableGrid = DEFAULT_GRID,
     total = len(gaps) * len(currents)
     iterations = 0
     for j, y in enumerate(gaps):
-        prob = MagnetostaticProblem(pad_geometry(pad, y), pad.mesh_controls())
+        prob = MagnetostaticProblem(pad_geometry(pad, air_gap_m(pad, y)), pad.mesh_controls())
         a0 = None
         for k, i in enumerate(currents):
             sol = prob.solve({"winding": float(i)}, a0=a0)

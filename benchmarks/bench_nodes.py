@@ -308,8 +308,7 @@ def _fmt(value, fmt: str, scale: float = 1.0) -> str:
 
 
 # Part 1's cases: name -> (executor, lookahead, recorder, environment). "baseline" is the
-# graph of --baseline-src at its own defaults; "no-background" is "now" without SCHED_BATCH
-# for rig_sensors (common.background_priority).
+# graph of --baseline-src at its own defaults.
 CASES: dict[str, tuple[str, int, bool, dict[str, str]]] = {
     "baseline": ("baseline", 0, False, {}),
     "default-1": ("default", 1, False, {}),
@@ -317,7 +316,6 @@ CASES: dict[str, tuple[str, int, bool, dict[str, str]]] = {
     "default-16": ("default", 16, False, {}),
     "now": ("events", 16, False, {}),
     "now-recorder": ("events", 16, True, {}),
-    "no-background": ("events", 16, False, {"MAGBRAKE_BACKGROUND": "0"}),
 }
 DEFAULT_CASES = ["baseline", "default-1", "events-1", "default-16", "now", "now-recorder"]
 
@@ -341,10 +339,12 @@ def compare(listener: Listener, config: Path, duration_s: float, rounds: int,
                            baseline_src=baseline_src if executor == "baseline" else None)
             if "ticks_per_s" in res:
                 results[name].append((res["ticks_per_s"], res["cpu_ms_per_tick"]))
+            missing = "" if "ticks_per_s" in res else \
+                f"  (no figure: exit code {res['returncode']}, start or end not seen)"
             print(f"{name:14s} {executor:9s} {lookahead:9d} {('yes' if record else 'no'):>8s} "
                   f"{_fmt(res.get('ticks_per_s'), '%9.1f')} "
-                  f"{_fmt(res.get('cpu_ms_per_tick'), '%7.2fms')} {os.getloadavg()[0]:5.1f}",
-                  flush=True)
+                  f"{_fmt(res.get('cpu_ms_per_tick'), '%7.2fms')} {os.getloadavg()[0]:5.1f}"
+                  f"{missing}", flush=True)
     if rounds > 1:
         print("\nmedian over the rounds (range):")
         for name, runs in results.items():

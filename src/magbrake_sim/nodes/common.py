@@ -39,8 +39,7 @@ from .qos import qos_of
 from .topics import DIAGNOSTICS, STEP_DONE, TICK
 
 __all__ = ["MAX_LOOKAHEAD_TICKS", "ACK_STRIDE_TICKS", "EXECUTOR_ENV", "make_executor",
-           "spin_until_shutdown", "freeze_heap", "single_thread_blas", "background_priority",
-           "BACKGROUND_ENV", "spin_node", "ParamSpec", "declare", "farray", "nparray", "stamp_of",
+           "spin_until_shutdown", "freeze_heap", "single_thread_blas", "spin_node", "ParamSpec", "declare", "farray", "nparray", "stamp_of",
            "set_stamp", "time_ns_of", "load_rig_config", "magnetic_from_msg", "MessageRing",
            "Participant", "LifecycleParticipant", "DiagnosticsReporter", "STEADY", "RuntimeStats"]
 
@@ -190,38 +189,12 @@ def single_thread_blas() -> list[str]:
     return changed
 
 
-BACKGROUND_ENV = "MAGBRAKE_BACKGROUND"  # 0: no SCHED_BATCH for off-critical-path nodes
-
-
-def background_priority() -> bool:
-    """Put this process (and the threads it creates from now on) under SCHED_BATCH, unless
-    MAGBRAKE_BACKGROUND=0. For a node off the lockstep critical path (rig_sensors): woken by
-    every circuit and pad state, a batch task does not preempt the running one, so the nodes
-    that the next tick waits for (EM solver, test sequence, circuit) get the core first and the
-    instruments run in the gaps (benchmarks/results_nodes.md). It keeps its nice level, hence
-    its fair share of CPU under load. Unprivileged; call before rclpy.init (DDS threads inherit
-    it). Returns whether it was applied."""
-    import os
-
-    if os.environ.get(BACKGROUND_ENV, "1") == "0" or not hasattr(os, "SCHED_BATCH"):
-        return False
-    try:
-        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
-    except OSError:  # pragma: no cover - refused by the system: run as a normal task
-        return False
-    return True
-
-
-def spin_node(factory: Callable[[], Node], args: list[str] | None = None, *,
-              background: bool = False) -> None:
-    """main() of a node executable: init, spin until Ctrl-C or external shutdown.
-    ``background``: the node is off the critical path (:func:`background_priority`)."""
+def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> None:
+    """main() of a node executable: init, spin until Ctrl-C or external shutdown."""
     from rclpy.executors import ExternalShutdownException
 
     import rclpy
 
-    if background:
-        background_priority()
     try:
         with rclpy.init(args=args):
             single_thread_blas()

@@ -84,9 +84,7 @@ class RigSensorsNode(Participant):
 
 
 def main(args: list[str] | None = None) -> None:
-    # Off the critical path: no participant waits for the instruments (the clock's window does,
-    # 16 ticks later), so they yield the core to the nodes that do.
-    spin_node(RigSensorsNode, args, background=True)
+    spin_node(RigSensorsNode, args)
 
 
 if __name__ == "__main__":

@@ -4,8 +4,11 @@ Two ways to advance the coupled system share every sub-model:
 - :meth:`Rig.derivatives` is the monolithic right-hand side for the stiff integrator;
 - :meth:`Rig.step` is the fixed-step partitioned scheme the ROS graph also runs within one
   tick: (1) circuit (backward Euler with the flux-linkage sensitivities of the start of the
-  step), (2) electromagnetics at the new currents, (3) mechanics (semi-implicit, contact
-  implicit). Its splitting error is first order in the step.
+  step) and (2) mechanics (semi-implicit, contact implicit, with the magnetic force and moment
+  of the start of the step), independent of each other, then (3) electromagnetics at the new
+  currents and pose, the next step's start: one EM evaluation per step. Its splitting error
+  is first order in the step (docs/nodes.md compares it with the two-evaluation variant it
+  replaced: more accurate at every step measured, and half the model evaluations).
 """
 from __future__ import annotations
 
@@ -245,7 +248,8 @@ class Rig:
 
     def step(self, state: RigState, dt_s: float, set_voltage_V: float | None = None,
              actuator_force_N: np.ndarray | None = None) -> RigState:
-        """One fixed step of the partitioned scheme (circuit → EM → mechanics)."""
+        """One fixed step of the partitioned scheme (circuit and mechanics from the start of the
+        step, then EM at the end: see the module docstring)."""
         t = state.t_s
         if set_voltage_V is None:
             set_voltage_V = self.circuit.profile(t)
@@ -257,20 +261,19 @@ class Rig:
         j, temperature = self.circuit.step(dt_s, set_voltage_V, state.branch_current_A,
                                            state.temperature_C, m0.incremental_inductance_H, emf)
         i = self.circuit.pad_currents(j)
-        m1 = self.em.evaluate(i, pose)
         if actuator_force_N is None:
             actuator_force_N = self.sequence.actuator_force(t, pose[:, 1], rate[:, 1])
-        mech = self.mechanics.step(dt_s, state.mech, m1, actuator_force_N)
+        mech = self.mechanics.step(dt_s, state.mech, m0, actuator_force_N)
         supply_power, loss_power, _ = self._power_terms(set_voltage_V, j, state.temperature_C, i,
-                                                        m1, rate)
+                                                        m0, rate)
         new = RigState(t + dt_s, j, temperature, mech)
         pose1, rate1 = self.mechanics.face_pose(mech)
-        m2 = self.em.evaluate(i, pose1)
-        new.magnetic = m2
+        m1 = self.em.evaluate(i, pose1)
+        new.magnetic = m1
         new.supply_energy_J = state.supply_energy_J + dt_s * supply_power
         new.resistive_loss_J = state.resistive_loss_J + dt_s * loss_power
         new.mechanical_work_J = state.mechanical_work_J + float(
-            np.sum(0.5 * (m1.generalized_force + m2.generalized_force) * (pose1 - pose)))
+            np.sum(0.5 * (m0.generalized_force + m1.generalized_force) * (pose1 - pose)))
         return new
 
     # -- what the controller and the instruments see ------------------------------------

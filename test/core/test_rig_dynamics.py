@@ -107,10 +107,11 @@ def test_contact_points_restore_a_tilted_pad(default_cfg):
 
 
 # (step [s], peak-current tolerance) per model. The magnetic circuit's error is not monotone
-# below 1e-4 s (below); the flux map's is first order (measured with the maps of 2026-12-13:
-# -0.39 % at 1e-4 s, -0.48 % at 5e-5 s, -0.18 % at 2.5e-5 s, -0.03 % at 1.25e-5 s), and its
-# broad peak lags by 7.1-8.0 steps (0.75 ms at 1e-4 s, 0.089 ms at 1.25e-5 s: first order).
-# Last: the bound on the peak's time shift as (steps, seconds), the larger applies.
+# below 1e-4 s (below); measured with the one-evaluation scheme and the maps of 2026-12-13:
+# flux_map peak -0.56 % at 1e-4 s, +0.14 % at 5e-5 s, +0.13 % at 2.5e-5 s, its broad peak
+# lagging by 6.0-6.5 steps (first order: 0.65 ms at 1e-4 s, 0.076 ms at 1.25e-5 s);
+# magnetic_circuit -0.39 % / -0.32 % / +0.03 %, lag below one step. Last: the bound on the
+# peak's time shift as (steps, seconds), the larger applies.
 FIXED_STEP_CASES = {"magnetic_circuit": (((1e-4, 0.005), (2.5e-5, 0.0025)), (3, 0.0)),
                     "flux_map": (((1e-4, 0.015), (2.5e-5, 0.0075)), (10, 0.0))}
 

@@ -25,9 +25,9 @@ PACING_TOLERANCE = 0.10  # real time at rate factor 1: achieved rate within 10 %
 SETPOINT_TOL = 0.01  # the example controller holds the set-point within 1 %
 DEADLINE_S = 60.0  # [s] deadline for discovery and for a graph to react
 # The default rig's model (flux_map) makes the fixed-step scheme's current peak lag the stiff
-# one by a few steps (test/core/test_rig_dynamics.py FIXED_STEP_CASES: up to 2e-4 s for one
-# pad); measured for the default 10-pad rig at the 50 µs tick: 2.19e-4 s. The graph
-# reproduces the fixed-step simulator exactly, so it lags alike.
+# one by a few steps (test/core/test_rig_dynamics.py FIXED_STEP_CASES); measured for the
+# default 10-pad rig at the 50 µs tick: 1.3e-4 s (2.6 steps). The graph reproduces the
+# fixed-step simulator exactly, so it lags alike.
 PEAK_LAG_S = 2.5e-4
 
 

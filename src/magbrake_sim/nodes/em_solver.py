@@ -1,10 +1,9 @@
 """``em_solver``: the electromagnetic model of all pads (any model of the core's registry,
 chosen by the ``model`` parameter; the complete FEM one as soon as magbrake_sim.fem provides it).
 
-Two evaluations per tick, as ``Rig.step`` does: at the tick's new currents and the pads'
-start-of-tick pose (published on /magbrake/em/loads, what the pad dynamics integrate), then,
-once the pads moved, at the end-of-tick pose (/magbrake/em/state, the magnetic state of tick n
-the circuit uses for tick n+1). Tick 0 publishes only the state.
+One evaluation per tick, as ``Rig.step`` does: at the currents and the pose of tick n
+(/magbrake/em/state), which both the circuit (inductance, ∂ψ/∂x) and the pad dynamics (force,
+moment) use for tick n+1.
 """
 from __future__ import annotations
 
@@ -19,7 +18,7 @@ from ..em import MODEL_NAMES, MagneticState as CoreMagneticState, create_model
 from .common import (DiagnosticsReporter, MessageRing, ParamSpec, Participant, declare, farray,
                      load_rig_config, nparray, set_stamp, spin_node)
 from .qos import qos_of
-from .topics import CIRCUIT_STATE, MAGNETIC_LOADS, MAGNETIC_STATE, PAD_STATE, RAIL_FRAME
+from .topics import CIRCUIT_STATE, MAGNETIC_STATE, PAD_STATE, RAIL_FRAME
 
 __all__ = ["EmSolverNode", "main", "to_msg"]
 
@@ -67,16 +66,12 @@ class EmSolverNode(Participant):
         cfg = load_rig_config(self.p["config_file"])
         self.model = create_model(self.p["model"] or cfg.electromagnetic.model, cfg)
         self.n = cfg.pads.count
-        self.loads_tick = 0  # newest tick whose loads (first evaluation) were published
         self.max_residual = 0.0
         self.unconverged = 0
         self.add_input("circuit", CircuitState, CIRCUIT_STATE)
         self.add_input("pads", PadState, PAD_STATE)
-        self.loads_pub = self.create_publisher(MagneticState, MAGNETIC_LOADS.name,
-                                               qos_of(MAGNETIC_LOADS))
         self.state_pub = self.create_publisher(MagneticState, MAGNETIC_STATE.name,
                                                qos_of(MAGNETIC_STATE))
-        self.loads_messages = MessageRing(MagneticState)
         self.state_messages = MessageRing(MagneticState)
         self.diagnostics = DiagnosticsReporter(self, f"magbrake em ({self.model.name})",
                                                self._diagnostics)
@@ -95,50 +90,18 @@ class EmSolverNode(Participant):
         self.unconverged += not msg.solver.converged
         return msg
 
-    def try_advance(self) -> None:
-        # First evaluation of tick n: needs the new currents and the pose of tick n-1.
-        tick = self.done_tick + 1
-        if tick > 0 and self.opened_tick >= tick and self.loads_tick < tick and \
-                self.has("circuit", tick) and self.has("pads", tick - 1):
-            current = nparray(self.get("circuit", tick).pad_current_a)
-            pose = nparray(self.get("pads", tick - 1).pose, (self.n, 6))
-            msg = self._evaluate(tick, current, pose, self.loads_messages)
-            self.loads_pub.publish(msg)
-            self.loads_tick = tick
-            self._loads_msg = msg
-        super().try_advance()
-
     def ready(self, tick: int) -> bool:
-        return (tick == 0 or self.loads_tick >= tick) and self.has("circuit", tick) and \
-            self.has("pads", tick)
+        return self.has("circuit", tick) and self.has("pads", tick)
 
     def compute(self, tick: int) -> list[tuple[Any, Any]]:
         current = nparray(self.get("circuit", tick).pad_current_a)
         pose = nparray(self.get("pads", tick).pose, (self.n, 6))
-        outputs = [(self.state_pub, self._evaluate(tick, current, pose, self.state_messages))]
-        if tick > 0:  # re-published with the state when the tick is repeated
-            outputs.insert(0, (_Republish(self.loads_pub), self._loads_msg))
-        return outputs
+        return [(self.state_pub, self._evaluate(tick, current, pose, self.state_messages))]
 
     def _diagnostics(self) -> tuple[int, str, dict[str, str]]:
         values = {**self.runtime.report(), "model": self.model.name,
                   "max_residual": f"{self.max_residual:.3e}", "unconverged": str(self.unconverged)}
         return (1 if self.unconverged else 0), f"model {self.model.name}", values
-
-
-class _Republish:
-    """The loads were published when computed; on a normal tick do not publish them again,
-    on a repeated tick (``Participant._on_tick``) the real publisher is used."""
-
-    def __init__(self, pub: Any) -> None:
-        self._pub = pub
-        self._first = True
-
-    def publish(self, msg: Any) -> None:
-        if self._first:
-            self._first = False
-            return
-        self._pub.publish(msg)
 
 
 def main(args: list[str] | None = None) -> None:

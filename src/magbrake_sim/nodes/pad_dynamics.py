@@ -1,7 +1,8 @@
 """``pad_dynamics``: the pads as rigid bodies on the rail (the core's PadMechanics), all n pads.
 
-Tick n: ``PadMechanics.step`` from the state of tick n-1 with the magnetic loads of tick n (EM
-at the new currents, start-of-tick pose) and the actuator command of tick n-1. Publishes the
+Tick n: ``PadMechanics.step`` from the state of tick n-1 with the magnetic state of tick n-1
+(force and moment at the currents and pose of tick n-1, /magbrake/em/state) and the actuator
+command of tick n-1, as ``Rig.step`` does. Publishes the
 pads' state, their poses on /tf (rail -> pad_k, at ``tf_rate_hz`` of simulation time) and
 their shapes as markers.
 """
@@ -22,7 +23,7 @@ from .common import (DiagnosticsReporter, MessageRing, ParamSpec, Participant, d
                      load_rig_config, magnetic_from_msg, set_stamp, spin_node, stamp_of)
 from .qos import qos_of
 from .supply_circuit import COMMAND_PARAMS, CommandInput, validate_command_params
-from .topics import ACTUATOR_COMMAND, MAGNETIC_LOADS, MARKERS, PAD_STATE, RAIL_FRAME, TF, pad_frame
+from .topics import ACTUATOR_COMMAND, MAGNETIC_STATE, MARKERS, PAD_STATE, RAIL_FRAME, TF, pad_frame
 
 try:  # the ros-* wheels have no tf2_msgs; magbrake_msgs' pip build supplies it when missing
     from tf2_msgs.msg import TFMessage
@@ -71,7 +72,7 @@ class PadDynamicsNode(Participant):
                            length=self.n, frame=RAIL_FRAME)
         self.command = CommandInput(self, gate, self.p, lambda m: m.force_n, "command")
         self.subscribe_decoded(ActuatorCommand, ACTUATOR_COMMAND, self.command.offer)
-        self.add_input("loads", MagneticState, MAGNETIC_LOADS)
+        self.add_input("magnetic", MagneticState, MAGNETIC_STATE)
         self.pub = self.create_publisher(PadState, PAD_STATE.name, qos_of(PAD_STATE))
         self.messages = MessageRing(PadState)
         self._pose = np.zeros((self.n, 6))  # of the newest tick computed, for /tf
@@ -86,12 +87,12 @@ class PadDynamicsNode(Participant):
         self.join()
 
     def ready(self, tick: int) -> bool:
-        return tick == 0 or (self.has("loads", tick) and self.command.ready(tick))
+        return tick == 0 or (self.has("magnetic", tick - 1) and self.command.ready(tick))
 
     def compute(self, tick: int) -> list[tuple[Any, Any]]:
         force = self.command.value(tick, np.zeros(self.n))
         if tick > 0:
-            loads = magnetic_from_msg(self.get("loads", tick), self.n)
+            loads = magnetic_from_msg(self.get("magnetic", tick - 1), self.n)
             self.state = self.mechanics.step(self.dt_ns * 1e-9, self.state, loads, force)
         pose, rate = self.mechanics.face_pose(self.state)
         contact, _, normal = self.mechanics.contact_forces(self.state)

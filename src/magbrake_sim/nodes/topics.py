@@ -16,7 +16,7 @@ from typing import Final, NamedTuple
 __all__ = [
     "TopicSpec", "QoSSpec", "SENSOR_DATA", "RELIABLE_COMMAND", "LATCHED_STATUS", "LOCKSTEP",
     "CLOCK", "TICK", "STEP_DONE", "CLOCK_STATUS", "CIRCUIT_STATE", "MAGNETIC_STATE", "PAD_STATE",
-    "MAGNETIC_LOADS", "SEQUENCE_STATUS",
+    "SEQUENCE_STATUS",
     "SUPPLY_COMMAND", "ACTUATOR_COMMAND", "INSTRUMENT_READINGS", "DIAGNOSTICS", "TF",
     "TF_STATIC", "MARKERS", "TOPICS", "SRV_START", "SRV_PAUSE", "SRV_RESUME", "SRV_STEP",
     "SERVICES", "RAIL_FRAME", "pad_frame", "LOCKSTEP_OUTPUTS",
@@ -64,10 +64,6 @@ CIRCUIT_STATE: Final = TopicSpec(
 MAGNETIC_STATE: Final = TopicSpec(
     "/magbrake/em/state", "magbrake_msgs/msg/MagneticState", LOCKSTEP)
 PAD_STATE: Final = TopicSpec("/magbrake/pads/state", "magbrake_msgs/msg/PadState", LOCKSTEP)
-# The EM evaluation at the tick's new currents and the start-of-tick pose, which the pad
-# dynamics integrate (MAGNETIC_STATE is the one at the end-of-tick pose; docs/nodes.md).
-MAGNETIC_LOADS: Final = TopicSpec(
-    "/magbrake/em/loads", "magbrake_msgs/msg/MagneticState", LOCKSTEP)
 SEQUENCE_STATUS: Final = TopicSpec(
     "/magbrake/sequence/status", "magbrake_msgs/msg/SequenceStatus", LATCHED_STATUS)
 # Commands, from the test sequence or an external controller.
@@ -88,13 +84,13 @@ MARKERS: Final = TopicSpec(
 
 TOPICS: Final[tuple[TopicSpec, ...]] = (
     CLOCK, TICK, STEP_DONE, CLOCK_STATUS, CIRCUIT_STATE, MAGNETIC_STATE, PAD_STATE,
-    MAGNETIC_LOADS, SEQUENCE_STATUS, SUPPLY_COMMAND, ACTUATOR_COMMAND, INSTRUMENT_READINGS,
+    SEQUENCE_STATUS, SUPPLY_COMMAND, ACTUATOR_COMMAND, INSTRUMENT_READINGS,
     DIAGNOSTICS, TF, TF_STATIC, MARKERS,
 )
 
 # The per-tick outputs of the physics participants (stamped t_n, carrying the tick index n).
 LOCKSTEP_OUTPUTS: Final[tuple[TopicSpec, ...]] = (
-    CIRCUIT_STATE, MAGNETIC_LOADS, MAGNETIC_STATE, PAD_STATE)
+    CIRCUIT_STATE, MAGNETIC_STATE, PAD_STATE)
 
 # Clock services (std_srvs/srv/Trigger, except step).
 SRV_START: Final = ("/magbrake/clock/start", "std_srvs/srv/Trigger")

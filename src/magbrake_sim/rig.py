@@ -68,6 +68,35 @@ def _em_model(cfg: RigConfig) -> ElectromagneticModel:
     return copy.deepcopy(model)
 
 
+def supply_power_and_loss_W(circuit: SupplyCircuit, set_voltage_V: float,
+                            supply_current_A: float, resistance_ohm: np.ndarray,
+                            pad_current_A: np.ndarray) -> tuple[float, float]:
+    """Supply power V_set I_s and resistive loss [W]: windings of ``resistance_ohm``, the
+    common resistance, and the fold-back droop, which dissipates inside the supply."""
+    v = circuit.effective_supply_voltage(set_voltage_V, supply_current_A)
+    return power_and_loss(float(set_voltage_V), v, supply_current_A,
+                          circuit.params.common_resistance_ohm,
+                          float(np.sum(resistance_ohm * pad_current_A * pad_current_A)))
+
+
+def field_work_J(generalized_force_start: np.ndarray, generalized_force_end: np.ndarray,
+                 pose_start: np.ndarray, pose_end: np.ndarray) -> float:
+    """Work done by the field on the pads over a step (trapezoidal rule in the generalised
+    force along the face poses' change)."""
+    return float(np.sum(0.5 * (generalized_force_start + generalized_force_end)
+                        * (pose_end - pose_start)))
+
+
+def energy_balance(supply_J: float, resistive_loss_J: float, magnetic_energy_J: float,
+                   mechanical_work_J: float) -> dict[str, float]:
+    """The summary's energy balance of a run (magnetic energy: its change over the run)."""
+    residual = supply_J - resistive_loss_J - magnetic_energy_J - mechanical_work_J
+    return {"supply_J": supply_J, "resistive_loss_J": resistive_loss_J,
+            "magnetic_energy_J": magnetic_energy_J, "mechanical_work_J": mechanical_work_J,
+            "residual_J": residual,
+            "relative_residual": residual / supply_J if supply_J else 0.0}
+
+
 @dataclass
 class RigState:
     """Everything that evolves. Energies are running integrals for the energy balance."""
@@ -161,12 +190,9 @@ class Rig:
         return i, pose, rate, self.em.evaluate(i, pose)
 
     def _power_terms(self, set_voltage_V, j, temperature_C, i, magnetic, rate):
-        supply = self.circuit.supply_current(j)
-        v = self.circuit.effective_supply_voltage(set_voltage_V, supply)
-        r = self.circuit.resistance_ohm(temperature_C)
-        supply_power, loss = power_and_loss(float(set_voltage_V), v, supply,
-                                            self.circuit.params.common_resistance_ohm,
-                                            float(np.sum(r * i * i)))
+        supply_power, loss = supply_power_and_loss_W(
+            self.circuit, set_voltage_V, self.circuit.supply_current(j),
+            self.circuit.resistance_ohm(temperature_C), i)
         mech_power = float(np.sum(magnetic.generalized_force * rate))
         return supply_power, loss, mech_power
 
@@ -272,8 +298,8 @@ class Rig:
         new.magnetic = m1
         new.supply_energy_J = state.supply_energy_J + dt_s * supply_power
         new.resistive_loss_J = state.resistive_loss_J + dt_s * loss_power
-        new.mechanical_work_J = state.mechanical_work_J + float(
-            np.sum(0.5 * (m0.generalized_force + m1.generalized_force) * (pose1 - pose)))
+        new.mechanical_work_J = state.mechanical_work_J + field_work_J(
+            m0.generalized_force, m1.generalized_force, pose, pose1)
         return new
 
     # -- what the controller and the instruments see ------------------------------------

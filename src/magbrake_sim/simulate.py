@@ -22,7 +22,7 @@ from scipy.integrate import BDF, LSODA, Radau
 
 from .config import RigConfig
 from .errors import SolverError
-from .rig import Rig, RigState
+from .rig import Rig, RigState, energy_balance
 
 __all__ = ["simulate", "SimulationResult", "Progress"]
 
@@ -424,30 +424,30 @@ def _record_until(recorder, rig: Rig, dense, t_end: float, energy, voltage, exte
         recorder.advance()
 
 
+def run_parameters(cfg: RigConfig, supply_voltage_V: float) -> dict[str, float]:
+    """The summary's ``parameters``: the rig's electrical figures (pad 1's for per-pad ones)."""
+    pad = cfg.pad_parameters()[0]
+    return {"supply_voltage_V": supply_voltage_V, "pad_resistance_ohm": pad.resistance_ohm,
+            "ammeter_resistance_ohm": cfg.circuit.ammeter_resistance_ohm,
+            "supply_resistance_ohm": cfg.circuit.supply_resistance_ohm, "turns": pad.turns}
+
+
 def _summary(rig: Rig, state: RigState, tracker: _Tracker, stats, wall_s, method, voltage,
              t_start, magnetic_energy_start, energy_start):
     cfg = rig.cfg
-    pads = cfg.pad_parameters()
     seq = rig.sequence
     pad1 = [d for d in seq.detachments if d.pad == 1]
     supply = state.supply_energy_J - energy_start[0]
     loss = state.resistive_loss_J - energy_start[1]
     work = state.mechanical_work_J - energy_start[2]
     magnetic_energy = rig.magnetic_energy_J(state) - magnetic_energy_start
-    residual = supply - loss - magnetic_energy - work
     sim_time = state.t_s - t_start
     return {
         "model": rig.em.name,
         "pads": rig.pads,
         "topology": rig.circuit.topology,
         "method": method,
-        "parameters": {
-            "supply_voltage_V": voltage(0.0),
-            "pad_resistance_ohm": pads[0].resistance_ohm,
-            "ammeter_resistance_ohm": cfg.circuit.ammeter_resistance_ohm,
-            "supply_resistance_ohm": cfg.circuit.supply_resistance_ohm,
-            "turns": pads[0].turns,
-        },
+        "parameters": run_parameters(cfg, voltage(0.0)),
         "model_parameters": rig.em.describe(),
         "sim_time_s": sim_time,
         "wall_time_s": wall_s,
@@ -461,13 +461,6 @@ def _summary(rig: Rig, state: RigState, tracker: _Tracker, stats, wall_s, method
         "peak_load_cell_N": tracker.peak_load_cell_N,
         "t_peak_load_cell_s": tracker.t_peak_load_s,
         "phases": [{"t_s": t, "phase": p} for t, p in seq.phase_log],
-        "energy_balance": {  # over the run; magnetic energy is its change
-            "supply_J": supply,
-            "resistive_loss_J": loss,
-            "magnetic_energy_J": magnetic_energy,
-            "mechanical_work_J": work,
-            "residual_J": residual,
-            "relative_residual": residual / supply if supply else 0.0,
-        },
+        "energy_balance": energy_balance(supply, loss, magnetic_energy, work),
         "integrator": stats,
     }

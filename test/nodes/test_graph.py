@@ -62,6 +62,18 @@ def test_lockstep_graph_matches_the_in_process_simulator_and_repeats_exactly(gra
     assert graph_summary["detachments"], "no detachment in the graph run"
     assert graph_summary["detachments"][0]["load_cell_N"] == pytest.approx(
         reference["detachments"][0]["load_cell_N"], rel=REL_TOL)
+    # The same summary.json: every key of the in-process one but the integrator's statistics,
+    # the same parameters, and the energy balance of the same scheme (same formulas, from the
+    # nodes' messages: equal to rounding).
+    assert set(reference) - set(graph_summary) == {"integrator"}
+    assert graph_summary["parameters"] == reference["parameters"]
+    assert graph_summary["model_parameters"]["model"] == reference["model_parameters"]["model"]
+    for key, value in reference["energy_balance"].items():
+        if key not in ("residual_J", "relative_residual"):
+            assert graph_summary["energy_balance"][key] == pytest.approx(value, rel=1e-9), key
+    assert abs(graph_summary["energy_balance"]["residual_J"] -
+               reference["energy_balance"]["residual_J"]) <= 1e-9 * reference[
+        "energy_balance"]["supply_J"]
 
     # Deterministic: the same numbers whether the nodes share a process or not, run after run.
     first = _timeseries(tmp_path / "processes")

@@ -19,6 +19,9 @@ from magbrake_msgs.msg import (ActuatorCommand, CircuitState, MagneticState, Pad
 
 from ..circuit import SupplyCircuit
 from ..config import RigConfig
+from ..em import create_model
+from ..rig import energy_balance, field_work_J, supply_power_and_loss_W
+from ..simulate import run_parameters
 from .common import Participant, nparray, time_ns_of
 from .qos import qos_of
 from .topics import (ACTUATOR_COMMAND, CIRCUIT_STATE, MAGNETIC_STATE, PAD_STATE, SEQUENCE_STATUS,
@@ -51,6 +54,11 @@ class RecorderNode(Participant):
         self.wall_start = time.perf_counter()
         self.wall_s = 0.0
         self.last_tick = -1
+        # Energy integrals as Rig.step accumulates them (supply, resistive loss, field work), the
+        # magnetic energy of tick 0, and what a tick needs of the one before it.
+        self.energy = np.zeros(3)
+        self.magnetic_energy_start_J: float | None = None
+        self._previous: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
         self.add_input("circuit", CircuitState, CIRCUIT_STATE)
         self.add_input("pads", PadState, PAD_STATE)
         self.add_input("magnetic", MagneticState, MAGNETIC_STATE)
@@ -106,12 +114,48 @@ class RecorderNode(Participant):
         if t_ns >= self.next_ns - 1:
             self.rows.append((tick, row))
             self.next_ns += self.interval_ns
+        magnetic_energy = self._energies(tick, circuit, pads, mag, current, supply)
         self.last_tick = tick
         self.wall_s = time.perf_counter() - self.wall_start
-        self.recent[tick] = (row, self.wall_s)
+        self.recent[tick] = (row, self.wall_s, self.energy.copy(), magnetic_energy)
         for old in [k for k in self.recent if k <= tick - self.history_ticks]:
             del self.recent[old]
         return []
+
+    def _energies(self, tick: int, circuit: Any, pads: Any, mag: Any, current: np.ndarray,
+                  supply: float) -> float:
+        """Add tick's step to the energy integrals (the formulas of Rig.step: the supply
+        voltage set for the tick, the resistances at the start of the tick); returns the
+        magnetic energy at the tick."""
+        force = np.concatenate([nparray(mag.force_n, (self.n, 3)),
+                                nparray(mag.moment_nm, (self.n, 3))], axis=1)
+        pose = nparray(pads.pose, (self.n, 6))
+        if self._previous is not None:
+            set_voltage, resistance, force_before, pose_before = self._previous
+            if self.commands_from_sequence and self.has("supply", tick - 1):
+                set_voltage = float(self.get("supply", tick - 1).supply_voltage_v)
+            else:  # an external controller: the terminal voltage (no fold-back droop)
+                set_voltage = float(circuit.supply_voltage_v)
+            power, loss = supply_power_and_loss_W(self.circuit, set_voltage, supply, resistance,
+                                                  current)
+            dt_s = self.dt_ns * 1e-9
+            self.energy += (dt_s * power, dt_s * loss,
+                            field_work_J(force_before, force, pose_before, pose))
+        self._previous = (0.0, nparray(circuit.winding_resistance_ohm).copy(), force, pose.copy())
+        magnetic_energy = float(np.sum(nparray(mag.energy_j))) + \
+            self.circuit.mutual_energy_J(current)
+        if self.magnetic_energy_start_J is None:
+            self.magnetic_energy_start_J = magnetic_energy
+        return magnetic_energy
+
+    def _model_parameters(self) -> dict[str, Any]:
+        """The in-process summary's ``model_parameters``: the model the EM solver ran
+        (``describe()`` of the same model built from the same configuration)."""
+        name = self.model or self.cfg.electromagnetic.model
+        try:
+            return create_model(name, self.cfg).describe()
+        except Exception as exc:  # the summary must not be lost for a description
+            return {"model": name, "error": str(exc)}
 
     def _final(self, final_tick: int | None) -> int:
         """The last tick of the results: the clock's final tick if given and recorded."""
@@ -145,6 +189,8 @@ class RecorderNode(Participant):
         peak_current = max(peaks, key=lambda p: p[2], default=(0, 0.0, -math.inf, -math.inf))
         peak_load = max(peaks, key=lambda p: p[3], default=(0, 0.0, -math.inf, -math.inf))
         wall_s = self.recent[final][1] if final in self.recent else self.wall_s
+        energy, magnetic_energy = (self.recent[final][2:] if final in self.recent else
+                                   (self.energy, self.magnetic_energy_start_J or 0.0))
         status = self.sequence_status
         detachments, phases, steady = [], [], None
         if status is not None:
@@ -158,20 +204,27 @@ class RecorderNode(Participant):
             if pull and ts["t_s"].size:
                 steady = float(np.interp(pull[0], ts["t_s"], ts["ammeter_current_A"]))
         sim_time = final * self.dt_ns * 1e-9 if final >= 0 else 0.0
+        supply_voltage = float(ts["supply_voltage_V"][0]) if ts["t_s"].size else 0.0
         return {
             "model": self.model, "pads": self.n, "topology": self.cfg.circuit.topology,
-            "method": self.method, "tick_s": self.dt_ns * 1e-9, "ticks": final + 1,
+            "method": self.method, "parameters": run_parameters(
+                self.cfg, float(self.circuit.profile(0.0)) if self.commands_from_sequence
+                else supply_voltage),
+            "model_parameters": self._model_parameters(),
+            "tick_s": self.dt_ns * 1e-9, "ticks": final + 1,
             "sim_time_s": sim_time, "wall_time_s": wall_s,
             "time_ratio": wall_s / sim_time if sim_time > 0 else None,
             "steady_current_A": steady,
-            "steady_current_expected_A": float(self.circuit.steady_current_A(
-                float(ts["supply_voltage_V"][0]) if ts["t_s"].size else 0.0)),
+            "steady_current_expected_A": float(self.circuit.steady_current_A(supply_voltage)),
             "peak_current_A": peak_current[2], "t_peak_current_s": peak_current[1],
             "detachments": [{"t_s": d["t_s"], "load_cell_N": d["load_cell_N"]}
                             for d in detachments if d["pad"] == 1],
             "pad_detachments": detachments,
             "peak_load_cell_N": peak_load[3], "t_peak_load_cell_s": peak_load[1],
             "phases": phases,
+            "energy_balance": energy_balance(
+                float(energy[0]), float(energy[1]),
+                magnetic_energy - (self.magnetic_energy_start_J or 0.0), float(energy[2])),
         }
 
     def write(self, out_dir: str, *, plot: bool = True, final_tick: int | None = None,

@@ -1,6 +1,7 @@
 """Recorder and player nodes in processes of their own, on an isolated ROS domain."""
 from __future__ import annotations
 
+import re
 import signal
 import time
 
@@ -264,9 +265,9 @@ def test_live_comparison_of_replayed_and_simulated_readings(tmp_path, procs, dom
         simulated = node.create_publisher(InstrumentReadings, READINGS, qos)
         spin_until(executor, lambda: measured.get_subscription_count() > 0
                    and simulated.get_subscription_count() > 0, what="live node matched")
-        time.sleep(0.5)  # discovery is asymmetric: let the live node learn of us too
         offset_a = 0.5  # [A] the "model" reads this much more than the "measurement"
-        for k in range(300):
+
+        def publish(k: int) -> None:
             for pub, extra, t0 in ((measured, 0.0, 1_700_000_000), (simulated, offset_a, 0)):
                 msg = InstrumentReadings()
                 msg.header.stamp.sec, msg.header.stamp.nanosec = t0 + k // 1000, (k % 1000) * 10**6
@@ -275,6 +276,18 @@ def test_live_comparison_of_replayed_and_simulated_readings(tmp_path, procs, dom
                 msg.load_cell_force_n = [float(k)] * 2
                 msg.displacement_m = [0.0] * 2
                 pub.publish(msg)
+
+        # Each stream's time origin is its first reading, and best effort may drop the first
+        # ones while discovery is still asymmetric (the live node not yet knowing our writers):
+        # repeat sample 0 until the live node reports readings on both topics (repeats of one
+        # sample change no metric), then the rest; later drops are harmless (linear series).
+        deadline = time.monotonic() + 60.0
+        while not re.search(r"measured [1-9]\d*, simulated [1-9]", procs.log(live)):
+            assert time.monotonic() < deadline, procs.log(live)
+            publish(0)
+            time.sleep(0.05)
+        for k in range(1, 300):
+            publish(k)
             time.sleep(0.001)
         procs.wait_for_line(live, "ammeter RMSE so far")
         time.sleep(1.5)  # let the tail arrive; best effort may drop a sample, RMSE stays exact

@@ -339,8 +339,7 @@ def compare(listener: Listener, config: Path, duration_s: float, rounds: int,
                            baseline_src=baseline_src if executor == "baseline" else None)
             if "ticks_per_s" in res:
                 results[name].append((res["ticks_per_s"], res["cpu_ms_per_tick"]))
-            missing = "" if "ticks_per_s" in res else \
-                f"  (no figure: exit code {res['returncode']}, start or end not seen)"
+            missing = _missing(res)
             print(f"{name:14s} {executor:9s} {lookahead:9d} {('yes' if record else 'no'):>8s} "
                   f"{_fmt(res.get('ticks_per_s'), '%9.1f')} "
                   f"{_fmt(res.get('cpu_ms_per_tick'), '%7.2fms')} {os.getloadavg()[0]:5.1f}"
@@ -375,7 +374,13 @@ def pad_table(listener: Listener, pads_list: list[int], model: str, scale: float
                   f"{_fmt(r.get('overrun_fraction'), '%9.3f') if rt else '        -'} "
                   f"{_fmt(r.get('jitter_p50_s'), '%7.3fms', 1e3) if rt else '        -'} "
                   f"{_fmt(r.get('jitter_p99_s'), '%7.3fms', 1e3) if rt else '        -'} "
-                  f"{os.getloadavg()[0]:5.1f}", flush=True)
+                  f"{os.getloadavg()[0]:5.1f}{_missing(r)}", flush=True)
+
+
+def _missing(res: dict) -> str:
+    """Why a case has no figure (empty when it has one)."""
+    return "" if "ticks_per_s" in res else \
+        f"  (no figure: exit code {res['returncode']}, start or end not seen)"
 
 
 def main() -> int:

@@ -6,8 +6,8 @@ Method: the Rosenbrock-W triple of Shampine and Reichelt (MATLAB's ode23s): L-st
 second order for *any* Jacobian approximation W (so a Jacobian may be reused over many
 steps), an embedded third-order error estimate, first-same-as-last (two right-hand sides per
 step, plus one for ∂f/∂t, which unlike the Jacobian is re-evaluated at every step: the
-forcing moves with t, and a stale ∂f/∂t doubles the steps) and a C1-accurate dense output. Per step it solves three linear systems with
-W = I − h d J, d = 1/(2 + √2). The Jacobian is the per-pad block (14 × 14: current,
+forcing moves with t, and a stale ∂f/∂t doubles the steps) and a C1-accurate dense output.
+Per step it solves three linear systems with W = I − h d J, d = 1/(2 + √2). The Jacobian is the per-pad block (14 × 14: current,
 temperature, 12 mechanical states) by finite differences, every pad at once, plus the only
 coupling between pads, the rank-1 common-resistance term −R_c/L_k of the parallel circuit,
 handled exactly by Sherman–Morrison: the cost is linear in the number of pads.

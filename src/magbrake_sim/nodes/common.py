@@ -39,9 +39,10 @@ from .qos import qos_of
 from .topics import DIAGNOSTICS, STEP_DONE, TICK
 
 __all__ = ["MAX_LOOKAHEAD_TICKS", "ACK_STRIDE_TICKS", "EXECUTOR_ENV", "make_executor",
-           "spin_until_shutdown", "freeze_heap", "single_thread_blas", "spin_node", "ParamSpec", "declare", "farray", "nparray", "stamp_of",
-           "set_stamp", "time_ns_of", "load_rig_config", "magnetic_from_msg", "MessageRing",
-           "Participant", "LifecycleParticipant", "DiagnosticsReporter", "STEADY", "RuntimeStats"]
+           "spin_until_shutdown", "freeze_heap", "single_thread_blas", "spin_node",
+           "ParamSpec", "declare", "farray", "nparray", "stamp_of", "set_stamp", "time_ns_of",
+           "load_rig_config", "magnetic_from_msg", "MessageRing", "Participant",
+           "LifecycleParticipant", "DiagnosticsReporter", "STEADY", "RuntimeStats"]
 
 STEADY = ClockType.STEADY_TIME
 DIAGNOSTICS_PERIOD_S = 1.0  # wall-clock period of /diagnostics

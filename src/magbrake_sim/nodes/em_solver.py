@@ -80,12 +80,11 @@ class EmSolverNode(Participant):
         self.model.evaluate(np.zeros(self.n), np.zeros((self.n, 6)))
         self.join()
 
-    def _evaluate(self, tick: int, current_A: np.ndarray, pose: np.ndarray,
-                  ring: MessageRing) -> MagneticState:
+    def _evaluate(self, tick: int, current_A: np.ndarray, pose: np.ndarray) -> MagneticState:
         start = time.perf_counter()
         state = self.model.evaluate(current_A, pose)
         msg = to_msg(state, self.model.name, tick, self.t_ns(tick), current_A,
-                     time.perf_counter() - start, ring.at(tick))
+                     time.perf_counter() - start, self.state_messages.at(tick))
         self.max_residual = max(self.max_residual, msg.solver.residual)
         self.unconverged += not msg.solver.converged
         return msg
@@ -96,7 +95,7 @@ class EmSolverNode(Participant):
     def compute(self, tick: int) -> list[tuple[Any, Any]]:
         current = nparray(self.get("circuit", tick).pad_current_a)
         pose = nparray(self.get("pads", tick).pose, (self.n, 6))
-        return [(self.state_pub, self._evaluate(tick, current, pose, self.state_messages))]
+        return [(self.state_pub, self._evaluate(tick, current, pose))]
 
     def _diagnostics(self) -> tuple[int, str, dict[str, str]]:
         values = {**self.runtime.report(), "model": self.model.name,

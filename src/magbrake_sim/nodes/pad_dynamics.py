@@ -2,9 +2,8 @@
 
 Tick n: ``PadMechanics.step`` from the state of tick n-1 with the magnetic state of tick n-1
 (force and moment at the currents and pose of tick n-1, /magbrake/em/state) and the actuator
-command of tick n-1, as ``Rig.step`` does. Publishes the
-pads' state, their poses on /tf (rail -> pad_k, at ``tf_rate_hz`` of simulation time) and
-their shapes as markers.
+command of tick n-1, as ``Rig.step`` does. Publishes the pads' state, their poses on /tf
+(rail -> pad_k, at ``tf_rate_hz`` of simulation time) and their shapes as markers.
 """
 from __future__ import annotations
 

@@ -58,7 +58,7 @@ class RecorderNode(Participant):
         # magnetic energy of tick 0, and what a tick needs of the one before it.
         self.energy = np.zeros(3)
         self.magnetic_energy_start_J: float | None = None
-        self._previous: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._previous: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.add_input("circuit", CircuitState, CIRCUIT_STATE)
         self.add_input("pads", PadState, PAD_STATE)
         self.add_input("magnetic", MagneticState, MAGNETIC_STATE)
@@ -131,7 +131,7 @@ class RecorderNode(Participant):
                                 nparray(mag.moment_nm, (self.n, 3))], axis=1)
         pose = nparray(pads.pose, (self.n, 6))
         if self._previous is not None:
-            set_voltage, resistance, force_before, pose_before = self._previous
+            resistance, force_before, pose_before = self._previous
             if self.commands_from_sequence and self.has("supply", tick - 1):
                 set_voltage = float(self.get("supply", tick - 1).supply_voltage_v)
             else:  # an external controller: the terminal voltage (no fold-back droop)
@@ -141,7 +141,7 @@ class RecorderNode(Participant):
             dt_s = self.dt_ns * 1e-9
             self.energy += (dt_s * power, dt_s * loss,
                             field_work_J(force_before, force, pose_before, pose))
-        self._previous = (0.0, nparray(circuit.winding_resistance_ohm).copy(), force, pose.copy())
+        self._previous = (nparray(circuit.winding_resistance_ohm).copy(), force, pose.copy())
         magnetic_energy = float(np.sum(nparray(mag.energy_j))) + \
             self.circuit.mutual_energy_J(current)
         if self.magnetic_energy_start_J is None:

@@ -211,7 +211,7 @@ class Rig:
         pose, rate = kinematics[0], kinematics[1]
         i = self.circuit.pad_currents(j)
         magnetic = self.em.evaluate(i, pose)
-        emf = np.sum(magnetic.dflux_dpose * rate, axis=1)
+        emf = magnetic.motional_emf_V(rate)
         dj, dtemp = self.circuit.derivatives(set_voltage_V, j, temperature,
                                              magnetic.incremental_inductance_H, emf)
         if actuator_force_N is None:
@@ -283,7 +283,7 @@ class Rig:
         i0, pose, rate, m0 = self.magnetics(state) if magnetic is None else (
             self.circuit.pad_currents(state.branch_current_A), *self.mechanics.face_pose(state.mech),
             magnetic)
-        emf = np.sum(m0.dflux_dpose * rate, axis=1)
+        emf = m0.motional_emf_V(rate)
         j, temperature = self.circuit.step(dt_s, set_voltage_V, state.branch_current_A,
                                            state.temperature_C, m0.incremental_inductance_H, emf)
         i = self.circuit.pad_currents(j)

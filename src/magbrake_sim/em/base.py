@@ -45,6 +45,11 @@ class MagneticState:
         """(n, 6): force and moment stacked in the order of the pose."""
         return np.concatenate([self.force_N, self.moment_Nm], axis=1)
 
+    def motional_emf_V(self, pose_rate: np.ndarray) -> np.ndarray:
+        """(n,): the motional back-EMF (∂ψ/∂x)·ẋ of each winding [V] for the pads' pose rates
+        ``pose_rate`` (n, 6) [m/s, rad/s], at the pose this state was evaluated at."""
+        return np.sum(self.dflux_dpose * pose_rate, axis=1)
+
 
 class ElectromagneticModel(ABC):
     """One electromagnetic model for n pads. Subclasses set ``name`` and implement evaluate."""

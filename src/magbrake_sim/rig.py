@@ -68,6 +68,67 @@ def _em_model(cfg: RigConfig) -> ElectromagneticModel:
     return copy.deepcopy(model)
 
 
+# What a Rig builds from its configuration and never changes while it runs (supply circuit,
+# pad mechanics, pad 1's parameters, an unused EM model to copy), by a fingerprint of the
+# configuration: the full dump (every key but ``source``), the source and working directory
+# (relative paths), and the data files it reads by modification time. Building them again costs
+# ~0.4 ms (pydantic pad parameters for each sub-model, the EM cache key), a tenth of a compiled
+# 10-pad window run; the fingerprint ~25 us. Rigs share the circuit and mechanics (read only)
+# and each gets its own copy of the EM model (warm starts and buffers are run state).
+_PARTS_CACHE: dict[tuple, "_RigParts"] = {}
+_PARTS_CACHE_SIZE = 16
+_DATA_PATHS: dict[tuple, tuple] = {}  # (dump, source, cwd) -> the data files it reads
+
+
+@dataclass(frozen=True)
+class _RigParts:
+    circuit: SupplyCircuit
+    mechanics: PadMechanics
+    pad: object  # pad 1's PadParameters (the summary's parameters)
+    em: ElectromagneticModel | None  # None: a model _em_model does not reuse (built per rig)
+
+    def new_em(self, cfg: RigConfig) -> ElectromagneticModel:
+        return _em_model(cfg) if self.em is None else copy.deepcopy(self.em)
+
+
+def _data_files(cfg: RigConfig) -> tuple:
+    """The data files the circuit and the EM model read (their paths)."""
+    dotted = list(_EM_DATA_FILES.get(cfg.electromagnetic.model, ()))
+    paths = [cfg.data_path(getattr(getattr(cfg.electromagnetic, section), key))
+             for section, key in (d.split(".") for d in dotted)]
+    if cfg.supply.profile == "csv":
+        paths.append(cfg.data_path(cfg.supply.csv_file or ""))
+    return tuple(str(path) for path in paths)
+
+
+def _fingerprint(cfg: RigConfig) -> tuple | None:
+    """What _RigParts are built from (see _PARTS_CACHE); None if a data file is missing."""
+    base = (cfg.model_dump_json(), cfg.source, os.getcwd())
+    paths = _DATA_PATHS.get(base)
+    if paths is None:
+        paths = _DATA_PATHS[base] = _data_files(cfg)
+        if len(_DATA_PATHS) > 4 * _PARTS_CACHE_SIZE:
+            _DATA_PATHS.pop(next(iter(_DATA_PATHS)))
+    try:
+        return base + tuple(os.stat(path).st_mtime_ns for path in paths)
+    except OSError:
+        return None  # let the sub-model that reads it report the missing file
+
+
+def _rig_parts(cfg: RigConfig) -> _RigParts:
+    key = _fingerprint(cfg)
+    parts = _PARTS_CACHE.get(key) if key is not None else None
+    if parts is None:
+        circuit = SupplyCircuit(cfg)  # the order Rig built them in before (first error first)
+        em = _em_model(cfg) if cfg.electromagnetic.model in _EM_DATA_FILES else None
+        parts = _RigParts(circuit, PadMechanics(cfg), cfg.pad_parameters()[0], em)
+        if key is not None:
+            if len(_PARTS_CACHE) >= _PARTS_CACHE_SIZE:
+                _PARTS_CACHE.pop(next(iter(_PARTS_CACHE)))
+            _PARTS_CACHE[key] = parts
+    return parts
+
+
 def supply_power_and_loss_W(circuit: SupplyCircuit, set_voltage_V: float,
                             supply_current_A: float, resistance_ohm: np.ndarray,
                             pad_current_A: np.ndarray) -> tuple[float, float]:
@@ -122,9 +183,11 @@ class Rig:
     def __init__(self, cfg: RigConfig, em: ElectromagneticModel | None = None) -> None:
         self.cfg = cfg
         self.pads = cfg.pads.count
-        self.circuit = SupplyCircuit(cfg)
-        self.em = em if em is not None else _em_model(cfg)
-        self.mechanics = PadMechanics(cfg)
+        parts = _rig_parts(cfg)
+        self.circuit = parts.circuit
+        self.em = em if em is not None else parts.new_em(cfg)
+        self.mechanics = parts.mechanics
+        self.pad1_parameters = parts.pad  # read only
         self.sequence = TestSequence(cfg, self.pads)
         n, m = self.pads, self.circuit.branches
         # State vector layout for the stiff integrator.

@@ -16,7 +16,6 @@ integrator restarts at every transition).
 """
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -99,9 +98,12 @@ class TestSequence:
 
     def actuator_columns(self) -> np.ndarray:
         """The per-pad actuator modes packed for :func:`kernels.actuator_law` (n, 7)."""
-        return np.ascontiguousarray(np.column_stack([
-            self.mode.astype(float), self.force_start_N, self.force_rate_N_s, self.mode_start_s,
-            self.target_goal_m, self.target_a_m, self.target_b_m_s]))
+        columns = np.empty((self.pads, 7))
+        for c, values in enumerate((self.mode, self.force_start_N, self.force_rate_N_s,
+                                    self.mode_start_s, self.target_goal_m, self.target_a_m,
+                                    self.target_b_m_s)):
+            columns[:, c] = values
+        return columns
 
     def actuator_force(self, t_s: float, gap_m: np.ndarray, gap_rate_m_s: np.ndarray) -> np.ndarray:
         """Actuator force along +y [N] on each pad (what each load cell reads)."""
@@ -138,16 +140,32 @@ class TestSequence:
         self.detached[:] = False
 
     def probe(self, obs: Observation) -> bool:
-        """Whether :meth:`update` would change anything at ``obs``, without changing self
-        (the stiff integrator bisects on it to locate a transition)."""
-        trial = copy.copy(self)
-        for name in ("mode", "force_start_N", "force_rate_N_s", "mode_start_s", "target_goal_m",
-                     "target_a_m", "target_b_m_s", "detached", "last_contact_s"):
-            setattr(trial, name, getattr(self, name).copy())
-        trial.detachments = list(self.detachments)
-        trial.phase_log = list(self.phase_log)
-        phase = self.phase
-        return trial.update(obs) or trial.phase != phase
+        """Whether :meth:`update` would change anything at ``obs`` (an actuator mode or the
+        phase), without changing self (the integrators bisect on it to locate a transition).
+        The same conditions as :meth:`update`'s, evaluated without a trial copy."""
+        s = self.s
+        t = obs.t_s
+        if self.phase == "contact":
+            return (t - self.phase_start_s >= s.contact_min_s and self._steady(obs)) or \
+                t >= self.phase_start_s + s.contact_max_s - 1e-12
+        if self.phase == "pull":
+            return bool(np.any((self.mode == MODE_FORCE) & (obs.gap_m > s.detachment_gap_m))
+                        or np.all(self.detached))
+        if self.phase == "hold":
+            return t >= self.phase_start_s + s.lift_time_s - 1e-12
+        if self.phase == "lower":
+            servo = self.mode == MODE_SERVO
+            landed = servo & obs.in_contact
+            return bool(np.any(landed) or (not np.any(servo & ~landed)
+                                           and np.all(obs.in_contact)))
+        if self.phase == "dwell":
+            return t >= self.phase_start_s + s.dwell_s - 1e-12
+        return False
+
+    def _steady(self, obs: Observation) -> bool:
+        """The ammeter current's rate within the steady-current tolerance."""
+        return (abs(obs.supply_current_rate_A_s)
+                <= self.s.steady_current_tolerance_per_s * max(abs(obs.supply_current_A), 1e-9))
 
     def update(self, obs: Observation) -> bool:
         """Apply every transition due at ``obs``; True when an actuator mode changed."""
@@ -156,27 +174,27 @@ class TestSequence:
         changed = False
         self.last_contact_s = np.where(obs.in_contact, t, self.last_contact_s)
         if self.phase == "contact":
-            steady = (abs(obs.supply_current_rate_A_s)
-                      <= s.steady_current_tolerance_per_s * max(abs(obs.supply_current_A), 1e-9))
-            if (t - self.phase_start_s >= s.contact_min_s and steady) or \
+            if (t - self.phase_start_s >= s.contact_min_s and self._steady(obs)) or \
                     t >= self.phase_start_s + s.contact_max_s - 1e-12:
                 self._start_pull(t)
                 changed = True
         elif self.phase == "pull":
-            newly = (self.mode == MODE_FORCE) & (obs.gap_m > s.detachment_gap_m)
-            for k in np.nonzero(newly)[0]:
-                t_lost = float(self.last_contact_s[k])
-                load = float(self.force_start_N[k] + self.force_rate_N_s[k]
-                             * (t_lost - self.mode_start_s[k]))
-                self.detachments.append(Detachment(int(k) + 1, self.cycle + 1, t_lost, load, t))
-                self.detached[k] = True
-                self.mode_start_s[k] = t
-                self.force_rate_N_s[k] = 0.0
-                self.force_start_N[k] = 0.0
+            newly = np.nonzero((self.mode == MODE_FORCE) & (obs.gap_m > s.detachment_gap_m))[0]
+            if newly.size:
+                t_lost = self.last_contact_s[newly]
+                load = self.force_start_N[newly] + self.force_rate_N_s[newly] * (
+                    t_lost - self.mode_start_s[newly])
+                self.detachments += [Detachment(int(k) + 1, self.cycle + 1, float(tk),
+                                                float(fk), t)
+                                     for k, tk, fk in zip(newly, t_lost, load)]
+                self.detached[newly] = True
+                self.mode_start_s[newly] = t
+                self.force_rate_N_s[newly] = 0.0
+                self.force_start_N[newly] = 0.0
                 if s.after_detachment == "lift":
-                    self._start_servo(np.array([k]), t, obs.gap_m, obs.gap_rate_m_s, s.lift_gap_m)
+                    self._start_servo(newly, t, obs.gap_m, obs.gap_rate_m_s, s.lift_gap_m)
                 else:
-                    self.mode[k] = MODE_FREE
+                    self.mode[newly] = MODE_FREE
                 changed = True
             if np.all(self.detached):
                 self.cycle += 1

@@ -424,9 +424,10 @@ def _record_until(recorder, rig: Rig, dense, t_end: float, energy, voltage, exte
         recorder.advance()
 
 
-def run_parameters(cfg: RigConfig, supply_voltage_V: float) -> dict[str, float]:
-    """The summary's ``parameters``: the rig's electrical figures (pad 1's for per-pad ones)."""
-    pad = cfg.pad_parameters()[0]
+def run_parameters(cfg: RigConfig, supply_voltage_V: float, pad=None) -> dict[str, float]:
+    """The summary's ``parameters``: the rig's electrical figures (pad 1's for per-pad ones;
+    ``pad``: pad 1's parameters if already at hand, e.g. ``Rig.pad1_parameters``)."""
+    pad = cfg.pad_parameters()[0] if pad is None else pad
     return {"supply_voltage_V": supply_voltage_V, "pad_resistance_ohm": pad.resistance_ohm,
             "ammeter_resistance_ohm": cfg.circuit.ammeter_resistance_ohm,
             "supply_resistance_ohm": cfg.circuit.supply_resistance_ohm, "turns": pad.turns}
@@ -447,7 +448,7 @@ def _summary(rig: Rig, state: RigState, tracker: _Tracker, stats, wall_s, method
         "pads": rig.pads,
         "topology": rig.circuit.topology,
         "method": method,
-        "parameters": run_parameters(cfg, voltage(0.0)),
+        "parameters": run_parameters(cfg, voltage(0.0), rig.pad1_parameters),
         "model_parameters": rig.em.describe(),
         "sim_time_s": sim_time,
         "wall_time_s": wall_s,

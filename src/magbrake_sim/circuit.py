@@ -43,6 +43,19 @@ def profile_value(kind: int, times_s, values_V, t_s: float) -> float:
 
 
 @numba.njit(cache=True)
+def profile_rate(kind: int, times_s, values_V, t_s: float) -> float:
+    """d/dt of :func:`profile_value` [V/s]: the slope of the linear segment holding t (the
+    later one at a node, as a forward difference takes it), 0 for steps, a hold and outside
+    the table."""
+    if kind != PROFILE_LINEAR:
+        return 0.0
+    k = np.searchsorted(times_s, t_s, side="right") - 1
+    if k < 0 or k >= times_s.shape[0] - 1:
+        return 0.0
+    return (values_V[k + 1] - values_V[k]) / (times_s[k + 1] - times_s[k])
+
+
+@numba.njit(cache=True)
 def foldback(set_voltage_V: float, supply_current_A: float, limit_A: float) -> tuple[float, float]:
     """Effective supply voltage [V] above the current limit (fold-back droop) and its slope
     −dV/dI_s [Ω] (0 below the limit)."""

@@ -5,8 +5,9 @@ table and the default configuration's flux_map).
 Method: the Rosenbrock-W triple of Shampine and Reichelt (MATLAB's ode23s): L-stable,
 second order for *any* Jacobian approximation W (so a Jacobian may be reused over many
 steps), an embedded third-order error estimate, first-same-as-last (two right-hand sides per
-step, plus one for ∂f/∂t, which unlike the Jacobian is re-evaluated at every step: the
-forcing moves with t, and a stale ∂f/∂t doubles the steps) and a C1-accurate dense output.
+step) and a C1-accurate dense output. ∂f/∂t, which unlike the Jacobian is renewed at every
+step (the forcing moves with t, and a stale ∂f/∂t doubles the steps), is exact and costs no
+right-hand side: only the supply set-point and the actuator law depend on t.
 Per step it solves three linear systems with W = I − h d J, d = 1/(2 + √2). The Jacobian is the per-pad block (14 × 14: current,
 temperature, 12 mechanical states) by finite differences, every pad at once, plus the only
 coupling between pads, the rank-1 common-resistance term −R_c/L_k of the parallel circuit,
@@ -38,13 +39,13 @@ import math
 import numba
 import numpy as np
 
-from .circuit import foldback, parallel_rates, profile_value
+from .circuit import foldback, parallel_rates, profile_rate, profile_value
 from .em.analytic import LumpedModel, TableModel, lumped_packed, table_packed
 from .em.flux_map_kernel import flux_map_packed
 from .em.magnetic_circuit import OUT_COLUMNS, MagneticCircuitModel, circuit_packed
 from .errors import ModelError, SolverError
-from .kernels import actuator_law, applied_loads, contact_loads, kinematics
-from .sequence import MODE_FORCE
+from .kernels import actuator_law, actuator_law_rate, applied_loads, contact_loads, kinematics
+from .sequence import MODE_FORCE, Observation
 
 __all__ = ["run_compiled", "compiled_em", "EVENT_RESOLUTION_S"]
 
@@ -309,26 +310,46 @@ def _solve(lu, piv, index, z, denominator, b, local):
 
 
 @numba.njit(cache=True)
-def _time_derivative(t, y, f0, model, ws, fs, dfdt, power):
-    """dfdt = ∂f/∂t at (t, y) by a forward difference, f0 = f(t, y); leaves ws at t + δt."""
-    dt = math.sqrt(np.finfo(np.float64).eps) * max(abs(t), 1e-3)
-    _rhs(t + dt, y, np.nan, model, ws, fs, power)
-    for i in range(y.shape[0]):
-        dfdt[i] = (fs[i] - f0[i]) / dt
+def _time_derivative(t, model, inductance, rate, dfdt):
+    """dfdt = ∂f/∂t at (t, y), exactly: only the supply set-point and the actuator law depend
+    on t explicitly, so ∂(dj_k/dt)/∂t = (dV/dt) / L_k (the fold-back droop has ∂V/∂V_set = 1)
+    and ∂(dv_y,k/dt)/∂t = (∂F_act,k/∂t) / m_k, nothing else. ``inductance`` (n,): L_k at
+    (t, y); ``rate`` (n,): scratch for the actuator's rate. (It was a forward difference, one
+    RHS per step: ~12-15 % of a window run's evaluations.)"""
+    sc, gen_mass = model[10], model[7]
+    n = inductance.shape[0]
+    dfdt[:] = 0.0
+    voltage_rate = profile_rate(int(sc[8]), model[13], model[14], t)
+    actuator_law_rate(t, model[9], sc[5], sc[6], sc[7], rate)
+    for k in range(n):
+        dfdt[k] = voltage_rate / inductance[k]
+        dfdt[8 * n + 3 * k + 1] = rate[k] / gen_mass[k, 1]
 
 
 @numba.njit(cache=True)
-def _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power, stats):
+def _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power, inductance,
+              stats):
     """Per-pad block Jacobian by forward differences (each local column perturbed on every
     pad at once: pads are coupled only through Σ j, held fixed here and restored exactly as
-    the rank-1 ``coupling`` −∂ḋj_k/∂I_s·… = (R_c + fold-back slope)/L_k), and ∂f/∂t."""
+    the rank-1 ``coupling`` −∂ḋj_k/∂I_s·… = (R_c + fold-back slope)/L_k), and ∂f/∂t;
+    ``inductance`` gets L_k at (t, y)."""
     n = jac.shape[0]
     sc = model[10]
     supply = 0.0
     for k in range(n):
         supply += y[k]
     eps = math.sqrt(np.finfo(np.float64).eps)
+    thermal = False
+    for k in range(n):
+        thermal = thermal or model[15][k]
     for l in range(_NL):
+        if l == 1 and not thermal:
+            # No pad heats: the temperatures are constants (their rows of J and of every
+            # right-hand side of W's solves are zero), so their column never acts.
+            for k in range(n):
+                for r in range(_NL):
+                    jac[k, r, 1] = 0.0
+            continue
         scratch[:] = y
         for k in range(n):
             i = _g(n, k, l)
@@ -342,13 +363,14 @@ def _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power
             for r in range(_NL):
                 jac[k, r, l] = (fs[_g(n, k, r)] - f0[_g(n, k, r)]) / step
     slope = sc[0] + foldback(0.0, supply, sc[1])[1]
-    _time_derivative(t, y, f0, model, ws, fs, dfdt, power)
     # Base evaluation again: leaves ws (inductance, warm start) at (t, y).
     _rhs(t, y, np.nan, model, ws, f0, power)
-    stats[_ST_RHS] += 2
+    stats[_ST_RHS] += 1
     emout = ws[8]
     for k in range(n):
         coupling[k] = slope / emout[k, 1]
+        inductance[k] = emout[k, 1]
+    _time_derivative(t, model, inductance, fs, dfdt)
     stats[_ST_JAC] += 1
 
 
@@ -602,6 +624,7 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
     at_start, at_mid, at_end = np.empty((4, n)), np.empty((4, n)), np.empty((4, n))
     nodes = np.empty(3)
     guess_saved = np.empty(n)
+    inductance, inductance_end = np.empty(n), np.empty(n)  # L_k at the step's start and end
     n_points = model[4].shape[1]
     heights_start, heights_mid, heights_end = (np.empty((n, n_points)),
                                                np.empty((n, n_points)),
@@ -613,7 +636,8 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
     power_start = power.copy()
     stats[_ST_RHS] += 1
     _in_contact(ws[14], contact_prev)
-    _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power, stats)
+    _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power,
+              inductance, stats)
     _row_values(ws, at_start)  # ws describes (t, y) after _jacobian
     _contact_heights(ws, heights_start)
     for p in range(n):
@@ -651,7 +675,7 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
             # kinks of the model (PCHIP tables, contact switches) are not cured by a new J.
             if not jac_fresh and jac_age >= _REJECTION_JACOBIAN_AGE:
                 _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power,
-                          stats)
+                          inductance, stats)
                 jac_fresh = True
                 jac_age = 0
             elif math.isnan(err):
@@ -686,6 +710,8 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
             power_start[q] = power[q]
         # Peaks at the step end (as the stiff driver's tracker), from the f2 evaluation.
         _in_contact(ws[14], contact_now)
+        for p in range(n):
+            inductance_end[p] = ws[8][p, 1]  # for ∂f/∂t at the next step's start
         _row_values(ws, at_end)
         _contact_heights(ws, heights_end)
         kink = False  # a contact point touched or lifted: the loads have a kink in the step
@@ -772,6 +798,7 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
         t = t_new
         y[:] = ynew
         f0[:] = f2
+        inductance[:] = inductance_end
         ws[9][:] = guess_saved
         at_start[:] = at_end
         pattern_start[:] = pattern_end
@@ -788,15 +815,15 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
             break
         if jac_stale or jac_age >= _JACOBIAN_MAX_AGE:
             # ws must describe (t, y) for the coupling term: re-evaluate inside _jacobian.
-            _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power, stats)
+            _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power,
+                      inductance, stats)
             jac_age = 0
             jac_fresh = True
         else:
             # The Jacobian may serve many steps, ∂f/∂t may not: the forcing (ramp, servo
             # reference, supply profile) moves with t, and a stale ∂f/∂t costs the W-method's
             # error estimate its accuracy (lumped: 268 steps with it, 125 with a fresh one).
-            _time_derivative(t, y, f0, model, ws, fs, dfdt, power)
-            stats[_ST_RHS] += 1
+            _time_derivative(t, model, inductance, fs, dfdt)
         factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.8 * err ** (-1.0 / 3.0)))
         h *= factor
     else:
@@ -859,11 +886,24 @@ def _watch(seq, t_s: float, in_contact: np.ndarray):
     return watch, threshold, np.ascontiguousarray(in_contact, dtype=np.bool_)
 
 
+def _observation(rig, model, ws, dy, power, t_s: float, y: np.ndarray) -> Observation:
+    """What the sequence sees at (t, y), as simulate's _observe (the current's rate from the
+    RHS), from one compiled RHS: its kinematics and contact loads are the kernels Rig.observe
+    runs, so the numbers are the same, without the Python passes over the state."""
+    _rhs(t_s, y, np.nan, model, ws, dy, power)
+    j = rig.slices["j"]
+    supply_vector = rig.circuit.supply_vector
+    pose, pose_rate, normal = ws[4], ws[5], ws[14]
+    return Observation(t_s, pose[:, 1].copy(), pose_rate[:, 1].copy(),
+                       np.any(normal > 0.0, axis=1), float(supply_vector @ y[j]),
+                       float(supply_vector @ dy[j]))
+
+
 def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_when_done,
                  reporter):
     """The compiled counterpart of simulate's _run_stiff (same arguments and results)."""
     # The stiff driver's observation (RHS-based current rate) and tolerances.
-    from .simulate import _observe, absolute_tolerances
+    from .simulate import absolute_tolerances
     _check_supported(rig, voltage, external)
     em = compiled_em(rig.em)
     sim = rig.cfg.simulation
@@ -887,18 +927,14 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
 
     # The sequence's observations (the current's rate) from the compiled RHS: the same
     # numbers as Rig.derivatives to rounding, ~15× cheaper (one per segment start).
-    observe_ws = _workspace(rig.pads, rig.mechanics.contact_points.shape[1])
-    observe_dy, observe_power = np.empty(y.shape[0]), np.empty(3)
-
-    def rhs(tt, yy):
-        _rhs(tt, np.ascontiguousarray(yy), np.nan, model, observe_ws, observe_dy, observe_power)
-        return observe_dy.copy()
+    observe = (_workspace(rig.pads, rig.mechanics.contact_points.shape[1]),
+               np.empty(y.shape[0]), np.empty(3))
 
     segments = 0
     while t < t_end - 1e-12 and not (stop_when_done and seq.finished):
         # Transitions due now (scheduled times, conditions already met at a restart).
         seq.last_contact_s[:] = last_contact
-        obs = _observe(rig, rhs, t, y)
+        obs = _observation(rig, model, *observe, t, y)
         for _ in range(_CHAINED_TRANSITIONS):  # e.g. dwell of 0 s: dwell, then done at once
             if not seq.probe(obs):
                 break

@@ -249,3 +249,24 @@ def actuator_law(t, gap, gap_rate, columns, omega, stiffness, damping, out):
             out[k] = stiffness * (target - gap[k]) + damping * (rate - gap_rate[k])
         else:
             out[k] = 0.0
+
+
+@numba.njit(cache=True)
+def actuator_law_rate(t, columns, omega, stiffness, damping, out):
+    """∂/∂t of :func:`actuator_law` at a fixed gap and gap rate [N/s] per pad: the ramp's
+    rate; for the servo, the spring-damper on the reference's velocity and acceleration
+    (τ > 0 side at τ = 0, as a forward difference takes it); 0 when free."""
+    for k in range(columns.shape[0]):
+        mode = int(columns[k, 0])
+        if mode == MODE_FORCE:
+            out[k] = columns[k, 2]
+        elif mode == MODE_SERVO:
+            tau = max(t - columns[k, 3], 0.0)
+            decay = np.exp(-omega * tau)
+            a, b = columns[k, 5], columns[k, 6]
+            c = a + b * tau
+            rate = (b - omega * c) * decay
+            acceleration = -omega * (2.0 * b - omega * c) * decay
+            out[k] = stiffness * rate + damping * acceleration
+        else:
+            out[k] = 0.0

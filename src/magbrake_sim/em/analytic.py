@@ -163,6 +163,20 @@ class InductanceModel(ElectromagneticModel):
                                 np.ascontiguousarray(dl_dy, dtype=float), force_y, out)
         return state_from_packed(out)
 
+    def _evaluate_packed(self, kernel, current_A, pose) -> MagneticState:
+        """:meth:`evaluate` through the model's compiled kernel of the common signature (the
+        same scalar operations as the generic path, without its array passes): for the models
+        with :meth:`packed` parameters, fixed once the model is used."""
+        i, x = self._as_inputs(current_A, pose, self.pads)
+        if self._packed is None:
+            self._packed = self.packed()
+        out = np.empty((self.pads, OUT_COLUMNS))
+        kernel(np.ascontiguousarray(i), np.ascontiguousarray(x), *self._packed, _NO_GUESS, out)
+        return state_from_packed(out)
+
+
+_NO_GUESS = np.zeros(0)  # the L(y) kernels keep no warm start
+
 
 class LiteratureModel(InductanceModel):
     """The literature ("ideal") model, Eqs 18-19 exactly as printed in the paper.
@@ -208,6 +222,10 @@ class LumpedModel(InductanceModel):
         self.mu_r = float(relative_permeability)
         self.alpha = float(alpha)
         self.dispersed_gap = float(dispersed_gap_m)
+        self._packed: tuple[np.ndarray, np.ndarray] | None = None
+
+    def evaluate(self, current_A, pose) -> MagneticState:
+        return self._evaluate_packed(lumped_packed, current_A, pose)
 
     def inductance(self, gap_m):
         return lumped_inductance(gap_m, self.turns, self.area, self.path_length, self.mu_r,
@@ -253,6 +271,10 @@ class TableModel(InductanceModel):
         self.slope_table = PchipInterpolator(self.gap_table, self.inductance_table).derivative()(
             self.gap_table)
         self.scale = np.broadcast_to(np.asarray(scale, float), (pads,)).copy()
+        self._packed: tuple[np.ndarray, np.ndarray] | None = None
+
+    def evaluate(self, current_A, pose) -> MagneticState:
+        return self._evaluate_packed(table_packed, current_A, pose)
 
     def inductance(self, gap_m):
         gap = np.ascontiguousarray(np.broadcast_to(np.asarray(gap_m, float), (self.pads,)))

@@ -131,7 +131,7 @@ class Listener:
 def run_case(listener: Listener, config: Path, *, one_process: bool, mode: str, dt_s: float,
              duration_s: float, executor: str = "events", lookahead: int | None = None,
              record: bool = False, out: Path | None = None, baseline_src: Path | None = None,
-             extra_env: dict[str, str] | None = None, timeout_s: float = 600.0) -> dict:
+             extra_env: dict[str, str] | None = None, timeout_s: float = 240.0) -> dict:
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                **(extra_env or {}))
     cmd = [sys.executable, "-m", "magbrake_sim.nodes.rig", "--quiet", "--config", str(config),
@@ -150,14 +150,16 @@ def run_case(listener: Listener, config: Path, *, one_process: bool, mode: str, 
     proc = subprocess.Popen(cmd, env=env, cwd=REPO, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     listener.pgid = proc.pid
+    timed_out = False
     try:
         proc.wait(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
+    except subprocess.TimeoutExpired:  # e.g. a participant DDS never matched (see results)
+        timed_out = True
         os.killpg(proc.pid, signal.SIGINT)
         proc.wait(timeout=30)
     time.sleep(0.2)
     listener.pgid = None
-    result: dict = {"returncode": proc.returncode}
+    result: dict = {"returncode": proc.returncode, "timed_out": timed_out}
     if listener.start is not None and listener.end is not None:
         k0, t0, c0 = listener.start
         k1, t1, c1, status = listener.end
@@ -316,6 +318,8 @@ CASES: dict[str, tuple[str, int, bool, dict[str, str]]] = {
     "default-16": ("default", 16, False, {}),
     "now": ("events", 16, False, {}),
     "now-recorder": ("events", 16, True, {}),
+    "now-32": ("events", 32, False, {}),
+    "now-64": ("events", 64, False, {}),
 }
 DEFAULT_CASES = ["baseline", "default-1", "events-1", "default-16", "now", "now-recorder"]
 
@@ -379,8 +383,11 @@ def pad_table(listener: Listener, pads_list: list[int], model: str, scale: float
 
 def _missing(res: dict) -> str:
     """Why a case has no figure (empty when it has one)."""
-    return "" if "ticks_per_s" in res else \
-        f"  (no figure: exit code {res['returncode']}, start or end not seen)"
+    if "ticks_per_s" in res:
+        return ""
+    if res.get("timed_out"):
+        return "  (no figure: timed out, stopped with SIGINT; the clock's status says who it waited for)"
+    return f"  (no figure: exit code {res['returncode']}, start or end not seen)"
 
 
 def main() -> int:

@@ -13,6 +13,7 @@ float64[] moment_nm               # [N m] moment on each pad about its face cent
 float64[] flux_linkage_wb         # [Wb] flux linkage psi of each winding (length n)
 float64[] incremental_inductance_h  # [H] d psi / d i at constant pose (length n)
 float64[] dflux_dpose             # [Wb/m, Wb/rad] d psi / d pose at constant current (length 6n)
+float64[] motional_emf_v           # [V] motional back-EMF (d psi / d pose) . twist of each winding, at the pads' pose and twist of tick n (length n)
 float64[] energy_j                # [J] magnetic energy W of each pad (length n)
 float64[] coenergy_j              # [J] magnetic co-energy W' = i psi - W of each pad (length n)
 SolverStats solver                # statistics of this evaluation

@@ -36,6 +36,10 @@ DEFAULT_PARTICIPANTS = ["supply_circuit", "em_solver", "pad_dynamics", "rig_sens
 MAX_LAG_TICKS = 100  # real time: further behind than this, re-anchor instead of catching up
 STATUS_PERIOD_S = 0.5  # wall-clock period of the latched status while running
 HOUSEKEEPING_PERIOD_S = 0.05  # discovery wait and re-sends
+# Tick 0 unacknowledged for this long after the start: not discovery any more but a fault (a
+# participant that is not running, runs in another ROS_DOMAIN_ID or discovery range, or whose
+# endpoints DDS failed to match): said as an error, and the re-sends go on.
+START_FAULT_S = 10.0
 
 PARAMS = [
     ParamSpec("mode", "lockstep", "lockstep (advance when all participants acknowledged) or "
@@ -234,7 +238,12 @@ class ClockNode(Node):
             waiting = self._waiting_for()
             text = (f"tick {self.tick} not acknowledged by {', '.join(waiting)} within "
                     f"{self.p['resend_timeout_s']:g} s: re-sending")
-            if self.completed < 0:  # endpoints still being discovered: expected at start
+            if self.completed < 0 and now - self._run_wall_start > START_FAULT_S:
+                self.get_logger().error(
+                    f"{text}; nothing acknowledged {now - self._run_wall_start:.0f} s after the "
+                    "start: are these nodes running, in this ROS_DOMAIN_ID and discovery range? "
+                    "(ros2 node list)", throttle_duration_sec=10.0)
+            elif self.completed < 0:  # endpoints still being discovered: expected at start
                 self.get_logger().info(text, throttle_duration_sec=5.0)
             else:
                 self.get_logger().warning(text, throttle_duration_sec=5.0)

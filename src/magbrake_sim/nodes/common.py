@@ -6,8 +6,8 @@ to n; a participant computes tick k as soon as the clock has opened it and every
 for k has arrived (inputs are keyed by the ``tick`` field of the messages, so cross-topic
 delivery order does not matter), publishes its outputs stamped ``t_k = k dt`` and acknowledges
 with ``StepDone(k)``, which acknowledges every tick up to k. It sends that acknowledgement when
-it has computed every open tick, when k is a multiple of ``ACK_STRIDE_TICKS``, or when it
-reports that it finished, so that a window of open ticks costs a few messages, not one per tick
+it has computed every open tick, when k is a multiple of half the window the clock opens
+(:attr:`Participant.ack_stride`), or when it reports that it finished, so that a window of open ticks costs a few messages, not one per tick
 and participant. Delivery is at least once: the clock re-publishes its newest Tick when the
 ticks do not complete in time, and a participant then re-publishes its recent outputs and its
 acknowledgement (receivers key by tick, so duplicates are harmless). This also covers endpoints
@@ -38,7 +38,7 @@ from .cdr import CdrReader
 from .qos import qos_of
 from .topics import DIAGNOSTICS, STEP_DONE, TICK
 
-__all__ = ["MAX_LOOKAHEAD_TICKS", "ACK_STRIDE_TICKS", "EXECUTOR_ENV", "make_executor",
+__all__ = ["MAX_LOOKAHEAD_TICKS", "EXECUTOR_ENV", "make_executor",
            "spin_until_shutdown", "freeze_heap", "single_thread_blas", "spin_node",
            "ParamSpec", "declare", "farray", "nparray", "stamp_of", "set_stamp", "time_ns_of",
            "load_rig_config", "magnetic_from_msg", "MessageRing", "Participant",
@@ -47,7 +47,6 @@ __all__ = ["MAX_LOOKAHEAD_TICKS", "ACK_STRIDE_TICKS", "EXECUTOR_ENV", "make_exec
 STEADY = ClockType.STEADY_TIME
 DIAGNOSTICS_PERIOD_S = 1.0  # wall-clock period of /diagnostics
 MAX_LOOKAHEAD_TICKS = 64  # most ticks the clock keeps open ahead of the acknowledged ones
-ACK_STRIDE_TICKS = 8  # participants acknowledge every this many ticks (and when caught up)
 RESEND_MARGIN_TICKS = 2  # outputs kept for re-publication: the open window plus this
 
 
@@ -390,6 +389,13 @@ class _Participating:
         """Ticks of outputs and inputs kept: the open window and a margin."""
         return self.window + RESEND_MARGIN_TICKS
 
+    @property
+    def ack_stride(self) -> int:
+        """Acknowledge every this many ticks: half the widest window a Tick opened, so that the
+        clock can extend the window before the participants run out of open ticks (lookahead 16:
+        every 8 ticks), with one acknowledgement per participant and half-window."""
+        return max(1, self.window // 2)
+
     def _on_tick(self, msg: Tick) -> None:
         tick = int(msg.tick)
         self.dt_ns = int(round(msg.dt_s * 1e9))
@@ -423,7 +429,7 @@ class _Participating:
             self.done_tick = tick
             self._sent[tick] = outputs
             self._prune(tick)
-            if tick == self.opened_tick or tick % ACK_STRIDE_TICKS == 0 or \
+            if tick == self.opened_tick or tick % self.ack_stride == 0 or \
                     (self.finished and not self._reported_finished):
                 self._reported_finished = self.finished
                 self._ack(tick, elapsed)

@@ -2,8 +2,10 @@
 chosen by the ``model`` parameter; the complete FEM one as soon as magbrake_sim.fem provides it).
 
 One evaluation per tick, as ``Rig.step`` does: at the currents and the pose of tick n
-(/magbrake/em/state), which both the circuit (inductance, ∂ψ/∂x) and the pad dynamics (force,
-moment) use for tick n+1.
+(/magbrake/em/state), which both the circuit (incremental inductance, and the motional back-EMF
+(∂ψ/∂x)·ẋ at the pads' twist of tick n) and the pad dynamics (force, moment) use for tick n+1.
+The EM solver forms the back-EMF because it holds both factors: the circuit then needs no pad
+state, one message fewer per tick.
 """
 from __future__ import annotations
 
@@ -33,9 +35,11 @@ _KNOWN_STATS = frozenset({"iterations", "residual", "converged"})
 
 
 def to_msg(state: CoreMagneticState, model: str, tick: int, t_ns: int, current_A: np.ndarray,
-           compute_time_s: float, msg: MagneticState | None = None) -> MagneticState:
-    """magbrake_msgs/MagneticState from the core's MagneticState: a new message, or ``msg``
-    (one of a :class:`MessageRing`) with every field set again."""
+           pose_rate: np.ndarray, compute_time_s: float,
+           msg: MagneticState | None = None) -> MagneticState:
+    """magbrake_msgs/MagneticState from the core's MagneticState, with the motional back-EMF at
+    the pose rates ``pose_rate`` (n, 6): a new message, or ``msg`` (one of a
+    :class:`MessageRing`) with every field set again."""
     stats = state.stats or {}
     extra = {k: float(v) for k, v in stats.items()
              if k not in _KNOWN_STATS and isinstance(v, (int, float, np.floating, np.integer))}
@@ -45,6 +49,7 @@ def to_msg(state: CoreMagneticState, model: str, tick: int, t_ns: int, current_A
     msg.moment_nm, msg.flux_linkage_wb = farray(state.moment_Nm), farray(state.flux_linkage_Wb)
     msg.incremental_inductance_h = farray(state.incremental_inductance_H)
     msg.dflux_dpose = farray(state.dflux_dpose)
+    msg.motional_emf_v = farray(state.motional_emf_V(pose_rate))
     msg.energy_j, msg.coenergy_j = farray(state.energy_J), farray(state.coenergy_J)
     solver: SolverStats = msg.solver
     solver.iterations = int(stats.get("iterations", 0))
@@ -80,10 +85,11 @@ class EmSolverNode(Participant):
         self.model.evaluate(np.zeros(self.n), np.zeros((self.n, 6)))
         self.join()
 
-    def _evaluate(self, tick: int, current_A: np.ndarray, pose: np.ndarray) -> MagneticState:
+    def _evaluate(self, tick: int, current_A: np.ndarray, pose: np.ndarray,
+                  pose_rate: np.ndarray) -> MagneticState:
         start = time.perf_counter()
         state = self.model.evaluate(current_A, pose)
-        msg = to_msg(state, self.model.name, tick, self.t_ns(tick), current_A,
+        msg = to_msg(state, self.model.name, tick, self.t_ns(tick), current_A, pose_rate,
                      time.perf_counter() - start, self.state_messages.at(tick))
         self.max_residual = max(self.max_residual, msg.solver.residual)
         self.unconverged += not msg.solver.converged
@@ -94,8 +100,9 @@ class EmSolverNode(Participant):
 
     def compute(self, tick: int) -> list[tuple[Any, Any]]:
         current = nparray(self.get("circuit", tick).pad_current_a)
-        pose = nparray(self.get("pads", tick).pose, (self.n, 6))
-        return [(self.state_pub, self._evaluate(tick, current, pose))]
+        pads = self.get("pads", tick)
+        pose, twist = nparray(pads.pose, (self.n, 6)), nparray(pads.twist, (self.n, 6))
+        return [(self.state_pub, self._evaluate(tick, current, pose, twist))]
 
     def _diagnostics(self) -> tuple[int, str, dict[str, str]]:
         values = {**self.runtime.report(), "model": self.model.name,

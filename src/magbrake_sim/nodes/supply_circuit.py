@@ -1,8 +1,9 @@
 """``supply_circuit``: the DC supply, ammeter and pad windings (the core's SupplyCircuit).
 
-Tick n: from the circuit state of tick n-1, the supply voltage command of tick n-1, the
-magnetic state of tick n-1 (incremental inductance, ∂ψ/∂x) and the pads' twist of tick n-1,
-one ``SupplyCircuit.step`` gives the currents and winding temperatures of tick n.
+Tick n: from the circuit state of tick n-1, the supply voltage command of tick n-1 and the
+magnetic state of tick n-1 (incremental inductance, motional back-EMF (∂ψ/∂x)·ẋ, which the EM
+solver forms from the pads' twist of tick n-1), one ``SupplyCircuit.step`` gives the currents
+and winding temperatures of tick n.
 
 Managed (lifecycle) node: *active* = armed, the supply follows the commands; *inactive* =
 disarmed, the supply is held at ``safe_supply_voltage_v`` (the currents decay, the graph keeps
@@ -22,7 +23,7 @@ from typing import Any
 import numpy as np
 from rclpy.lifecycle import State, TransitionCallbackReturn
 
-from magbrake_msgs.msg import CircuitState, ClockStatus, MagneticState, PadState, SupplyCommand
+from magbrake_msgs.msg import CircuitState, ClockStatus, MagneticState, SupplyCommand
 
 from ..circuit import SupplyCircuit
 from .commands import CommandGate, Watchdog
@@ -30,7 +31,7 @@ from .common import (DiagnosticsReporter, LifecycleParticipant, MessageRing, Par
                      Participant, declare, farray, load_rig_config, nparray, set_stamp, spin_node,
                      time_ns_of)
 from .qos import qos_of
-from .topics import CIRCUIT_STATE, CLOCK_STATUS, MAGNETIC_STATE, PAD_STATE, SUPPLY_COMMAND
+from .topics import CIRCUIT_STATE, CLOCK_STATUS, MAGNETIC_STATE, SUPPLY_COMMAND
 
 __all__ = ["SupplyCircuitNode", "main", "COMMAND_PARAMS"]
 
@@ -157,7 +158,6 @@ class SupplyCircuitNode(LifecycleParticipant):
         self.command = CommandInput(self, gate, self.p, lambda m: [m.supply_voltage_v], "command")
         self.subscribe_decoded(SupplyCommand, SUPPLY_COMMAND, self.command.offer)
         self.add_input("magnetic", MagneticState, MAGNETIC_STATE)
-        self.add_input("pads", PadState, PAD_STATE)
         self.pub = self.create_publisher(CircuitState, CIRCUIT_STATE.name, qos_of(CIRCUIT_STATE))
         self.messages = MessageRing(CircuitState)
         self.diagnostics = DiagnosticsReporter(self, "magbrake supply circuit", self._diagnostics)
@@ -184,20 +184,16 @@ class SupplyCircuitNode(LifecycleParticipant):
         return TransitionCallbackReturn.SUCCESS
 
     def ready(self, tick: int) -> bool:
-        return tick == 0 or (self.has("magnetic", tick - 1) and self.has("pads", tick - 1)
-                             and self.command.ready(tick))
+        return tick == 0 or (self.has("magnetic", tick - 1) and self.command.ready(tick))
 
     def compute(self, tick: int) -> list[tuple[Any, Any]]:
         voltage = float(self.command.value(tick, self.safe)[0]) if self.armed else \
             float(self.safe[0])
         if tick > 0:
             mag = self.get("magnetic", tick - 1)
-            twist = nparray(self.get("pads", tick - 1).twist, (self.n, 6))
-            dflux = nparray(mag.dflux_dpose, (self.n, 6))
-            emf = np.sum(dflux * twist, axis=1)  # motional back-EMF (∂ψ/∂x)·ẋ, as Rig.step
             self.j, self.temperature_C = self.circuit.step(
                 self.dt_ns * 1e-9, voltage, self.j, self.temperature_C,
-                nparray(mag.incremental_inductance_h), emf)
+                nparray(mag.incremental_inductance_h), nparray(mag.motional_emf_v))
         supply = self.circuit.supply_current(self.j)
         msg = self.messages.at(
             tick, tick=tick, supply_voltage_v=self.circuit.effective_supply_voltage(voltage, supply),

@@ -15,11 +15,29 @@ _ACTIVE_SET_ITERATIONS = 6
 MODE_FREE, MODE_FORCE, MODE_SERVO = 0, 1, 2
 
 
+_SMALL_ANGLE_RAD = 1e-3  # below it cos_sin's Taylor polynomials are exact to rounding
+
+
+@numba.njit(cache=True, inline="always")
+def cos_sin(x):
+    """(cos x, sin x). The pads' angles stay at milliradians or below (exactly 0 for a
+    symmetric pad on the rail): there Taylor polynomials to x⁸ and x⁷ (truncation below
+    x¹⁰/10! and x⁹/9!, 3e-37 and 3e-30 of the value at 1e-3 rad) cost a few multiplications
+    instead of two libm calls, ~15 % of a 10-pad right-hand side (five angles per pad)."""
+    if abs(x) < _SMALL_ANGLE_RAD:
+        x2 = x * x
+        return (1.0 + x2 * (-0.5 + x2 * (1.0 / 24.0 + x2 * (-1.0 / 720.0 + x2 * (1.0 / 40320.0)))),
+                x * (1.0 + x2 * (-1.0 / 6.0 + x2 * (1.0 / 120.0 + x2 * (-1.0 / 5040.0)))))
+    return np.cos(x), np.sin(x)
+
+
 @numba.njit(cache=True, inline="always")
 def _rotation_into(a, b, g, r):
     """R = Rz(γ) Ry(β) Rx(α), written into r (3, 3): the pad loops reuse one buffer instead
     of allocating per pad and call."""
-    ca, sa, cb, sb, cg, sg = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(g), np.sin(g)
+    ca, sa = cos_sin(a)
+    cb, sb = cos_sin(b)
+    cg, sg = cos_sin(g)
     r[0, 0] = cg * cb
     r[0, 1] = cg * sb * sa - sg * ca
     r[0, 2] = cg * sb * ca + sg * sa

@@ -27,6 +27,7 @@ import numba
 import numpy as np
 
 from ..errors import SolverError
+from ..kernels import cos_sin
 from ..materials import MU0, BHCurve, _bh_scalar
 from .base import ElectromagneticModel, MagneticState
 
@@ -69,8 +70,8 @@ def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width,
     for p in range(n):
         i = current[p]
         y, alpha, gamma = pose[p, 1], pose[p, 3], pose[p, 5]
-        ca, sa = np.cos(alpha), np.sin(alpha)
-        cg, sg = np.cos(gamma), np.sin(gamma)
+        ca, sa = cos_sin(alpha)
+        cg, sg = cos_sin(gamma)
         half_len = 0.5 * pole_length[p]
         # Sub-gaps: pole A (z = +offset) and B (z = -offset), front/rear halves (x = ±len/4).
         # Local gap g = g0 + y + x sin γ − z sin α; ∂g/∂y = 1, ∂g/∂α = −z cos α, ∂g/∂γ = x cos γ.

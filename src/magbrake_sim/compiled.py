@@ -42,7 +42,8 @@ import numpy as np
 from .circuit import foldback, parallel_rates, profile_rate, profile_value
 from .em.analytic import LumpedModel, TableModel, lumped_packed, table_packed
 from .em.flux_map_kernel import flux_map_packed
-from .em.magnetic_circuit import OUT_COLUMNS, MagneticCircuitModel, circuit_packed
+from .em.magnetic_circuit import (GUESS_COLUMNS, OUT_COLUMNS, MagneticCircuitModel,
+                                   circuit_packed)
 from .errors import ModelError, SolverError
 from .kernels import actuator_law, actuator_law_rate, applied_loads, contact_loads, kinematics
 from .sequence import MODE_FORCE, Observation
@@ -136,9 +137,7 @@ def _loads(t, y, model, ws):
     """Pose, rate, contact loads, EM output and actuator force at (t, y) in ``ws``."""
     supply = _geometry(y, model, ws)
     pose, rate, emout, guess, act, current = ws[4], ws[5], ws[8], ws[9], ws[10], ws[15]
-    _em(model[0], current, pose, model[1], model[2], guess, emout)
-    for k in range(pose.shape[0]):
-        guess[k] = emout[k, 20]
+    _em(model[0], current, pose, model[1], model[2], guess, emout)  # updates the warm start
     _actuator(t, pose[:, 1], rate[:, 1], model[9], model[10], act)
     return supply
 
@@ -592,7 +591,8 @@ def _workspace(n, k):
     """Buffers of the RHS for n pads with k contact points each (see _rhs for the order)."""
     return (np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
             np.empty((n, 6)), np.empty((n, 6)), np.empty((n, k, 3)), np.empty((n, k, 3)),
-            np.zeros((n, OUT_COLUMNS)), np.zeros(n), np.empty(n), np.empty((n, 6)),
+            np.zeros((n, OUT_COLUMNS)), np.zeros((n, GUESS_COLUMNS)), np.empty(n),
+            np.empty((n, 6)),
             np.empty((n, 3)), np.empty((n, 3)), np.empty((n, k)), np.empty(n), np.empty(n),
             np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3, 3)))
 
@@ -623,7 +623,7 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
     # Non-state row columns (see _row_values) at the step start, midpoint and end.
     at_start, at_mid, at_end = np.empty((4, n)), np.empty((4, n)), np.empty((4, n))
     nodes = np.empty(3)
-    guess_saved = np.empty(n)
+    guess_saved = np.empty((n, GUESS_COLUMNS))
     inductance, inductance_end = np.empty(n), np.empty(n)  # L_k at the step's start and end
     n_points = model[4].shape[1]
     heights_start, heights_mid, heights_end = (np.empty((n, n_points)),

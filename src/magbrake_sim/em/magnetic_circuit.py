@@ -37,6 +37,9 @@ _NEWTON_MAX_ITERATIONS = 60
 _NEWTON_TOLERANCE_AT = 1e-9  # MMF residual tolerance [A-turns]
 _MIN_LOCAL_GAP_FRACTION = 0.05  # local gap floor as a fraction of g_0, for deep penetration
 OUT_COLUMNS = 21  # the compiled EM kernels' output layout (see _circuit_kernel)
+# The compiled EM kernels' warm-start layout per pad (only this model uses it): Φ_g, |i|, y,
+# α, γ of its last evaluation and ∂Φ_g/∂|i|, ∂Φ_g/∂(y, α, γ) there (see _circuit_kernel).
+GUESS_COLUMNS = 9
 
 
 @numba.njit(cache=True)
@@ -60,9 +63,12 @@ def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width,
                     core_b, core_h, core_s, core_w, rail_b, rail_h, rail_s, rail_w, guess, out):
     """Evaluate n pads; writes per pad into ``out`` (n, OUT_COLUMNS):
     0 ψ, 1 ∂ψ/∂i, 2:8 ∂ψ/∂pose, 8:14 generalised force, 14 W, 15 W', 16 iterations,
-    17 residual, 18 B_core, 19 B_gap, 20 Φ_g (|MMF| convention). ``guess`` (n,): a Φ_g to
-    start Newton from (e.g. the last call's column 20; <= 0 for none): near the solution it
-    converges in one or two iterations instead of a dozen from the bracket's middle."""
+    17 residual, 18 B_core, 19 B_gap, 20 Φ_g (|MMF| convention). ``guess`` (n,
+    GUESS_COLUMNS): each pad's last evaluation (Φ_g, |i|, y, α, γ, ∂Φ_g/∂|i|, ∂Φ_g/∂(y, α, γ);
+    Φ_g <= 0 for none), updated here: Newton starts from its first-order prediction at this
+    current and pose (a step's change of current moves Φ_g by ~1e-3, which costs a Newton
+    iteration from Φ_g itself; the prediction is ~1e-6 off), or from Φ_g if the prediction
+    leaves the bracket, instead of a dozen iterations from the bracket's middle."""
     n = current.shape[0]
     dpa = np.empty(3)  # ∂P/∂(y, α, γ) for each pole (buffers shared by the pad loop)
     dpb = np.empty(3)
@@ -119,7 +125,11 @@ def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width,
         # Newton on Φ_g >= 0 for |MMF|; the residual is monotone increasing in Φ_g.
         lo = 0.0
         hi = mmf / r_gap  # with no iron and no leakage drop, Φ_g would be this large
-        phi = guess[p] if 0.0 < guess[p] < hi else 0.5 * hi
+        last = guess[p, 0]
+        phi = last + (guess[p, 5] * (abs(i) - guess[p, 1]) + guess[p, 6] * (y - guess[p, 2])
+                      + guess[p, 7] * (alpha - guess[p, 3]) + guess[p, 8] * (gamma - guess[p, 4]))
+        if not (0.0 < last and 0.0 < phi < hi):
+            phi = last if 0.0 < last < hi else 0.5 * hi
         residual = 0.0
         derivative = 1.0
         it = 0
@@ -167,6 +177,13 @@ def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width,
             dpsi_dq = turns[p] * (dphi_c_dphi * dphi_dq + dphi_c_dq_fixed)
             out[p, 2 + qidx[q]] = sign * dpsi_dq
             out[p, 8 + qidx[q]] = -0.5 * phi * phi * dr_gap[q]
+            guess[p, 6 + q] = dphi_dq
+        guess[p, 0] = phi
+        guess[p, 1] = abs(i)
+        guess[p, 2] = y
+        guess[p, 3] = alpha
+        guess[p, 4] = gamma
+        guess[p, 5] = dphi_di
         u_outer = phi * r_gap + h_rail * rail_length[p]
         phi_l = leakage[p] * u_outer
         energy = (0.5 * phi * phi * r_gap + 0.5 * phi_l * phi_l / leakage[p]
@@ -235,7 +252,7 @@ class MagneticCircuitModel(ElectromagneticModel):
         self.core_bh = core_bh
         self.rail_bh = rail_bh
         self._out = np.zeros((pads, OUT_COLUMNS))
-        self._guess = np.zeros(pads)  # Φ_g of the last call: Newton's warm start
+        self._guess = np.zeros((pads, GUESS_COLUMNS))  # the last call's: Newton's warm start
         self._packed: tuple[np.ndarray, np.ndarray] | None = None
 
     def evaluate(self, current_A, pose) -> MagneticState:
@@ -245,7 +262,6 @@ class MagneticCircuitModel(ElectromagneticModel):
             self._packed = self.packed()
         circuit_packed(np.ascontiguousarray(i), np.ascontiguousarray(x), *self._packed,
                        self._guess, out)
-        self._guess[:] = out[:, 20]
         if not np.all(np.isfinite(out[:, :16])):
             raise SolverError("magnetic_circuit: non-finite result (check the pad parameters)")
         unconverged = out[:, 16] >= _NEWTON_MAX_ITERATIONS

@@ -9,8 +9,9 @@ Each case starts `magbrake_sim.nodes.rig` in its own ROS domain (discovery limit
 localhost) and listens from this process to /magbrake/clock/tick and the clock's latched
 status. Ticks per second: from the first Tick message at or after ``WARMUP_TICKS`` (discovery
 and the first ticks excluded) to the clock's FINISHED status, ticks completed over wall time.
-Real-time mode opens one tick at a time, so every Tick message arrives: jitter is the error of
-each tick interval against the tick length; achieved rate factor and overruns come from the
+In real-time mode a Tick message opens the ticks whose wall-clock time has come (several when
+the graph is catching up): jitter is the error of each Tick interval, per tick it opened,
+against the tick length; achieved rate factor and overruns come from the
 final clock status. The per-process CPU time of the graph's processes (from /proc) over the same
 interval gives the CPU cost per tick. The graph is stopped by SIGINT to its process group.
 

@@ -18,7 +18,7 @@ clock:
     stop_when_finished: true        # stop when the test sequence is done
     autostart: true
     resend_timeout_s: 0.5
-    lookahead_ticks: 16             # lockstep: ticks open beyond the newest one every participant finished (1 = strict barrier; same results)
+    lookahead_ticks: 16             # ticks open beyond the newest one every participant finished (1 = strict barrier; same results; real time: none before its wall-clock time)
     participants: [supply_circuit, em_solver, pad_dynamics, rig_sensors, test_sequence]
 
 supply_circuit:

@@ -3,11 +3,12 @@
 Lockstep mode keeps up to ``lookahead_ticks`` ticks open beyond the newest tick every participant
 acknowledged (as fast as the graph allows; deterministic, since participants compute a tick
 only from inputs keyed by tick, docs/nodes.md); ``lookahead_ticks: 1`` opens tick n+1 only once
-tick n is acknowledged. Real-time mode opens one tick at a time: tick n+1 once tick n is
-acknowledged and not before
-its wall-clock time ``t0 + (n+1) dt / rate_factor``; a tick whose acknowledgements come after
-its successor was due counts as an overrun (the schedule then catches up, or re-anchors when
-more than ``MAX_LAG_TICKS`` behind). Services: start, pause, resume, step.
+tick n is acknowledged. Real-time mode opens tick n at its wall-clock time
+``t0 + n dt / rate_factor``, never earlier, and within the same window: a graph that keeps up
+computes each tick as it opens; one that falls behind computes the open ticks back to back
+instead of waiting one wake-up chain per tick. A tick acknowledged after its successor was
+due counts as an overrun (the schedule then catches up, or re-anchors when more than
+``MAX_LAG_TICKS`` behind). Services: start, pause, resume, step.
 This node runs on wall-clock time (it is the source of /clock).
 """
 from __future__ import annotations
@@ -45,9 +46,9 @@ PARAMS = [
     ParamSpec("mode", "lockstep", "lockstep (advance when all participants acknowledged) or "
               "realtime (also pace ticks to wall-clock time / rate_factor)"),
     ParamSpec("dt_s", 1e-3, "tick length [s]", 1e-6, 1.0, read_only=True),
-    ParamSpec("lookahead_ticks", 16, "lockstep mode: ticks kept open beyond the newest tick "
-              "every participant acknowledged (1 = strictly one tick at a time); real-time mode "
-              "always opens one tick at a time", 1, MAX_LOOKAHEAD_TICKS),
+    ParamSpec("lookahead_ticks", 16, "ticks kept open beyond the newest tick every "
+              "participant acknowledged (1 = strictly one tick at a time); in real-time mode a "
+              "tick also never opens before its wall-clock time", 1, MAX_LOOKAHEAD_TICKS),
     ParamSpec("rate_factor", 1.0, "real-time mode: simulated seconds per wall-clock second [1]",
               1e-3, 1e3),
     ParamSpec("end_time_s", 0.0, "simulation time at which the clock stops [s]; 0 takes "
@@ -89,6 +90,7 @@ class ClockNode(Node):
         self.resends = 0
         self._opened_wall = 0.0
         self._handled = -1  # newest completed tick acted upon
+        self._counted = -1  # real time: newest completed tick checked for an overrun
         self._anchor_wall = 0.0  # real time: wall time at which tick _anchor_tick was due
         self._anchor_tick = 0
         self._run_wall_start = 0.0
@@ -138,7 +140,7 @@ class ClockNode(Node):
 
     @property
     def lookahead(self) -> int:
-        return 1 if self.realtime else int(self.p["lookahead_ticks"])
+        return int(self.p["lookahead_ticks"])
 
     def _open(self, tick: int) -> None:
         """Open every tick up to ``tick`` (one Tick message; /clock follows it)."""
@@ -152,6 +154,11 @@ class ClockNode(Node):
 
     def _due_wall(self, tick: int) -> float:
         return self._anchor_wall + (tick - self._anchor_tick) * self.period_s
+
+    def _due_tick(self, now: float) -> int:
+        """Real time: the newest tick whose wall-clock time has come (0.5 ms early allowed, as
+        the pace timer wakes up with that much jitter)."""
+        return self._anchor_tick + int((now - self._anchor_wall + 0.5e-3) // self.period_s)
 
     def _anchor(self, next_tick: int) -> None:
         self._anchor_wall, self._anchor_tick = time.monotonic(), next_tick
@@ -177,6 +184,8 @@ class ClockNode(Node):
     def _complete(self) -> None:
         """The participants acknowledged further ticks: finish, pause, or open more."""
         done = self.completed
+        if self.realtime:
+            self._count_overruns(done)
         stop = self.finish_tick if self.p["stop_when_finished"] else None
         if (self.end_tick is not None and done >= self.end_tick) or \
                 (stop is not None and done >= stop):
@@ -193,31 +202,35 @@ class ClockNode(Node):
             self.step_target = None
             self._set_state(ClockStatus.STATE_PAUSED)
             return
-        if self.state != ClockStatus.STATE_RUNNING:
-            return
-        if not self.realtime:
-            limit = done + self.lookahead
-            for cap in (self.end_tick, self.step_target, stop):
-                if cap is not None:
-                    limit = min(limit, cap)
-            if limit > self.tick:
-                self._open(limit)
-            return
-        if done < self.tick:
-            return
-        now = time.monotonic()
-        due = self._due_wall(self.tick + 1)
-        if now > due:
-            self.overruns += 1
-            if now - due > MAX_LAG_TICKS * self.period_s:
+        if self.state == ClockStatus.STATE_RUNNING:
+            self._open_allowed(stop)
+
+    def _open_allowed(self, stop: int | None) -> None:
+        """Open every tick the window allows (and, in real time, whose time has come)."""
+        limit = self.completed + self.lookahead
+        for cap in (self.end_tick, self.step_target, stop):
+            if cap is not None:
+                limit = min(limit, cap)
+        if self.realtime:
+            now = time.monotonic()
+            if now - self._due_wall(self.completed + 1) > MAX_LAG_TICKS * self.period_s:
+                # Too far behind to catch up: the schedule restarts at the next tick.
                 self._anchor_wall, self._anchor_tick = now, self.tick + 1
-            self._open(self.tick + 1)
-        # else: the pace timer opens it when due
+            limit = min(limit, self._due_tick(now))
+        if limit > self.tick:
+            self._open(limit)
+
+    def _count_overruns(self, done: int) -> None:
+        """Real time: every newly completed tick whose successor was already due overran."""
+        now = time.monotonic()
+        for tick in range(self._counted + 1, done + 1):
+            if now > self._due_wall(tick + 1):
+                self.overruns += 1
+        self._counted = max(self._counted, done)
 
     def _pace(self) -> None:
-        if self.realtime and self.state == ClockStatus.STATE_RUNNING and self.complete and \
-                time.monotonic() >= self._due_wall(self.tick + 1) - 0.5e-3:
-            self._open(self.tick + 1)
+        if self.realtime and self.state == ClockStatus.STATE_RUNNING:
+            self._open_allowed(self.finish_tick if self.p["stop_when_finished"] else None)
 
     def _sync_pace_timer(self) -> None:
         if self.realtime and self._pace_timer.is_canceled():
@@ -286,10 +299,7 @@ class ClockNode(Node):
         self._anchor(self.tick + 1)
         self._set_state(ClockStatus.STATE_RUNNING)
         if self.complete:
-            if self.realtime:
-                self._open(self.tick + 1)
-            else:
-                self._complete()
+            self._complete()
 
     def _srv_resume(self, request: Trigger.Request, response: Trigger.Response):
         response.success = self.state == ClockStatus.STATE_PAUSED

@@ -62,8 +62,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--rate-factor", type=float, default=None, help="real-time rate factor")
     p.add_argument("--dt", type=float, default=None, help="tick length [s]")
     p.add_argument("--duration", type=float, default=None, help="simulation end time [s]")
-    p.add_argument("--lookahead", type=int, default=None, help="lockstep: ticks the clock keeps "
-                   "open ahead of the acknowledged ones (1 = one tick at a time)")
+    p.add_argument("--lookahead", type=int, default=None, help="ticks the clock keeps open "
+                   "ahead of the acknowledged ones (1 = one tick at a time; in real time none "
+                   "opens before its wall-clock time)")
     p.add_argument("--model", default=None, help="electromagnetic model")
     p.add_argument("--no-sequence", action="store_true",
                    help="no test sequence: an external controller commands the rig")
@@ -98,9 +99,11 @@ def _overrides(args: argparse.Namespace, participants: list[str]) -> dict[str, d
         for name in ("supply_circuit", "pad_dynamics"):
             nodes.setdefault(name, {})["command_mode"] = "latest"
         nodes.setdefault("test_sequence", {})["enabled"] = False
-        # An external controller is not part of the exchange: tick by tick, so that the graph
-        # does not run ahead of the commands it is sent.
-        nodes["clock"].setdefault("lookahead_ticks", 1)
+        # An external controller is not part of the exchange: in lockstep, tick by tick, so
+        # that the graph does not run ahead of the commands it is sent. In real time no tick
+        # opens before its wall-clock time, so the window only lets a late graph catch up.
+        if args.mode != "realtime":
+            nodes["clock"].setdefault("lookahead_ticks", 1)
     return nodes
 
 

@@ -371,6 +371,11 @@ class Rig:
         return Observation(state.t_s, pose[:, 1], rate[:, 1], self.mechanics.in_contact(state.mech),
                            self.circuit.supply_current(state.branch_current_A), current_rate_A_s)
 
-    def magnetic_energy_J(self, state: RigState) -> float:
-        i, _, _, magnetic = self.magnetics(state)
+    def magnetic_energy_J(self, state: RigState, magnetic: MagneticState | None = None) -> float:
+        """Field energy of the pads (and their mutual inductance) at ``state``; ``magnetic``:
+        the EM model's answer at that state if already at hand."""
+        if magnetic is None:
+            i, _, _, magnetic = self.magnetics(state)
+        else:
+            i = self.circuit.pad_currents(state.branch_current_A)
         return float(np.sum(magnetic.energy_J)) + self.circuit.mutual_energy_J(i)

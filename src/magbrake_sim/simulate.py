@@ -11,6 +11,7 @@ straddles a discontinuity of the loads.
 """
 from __future__ import annotations
 
+import functools
 import math
 import sys
 import time
@@ -22,6 +23,7 @@ from scipy.integrate import BDF, LSODA, Radau
 
 from .config import RigConfig
 from .errors import SolverError
+from .em import MagneticState
 from .rig import Rig, RigState, energy_balance
 
 __all__ = ["simulate", "SimulationResult", "Progress"]
@@ -68,6 +70,18 @@ class SimulationResult:
         return write_outputs(self, out_dir, plot=plot)
 
 
+@functools.lru_cache(maxsize=8)
+def _columns(n: int, thermal: bool) -> tuple[str, ...]:
+    """The timeseries columns for n pads (see the README)."""
+    columns = ["t_s", "supply_voltage_V", "ammeter_current_A", "load_cell_N", "gap_m"]
+    for k in range(1, n + 1):
+        columns += [f"pad{k}_current_A", f"pad{k}_gap_m", f"pad{k}_em_force_N",
+                    f"pad{k}_contact_force_N", f"pad{k}_load_cell_N"]
+    if thermal:
+        columns += [f"pad{k}_temperature_C" for k in range(1, n + 1)]
+    return tuple(columns)
+
+
 class _Recorder:
     """Samples the rig on a uniform output grid."""
 
@@ -76,16 +90,12 @@ class _Recorder:
         self.interval_s = interval_s
         self.next_t = 0.0
         self.rows: list[np.ndarray] = []
-        n = rig.pads
-        self.columns = ["t_s", "supply_voltage_V", "ammeter_current_A", "load_cell_N", "gap_m"]
-        for k in range(1, n + 1):
-            self.columns += [f"pad{k}_current_A", f"pad{k}_gap_m", f"pad{k}_em_force_N",
-                             f"pad{k}_contact_force_N", f"pad{k}_load_cell_N"]
         self.thermal = bool(np.any(rig.circuit.params.thermal_enabled))
-        if self.thermal:
-            self.columns += [f"pad{k}_temperature_C" for k in range(1, n + 1)]
+        self.columns = list(_columns(rig.pads, self.thermal))
 
-    def sample(self, state: RigState, voltage_V: float, actuator_N: np.ndarray | None) -> None:
+    def sample(self, state: RigState, voltage_V: float,
+               actuator_N: np.ndarray | None) -> MagneticState:
+        """Appends the row at ``state``; returns the EM model's answer there."""
         rig = self.rig
         i, pose, rate, magnetic = rig.magnetics(state)
         if actuator_N is None:
@@ -99,6 +109,7 @@ class _Recorder:
         if self.thermal:
             row.append(state.temperature_C)
         self.rows.append(np.concatenate(row))
+        return magnetic
 
     def due(self, t_s: float) -> bool:
         return t_s >= self.next_t - 1e-12
@@ -162,11 +173,11 @@ def simulate(cfg: RigConfig | str | None = None, *, model: str | None = None,
     else:
         raise SolverError(f"unknown integration method '{method}' (available: stiff, fixed, "
                           f"compiled)")
-    recorder.sample(state, voltage(state.t_s), None if external is None else
-                    np.asarray(external(state.t_s), float))
+    magnetic = recorder.sample(state, voltage(state.t_s), None if external is None else
+                               np.asarray(external(state.t_s), float))
     wall = time.perf_counter() - wall_start
     summary = _summary(rig, state, tracker, stats, wall, method, voltage, t_start,
-                       magnetic_energy_start, energy_start)
+                       magnetic_energy_start, energy_start, magnetic)
     return SimulationResult(recorder.table(), summary, rig, state)
 
 
@@ -434,14 +445,14 @@ def run_parameters(cfg: RigConfig, supply_voltage_V: float, pad=None) -> dict[st
 
 
 def _summary(rig: Rig, state: RigState, tracker: _Tracker, stats, wall_s, method, voltage,
-             t_start, magnetic_energy_start, energy_start):
+             t_start, magnetic_energy_start, energy_start, magnetic=None):
     cfg = rig.cfg
     seq = rig.sequence
     pad1 = [d for d in seq.detachments if d.pad == 1]
     supply = state.supply_energy_J - energy_start[0]
     loss = state.resistive_loss_J - energy_start[1]
     work = state.mechanical_work_J - energy_start[2]
-    magnetic_energy = rig.magnetic_energy_J(state) - magnetic_energy_start
+    magnetic_energy = rig.magnetic_energy_J(state, magnetic) - magnetic_energy_start
     sim_time = state.t_s - t_start
     return {
         "model": rig.em.name,

@@ -54,6 +54,10 @@ import yaml
 REPO = Path(__file__).resolve().parents[1]
 DOMAIN_ID = 87  # apart from the test suites' domains
 WARMUP_TICKS = 20  # ticks excluded at the start (discovery, first re-sends)
+# Simulated seconds per case. The graph runs on after the test sequence finished (1.7 s
+# simulated; rig --keep-running): a run under two seconds of wall time sometimes ended
+# before this process's listener had discovered it (no Tick seen: the case had no figure).
+RUN_S = 4.0
 
 
 def _rig_config(pads: int, model: str, folder: Path) -> Path:
@@ -136,7 +140,7 @@ def run_case(listener: Listener, config: Path, *, one_process: bool, mode: str, 
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                **(extra_env or {}))
     cmd = [sys.executable, "-m", "magbrake_sim.nodes.rig", "--quiet", "--config", str(config),
-           "--mode", mode, "--dt", str(dt_s), "--duration", str(duration_s)]
+           "--mode", mode, "--dt", str(dt_s), "--duration", str(duration_s), "--keep-running"]
     if baseline_src is not None:  # another tree: its own options and defaults
         env["PYTHONPATH"] = str(baseline_src / "src")
     else:
@@ -370,7 +374,7 @@ def pad_table(listener: Listener, pads_list: list[int], model: str, scale: float
         for one_process, mode in [(False, "lockstep"), (True, "lockstep"), (False, "realtime"),
                                   (True, "realtime")]:
             r = run_case(listener, config, one_process=one_process, mode=mode, dt_s=1e-3,
-                         duration_s=1.0 * scale)
+                         duration_s=RUN_S * scale)
             rt = mode == "realtime"
             print(f"{pads:5d} {('one' if one_process else 'separate'):10s} {mode:9s} "
                   f"{_fmt(r.get('ticks_per_s'), '%9.1f')} "
@@ -425,7 +429,7 @@ def main() -> int:
             unknown = sorted(set(names) - set(CASES))
             if unknown:
                 parser.error(f"--cases: unknown {', '.join(unknown)} (known: {', '.join(CASES)})")
-            compare(listener, _rig_config(10, args.model, folder), 1.0 * scale, args.rounds,
+            compare(listener, _rig_config(10, args.model, folder), RUN_S * scale, args.rounds,
                     folder, args.baseline_src, names)
         if not args.no_pads:
             pad_table(listener, [int(p) for p in args.pads.split(",")], args.model, scale, folder)

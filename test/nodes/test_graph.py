@@ -330,22 +330,7 @@ def test_lifecycle_disarms_and_re_arms_the_supply(graph, probe):
 
 
 @pytest.mark.slow
-def _params_running_on(tmp_path) -> str:
-    """The default parameter file with ``stop_when_finished: false``: the graph runs on after
-    the test sequence (1.7 s of simulated time, under 2 s of wall time in one process), so a
-    test can pause and step it without racing the end of the run."""
-    import yaml
-
-    from magbrake_sim.nodes.rig import default_params_file
-
-    params = yaml.safe_load(default_params_file().read_text())
-    params["clock"]["ros__parameters"]["stop_when_finished"] = False
-    path = tmp_path / "running_on.params.yaml"
-    path.write_text(yaml.safe_dump(params))
-    return str(path)
-
-
-def test_pause_step_and_resume_with_a_window_of_open_ticks(graph, probe, tmp_path):
+def test_pause_step_and_resume_with_a_window_of_open_ticks(graph, probe):
     """Lockstep with the default lookahead: pause stops at the end of the open window, step n
     runs exactly n more ticks (the participants compute no tick beyond), resume continues."""
     from std_srvs.srv import Trigger
@@ -361,8 +346,9 @@ def test_pause_step_and_resume_with_a_window_of_open_ticks(graph, probe, tmp_pat
     pause = probe.create_client(Trigger, SRV_PAUSE[0])
     resume = probe.create_client(Trigger, SRV_RESUME[0])
     step = probe.create_client(Step, SRV_STEP[0])
-    graph.rig("rig", "--one-process", "--duration", "100",
-              "--params", _params_running_on(tmp_path))
+    # --keep-running: one process finishes the 1.7 s sequence in under 2 s of wall time, and
+    # the test must not race the end of the run.
+    graph.rig("rig", "--one-process", "--duration", "100", "--keep-running")
     probe.spin_until(lambda: status["msg"] is not None and status["msg"].tick > 50 and
                      pause.service_is_ready() and step.service_is_ready() and
                      resume.service_is_ready(), DEADLINE_S * 3, "the graph ticking")
@@ -396,11 +382,10 @@ def test_lockstep_runs_on_after_the_sequence_when_stop_when_finished_is_off(grap
     """``stop_when_finished: false``: the clock keeps opening ticks after the test sequence
     reported it finished, up to end_time_s (it used to stop opening them at the finishing
     tick while staying RUNNING, so the run never ended)."""
-    params_file = _params_running_on(tmp_path)
     # One detachment: the sequence finishes at 0.906 s of simulated time (1 ms tick).
     config = rig_config(**{"sequence.detachments": 1})
     duration_s = 1.2
-    proc = graph.rig("on", "--one-process", "--params", params_file, "--config",
+    proc = graph.rig("on", "--one-process", "--keep-running", "--config",
                      str(config), "--duration", str(duration_s), "--out", str(tmp_path / "on"),
                      "--no-plot")
     graph.wait(proc, RUN_TIMEOUT_S)

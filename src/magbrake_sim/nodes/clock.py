@@ -58,7 +58,8 @@ PARAMS = [
               "sequence) reported it is finished"),
     ParamSpec("participants", DEFAULT_PARTICIPANTS, "node names whose StepDone each tick waits "
               "for", read_only=True),
-    ParamSpec("autostart", True, "start once every participant subscribed to the tick topic"),
+    ParamSpec("autostart", True, "start once every participant (by node name) subscribed to "
+              "the tick topic"),
     ParamSpec("resend_timeout_s", 0.5, "re-publish a tick not acknowledged within this wall "
               "time [s] (lost messages, late discovery)", 0.01, 60.0),
     ParamSpec("config_file", "", "rig configuration YAML ('' = default); used for end_time_s",
@@ -185,6 +186,11 @@ class ClockNode(Node):
         """The participants acknowledged further ticks: finish, pause, or open more."""
         done = self.completed
         if self.realtime:
+            if self._counted < 0:
+                # Tick 0 (the initial state, exchanged while endpoints are still being
+                # discovered) is done: the wall-clock schedule starts now, at tick 1.
+                self._anchor(done + 1)
+                self._counted = done
             self._count_overruns(done)
         stop = self.finish_tick if self.p["stop_when_finished"] else None
         if (self.end_tick is not None and done >= self.end_tick) or \
@@ -212,6 +218,8 @@ class ClockNode(Node):
             if cap is not None:
                 limit = min(limit, cap)
         if self.realtime:
+            if self.completed < 0:
+                return  # tick 0 alone until it is done (see _complete)
             now = time.monotonic()
             if now - self._due_wall(self.completed + 1) > MAX_LAG_TICKS * self.period_s:
                 # Too far behind to catch up: the schedule restarts at the next tick.
@@ -242,8 +250,7 @@ class ClockNode(Node):
         now = time.monotonic()
         self._sync_pace_timer()  # the mode parameter may have changed
         if self.state == ClockStatus.STATE_IDLE and self.p["autostart"]:
-            subscribed = self._tick_pub.get_subscription_count()
-            if subscribed >= len(self.participants):
+            if self._participants_subscribed():
                 self._start()
         elif self.tick >= 0 and not self.complete and \
                 now - self._opened_wall > self.p["resend_timeout_s"]:
@@ -266,6 +273,14 @@ class ClockNode(Node):
 
     def _reopen(self) -> None:
         self._open(self.tick)
+
+    def _participants_subscribed(self) -> bool:
+        """Every participant's node has a subscription to the tick topic matched by ours (by
+        name: other subscribers, e.g. a benchmark's or Foxglove's, must not start the run
+        before a participant is there)."""
+        names = {info.node_name for info in self.get_subscriptions_info_by_topic(TICK.name)}
+        return set(self.participants) <= names and \
+            self._tick_pub.get_subscription_count() >= len(self.participants)
 
     def _waiting_for(self) -> list[str]:
         return sorted(n for n, t in self.acked_tick.items() if t < self.tick)

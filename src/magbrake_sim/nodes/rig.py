@@ -65,6 +65,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--lookahead", type=int, default=None, help="ticks the clock keeps open "
                    "ahead of the acknowledged ones (1 = one tick at a time; in real time none "
                    "opens before its wall-clock time)")
+    p.add_argument("--keep-running", action="store_true", help="do not stop when the test "
+                   "sequence has finished: run to --duration (the clock's stop_when_finished "
+                   "off)")
     p.add_argument("--model", default=None, help="electromagnetic model")
     p.add_argument("--no-sequence", action="store_true",
                    help="no test sequence: an external controller commands the rig")
@@ -93,6 +96,8 @@ def _overrides(args: argparse.Namespace, participants: list[str]) -> dict[str, d
             nodes["clock"][key] = float(value) if key != "mode" else value
     if args.lookahead is not None:
         nodes["clock"]["lookahead_ticks"] = int(args.lookahead)
+    if args.keep_running:
+        nodes["clock"]["stop_when_finished"] = False
     if args.model:
         nodes.setdefault("em_solver", {})["model"] = args.model
     if args.no_sequence:

@@ -1,0 +1,152 @@
+"""What the per-call savings of session 4 rely on: the rig parts reused from an unchanged
+configuration (and rebuilt from a changed one), the sequence's probe as a predicate of its
+update, the exact ∂f/∂t of the compiled integrator, and the small-angle cos/sin."""
+import copy
+import os
+
+import numpy as np
+import pytest
+
+from magbrake_sim import Rig, load_config
+from magbrake_sim import compiled
+from magbrake_sim.circuit import PROFILE_HOLD, PROFILE_LINEAR, PROFILE_STEPS, profile_rate, \
+    profile_value
+from magbrake_sim.kernels import MODE_FORCE, MODE_FREE, MODE_SERVO, actuator_law, \
+    actuator_law_rate, cos_sin
+from magbrake_sim.sequence import Observation
+
+DERIVATIVE_REL = 1e-6  # central differences at h ~ 1e-6 of the scale: measured <= 3e-9
+
+
+def test_rigs_share_built_parts_only_while_the_configuration_is_unchanged(tmp_path):
+    cfg = load_config(None).with_changes(**{"pads.count": 3,
+                                            "electromagnetic.model": "magnetic_circuit"})
+    a, b = Rig(cfg), Rig(cfg)
+    assert a.circuit is b.circuit and a.mechanics is b.mechanics
+    assert a.em is not b.em and a.em._guess is not b.em._guess  # run state is per rig
+    a.em.evaluate(np.full(3, 4.0), np.zeros((3, 6)))
+    assert np.all(b.em._guess == 0.0)  # b's warm start untouched by a's evaluation
+    cfg.circuit.supply_resistance_ohm = 0.123  # changed in place: a fresh build
+    c = Rig(cfg)
+    assert c.circuit is not a.circuit
+    assert c.circuit.params.supply_resistance_ohm == 0.123
+    # A data file edited between two rigs: rebuilt (by its modification time).
+    table = tmp_path / "bh.csv"
+    source = cfg.data_path(cfg.electromagnetic.magnetic_circuit.core_bh_file)
+    table.write_text(source.read_text())
+    cfg2 = cfg.with_changes(**{"electromagnetic.magnetic_circuit.core_bh_file": str(table)})
+    d = Rig(cfg2)
+    lines = source.read_text().splitlines()
+    header, rows = lines[0], [r.split(",") for r in lines[1:] if r.strip()]
+    table.write_text("\n".join([header] + [f"{float(h) * 2.0},{b_}" for h, b_ in rows]) + "\n")
+    stamp = table.stat().st_mtime_ns + 10**9
+    os.utime(table, ns=(stamp, stamp))
+    e = Rig(cfg2)
+    assert e.em is not d.em and not np.array_equal(e.em.core_bh.nodes_h, d.em.core_bh.nodes_h)
+
+
+def _observation(n, t, gap, rate=0.0, contact=True, supply=10.0, supply_rate=0.0):
+    return Observation(t, np.full(n, gap), np.full(n, rate), np.full(n, contact), supply,
+                       supply_rate)
+
+
+def _probe_by_trial(seq, obs) -> bool:
+    """What probe answered before: update on a copy, then whether anything changed."""
+    trial = copy.deepcopy(seq)
+    phase = trial.phase
+    return trial.update(obs) or trial.phase != phase
+
+
+@pytest.mark.parametrize("after", ["lift", "release"])
+def test_probe_is_the_update_predicate_through_a_whole_sequence(after):
+    cfg = load_config(None).with_changes(**{
+        "pads.count": 3, "electromagnetic.model": "lumped", "sequence.after_detachment": after,
+        "sequence.detachments": 2, "sequence.dwell_s": 0.0, "sequence.lift_time_s": 0.02,
+        "sequence.contact_min_s": 0.01})
+    seq = Rig(cfg).sequence
+    s = seq.s
+    t = 0.0
+    # contact (rate not yet steady, then steady), pull below and above the detachment gap
+    # (one pad, then all), hold, lower (one pad lands, then all), dwell, second cycle, done.
+    for _ in range(2000):
+        phase = seq.phase
+        t += 1e-3
+        if phase == "contact":
+            obs = _observation(3, t, 0.0, supply_rate=0.0 if t > s.contact_min_s else 1e3)
+        elif phase == "pull":
+            gaps = np.array([2.0, 0.5, 0.5]) * s.detachment_gap_m \
+                if t < seq.phase_start_s + 0.005 else np.full(3, 2.0 * s.detachment_gap_m)
+            obs = Observation(t, gaps, np.zeros(3), gaps < s.detachment_gap_m, 10.0, 0.0)
+        elif phase == "lower":
+            contact = np.array([True, False, False]) if t < seq.phase_start_s + 0.01 else \
+                np.ones(3, bool)
+            obs = Observation(t, np.where(contact, 0.0, 1e-3), np.zeros(3), contact, 10.0, 0.0)
+        else:
+            obs = _observation(3, t, 1e-3, contact=False)
+        expected = _probe_by_trial(seq, obs)
+        assert seq.probe(obs) == expected, (phase, t)
+        seq.update(obs)
+        if seq.finished:
+            break
+    assert seq.finished and len(seq.detachments) == 6
+
+
+def test_exact_time_derivatives_are_the_laws_derivatives():
+    columns = np.array([[MODE_FORCE, 100.0, 2e4, 0.1, 0.0, 0.0, 0.0],
+                        [MODE_SERVO, 0.0, 0.0, 0.1, 5e-3, -4e-3, 0.3],
+                        [MODE_FREE, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
+    gap, gap_rate = np.array([1e-4, 2e-3, 0.0]), np.array([0.0, 0.01, 0.0])
+    omega, stiffness, damping = 40.0, 2e5, 3e3
+    t, h = 0.13, 1e-7
+    plus, minus, rate = np.empty(3), np.empty(3), np.empty(3)
+    actuator_law(t + h, gap, gap_rate, columns, omega, stiffness, damping, plus)
+    actuator_law(t - h, gap, gap_rate, columns, omega, stiffness, damping, minus)
+    actuator_law_rate(t, columns, omega, stiffness, damping, rate)
+    np.testing.assert_allclose(rate, (plus - minus) / (2 * h), rtol=DERIVATIVE_REL, atol=1e-6)
+    times, values = np.array([0.0, 0.2, 0.5]), np.array([24.0, 30.0, 12.0])
+    for kind, expected in ((PROFILE_LINEAR, (30.0 - 24.0) / 0.2), (PROFILE_STEPS, 0.0),
+                           (PROFILE_HOLD, 0.0)):
+        assert profile_rate(kind, times, values, 0.1) == pytest.approx(expected, rel=1e-12)
+    numeric = (profile_value(PROFILE_LINEAR, times, values, 0.3 + h)
+               - profile_value(PROFILE_LINEAR, times, values, 0.3 - h)) / (2 * h)
+    assert profile_rate(PROFILE_LINEAR, times, values, 0.3) == pytest.approx(numeric, rel=1e-6)
+    assert profile_rate(PROFILE_LINEAR, times, values, 0.7) == 0.0  # held after the table
+
+
+def test_compiled_time_derivative_is_the_rhs_derivative():
+    """∂f/∂t of the compiled integrator against a central difference of its RHS in t, with
+    a pull ramp and a servo running and a ramping supply."""
+    cfg = load_config(None).with_changes(**{
+        "pads.count": 2, "electromagnetic.model": "lumped", "supply.profile": "ramp",
+        "supply.ramp_start_s": 0.0, "supply.ramp_end_s": 1.0,
+        "supply.ramp_end_voltage_V": 30.0})
+    rig = Rig(cfg)
+    seq = rig.sequence
+    seq.mode[:] = [MODE_FORCE, MODE_SERVO]
+    seq.force_start_N[:] = 500.0
+    seq.force_rate_N_s[:] = 3e4
+    seq.target_goal_m[:], seq.target_a_m[:], seq.target_b_m_s[:] = 5e-3, -4e-3, 0.2
+    state = rig.initial_state()
+    state.branch_current_A[:] = 4.0
+    y = rig.pack(state)[:rig.ode_size]
+    model = compiled._model_tuple(rig, compiled.compiled_em(rig.em))
+    ws = compiled._workspace(rig.pads, rig.mechanics.contact_points.shape[1])
+    t, h = 0.05, 1e-7
+    f_plus, f_minus, power = np.empty_like(y), np.empty_like(y), np.empty(3)
+    compiled._rhs(t + h, y, np.nan, model, ws, f_plus, power)
+    compiled._rhs(t - h, y, np.nan, model, ws, f_minus, power)
+    compiled._rhs(t, y, np.nan, model, ws, np.empty_like(y), power)
+    dfdt = np.empty_like(y)
+    compiled._time_derivative(t, model, ws[8][:, 1].copy(), np.empty(y.size), dfdt)
+    numeric = (f_plus - f_minus) / (2 * h)
+    np.testing.assert_allclose(dfdt, numeric, rtol=DERIVATIVE_REL,
+                               atol=DERIVATIVE_REL * np.abs(numeric).max())
+    assert np.count_nonzero(dfdt) == 4  # two currents, two vertical velocities
+
+
+def test_small_angle_cos_sin_is_libm_to_rounding():
+    for x in np.r_[np.linspace(-1e-3, 1e-3, 2001), 0.0, -0.0, 1e-300, 0.3, -2.0]:
+        c, s = cos_sin(x)
+        assert c == pytest.approx(np.cos(x), rel=2.3e-16, abs=0.0)
+        assert s == pytest.approx(np.sin(x), rel=2.3e-16, abs=0.0)
+    assert cos_sin(0.0) == (1.0, 0.0)

@@ -11,7 +11,8 @@ status. Ticks per second: from the first Tick message at or after ``WARMUP_TICKS
 and the first ticks excluded) to the clock's FINISHED status, ticks completed over wall time.
 In real-time mode a Tick message opens the ticks whose wall-clock time has come (several when
 the graph is catching up): jitter is the error of each Tick interval, per tick it opened,
-against the tick length; achieved rate factor and overruns come from the
+against the tick length; latency (p50, p99) is the clock's, from each tick's wall-clock time to
+its last acknowledgement; achieved rate factor and overruns come from the
 final clock status. The per-process CPU time of the graph's processes (from /proc) over the same
 interval gives the CPU cost per tick. The graph is stopped by SIGINT to its process group.
 
@@ -55,7 +56,7 @@ REPO = Path(__file__).resolve().parents[1]
 DOMAIN_ID = 87  # apart from the test suites' domains
 WARMUP_TICKS = 20  # ticks excluded at the start (discovery, first re-sends)
 # Simulated seconds per case. The graph runs on after the test sequence finished (1.7 s
-# simulated; rig --keep-running): a run under two seconds of wall time sometimes ended
+# simulated; stop_when_finished off): a run under two seconds of wall time sometimes ended
 # before this process's listener had discovered it (no Tick seen: the case had no figure).
 RUN_S = 4.0
 
@@ -68,6 +69,16 @@ def _rig_config(pads: int, model: str, folder: Path) -> Path:
     data["electromagnetic"]["table"]["file"] = str(REPO / "config" / "default_inductance_table.csv")
     path = folder / f"rig_{pads}.yaml"
     path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _params_running_on(tree: Path) -> Path:
+    """``tree``'s own ROS parameter file with the clock's ``stop_when_finished`` off (what
+    ``rig --keep-running`` does; older trees lack that option), see RUN_S."""
+    params = yaml.safe_load((tree / "config" / "rig.params.yaml").read_text())
+    params["clock"]["ros__parameters"]["stop_when_finished"] = False
+    path = Path(tempfile.gettempdir()) / f"magbrake_bench_{abs(hash(str(tree)))}.params.yaml"
+    path.write_text(yaml.safe_dump(params))
     return path
 
 
@@ -140,7 +151,8 @@ def run_case(listener: Listener, config: Path, *, one_process: bool, mode: str, 
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                **(extra_env or {}))
     cmd = [sys.executable, "-m", "magbrake_sim.nodes.rig", "--quiet", "--config", str(config),
-           "--mode", mode, "--dt", str(dt_s), "--duration", str(duration_s), "--keep-running"]
+           "--mode", mode, "--dt", str(dt_s), "--duration", str(duration_s),
+           "--params", str(_params_running_on(baseline_src or REPO))]
     if baseline_src is not None:  # another tree: its own options and defaults
         env["PYTHONPATH"] = str(baseline_src / "src")
     else:
@@ -172,6 +184,9 @@ def run_case(listener: Listener, config: Path, *, one_process: bool, mode: str, 
         result["cpu_ms_per_tick"] = 1e3 * (c1 - c0) / max(k1 - k0, 1)
         result["achieved_rate_factor"] = status.achieved_rate_factor
         result["overrun_fraction"] = status.overruns / max(status.tick, 1)
+        if getattr(status, "latency_p50_s", 0.0) > 0.0:  # trees before 2026-12-13 leave it 0
+            result["latency_p50_s"] = status.latency_p50_s
+            result["latency_p99_s"] = status.latency_p99_s
     arrivals = sorted(listener.arrivals)
     if mode == "realtime" and len(arrivals) > 2:
         ticks = np.array([a[0] for a in arrivals])
@@ -368,7 +383,8 @@ def pad_table(listener: Listener, pads_list: list[int], model: str, scale: float
     """Part 2: pad count x layout x mode at the defaults (events executor, lookahead 16)."""
     print(f"\nPart 2: defaults; load average {os.getloadavg()[0]:.1f}")
     print(f"{'pads':>5s} {'layout':10s} {'mode':9s} {'ticks/s':>9s} {'CPU/tick':>9s} "
-          f"{'rate':>6s} {'overruns':>9s} {'jit p50':>9s} {'jit p99':>9s} {'load':>5s}")
+          f"{'rate':>6s} {'overruns':>9s} {'jit p50':>9s} {'jit p99':>9s} {'lat p50':>9s} "
+          f"{'lat p99':>9s} {'load':>5s}")
     for pads in pads_list:
         config = _rig_config(pads, model, folder)
         for one_process, mode in [(False, "lockstep"), (True, "lockstep"), (False, "realtime"),
@@ -383,6 +399,8 @@ def pad_table(listener: Listener, pads_list: list[int], model: str, scale: float
                   f"{_fmt(r.get('overrun_fraction'), '%9.3f') if rt else '        -'} "
                   f"{_fmt(r.get('jitter_p50_s'), '%7.3fms', 1e3) if rt else '        -'} "
                   f"{_fmt(r.get('jitter_p99_s'), '%7.3fms', 1e3) if rt else '        -'} "
+                  f"{_fmt(r.get('latency_p50_s'), '%7.3fms', 1e3) if rt else '        -'} "
+                  f"{_fmt(r.get('latency_p99_s'), '%7.3fms', 1e3) if rt else '        -'} "
                   f"{os.getloadavg()[0]:5.1f}{_missing(r)}", flush=True)
 
 

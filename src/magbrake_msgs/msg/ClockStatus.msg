@@ -16,5 +16,7 @@ float64 end_time_s                # [s] simulation time at which the clock stops
 float64 rate_factor               # [1] real-time mode: simulated seconds per wall-clock second
 float64 achieved_rate_factor      # [1] measured simulated/wall-clock ratio since start or resume
 uint64 overruns                   # [1] real-time ticks whose acknowledgements came after their deadline
+float64 latency_p50_s             # [s] real time: median time from a tick's wall-clock time to its last acknowledgement, since start (NaN: none yet)
+float64 latency_p99_s             # [s] real time: 99th percentile of the same
 string[] participants             # nodes whose StepDone the clock waits for
 string[] waiting_for              # participants that have not acknowledged the current tick

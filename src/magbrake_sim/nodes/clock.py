@@ -16,6 +16,8 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import numpy as np
+
 from rclpy.clock import Clock
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -41,6 +43,10 @@ HOUSEKEEPING_PERIOD_S = 0.05  # discovery wait and re-sends
 # participant that is not running, runs in another ROS_DOMAIN_ID or discovery range, or whose
 # endpoints DDS failed to match): said as an error, and the re-sends go on.
 START_FAULT_S = 10.0
+# Real time: a histogram of the ticks' latencies (from a tick's wall-clock time to its last
+# acknowledgement), in bins of LATENCY_BIN_S up to LATENCY_BINS bins (the last one: beyond).
+LATENCY_BIN_S = 1e-5
+LATENCY_BINS = 10_000
 
 PARAMS = [
     ParamSpec("mode", "lockstep", "lockstep (advance when all participants acknowledged) or "
@@ -92,6 +98,7 @@ class ClockNode(Node):
         self._opened_wall = 0.0
         self._handled = -1  # newest completed tick acted upon
         self._counted = -1  # real time: newest completed tick checked for an overrun
+        self._latency_counts = np.zeros(LATENCY_BINS, dtype=np.int64)  # real time, since start
         self._anchor_wall = 0.0  # real time: wall time at which tick _anchor_tick was due
         self._anchor_tick = 0
         self._run_wall_start = 0.0
@@ -229,11 +236,17 @@ class ClockNode(Node):
             self._open(limit)
 
     def _count_overruns(self, done: int) -> None:
-        """Real time: every newly completed tick whose successor was already due overran."""
+        """Real time: every newly completed tick whose successor was already due overran; its
+        latency is from its wall-clock time to now (the last acknowledgement covering it: an
+        upper bound of when its outputs were out, as acknowledgements may cover several)."""
         now = time.monotonic()
         for tick in range(self._counted + 1, done + 1):
-            if now > self._due_wall(tick + 1):
+            due = self._due_wall(tick)
+            if now > due + self.period_s:
                 self.overruns += 1
+            # (a tick may open up to 0.5 ms early: _due_tick)
+            bin_index = int(max(now - due, 0.0) / LATENCY_BIN_S)
+            self._latency_counts[min(bin_index, LATENCY_BINS - 1)] += 1
         self._counted = max(self._counted, done)
 
     def _pace(self) -> None:
@@ -340,6 +353,16 @@ class ClockNode(Node):
         return response
 
     # -- status --------------------------------------------------------------------------
+    def latency_percentiles_s(self) -> tuple[float, float]:
+        """Real time: median and 99th percentile of the ticks' latency since the start [s]
+        (to the upper edge of a LATENCY_BIN_S bin; NaN before the first completed tick)."""
+        cumulative = np.cumsum(self._latency_counts)
+        if cumulative[-1] == 0:
+            return float("nan"), float("nan")
+        bins = np.searchsorted(cumulative, [0.5 * cumulative[-1], 0.99 * cumulative[-1]])
+        p50, p99 = ((bins + 1) * LATENCY_BIN_S).tolist()
+        return p50, p99
+
     def achieved_rate_factor(self) -> float:
         wall = time.monotonic() - self._run_wall_start
         ticks = self.tick - self._run_tick_start
@@ -347,12 +370,14 @@ class ClockNode(Node):
 
     def _publish_status(self) -> None:
         self._last_status_wall = time.monotonic()
+        latency = self.latency_percentiles_s()
         msg = ClockStatus(
             mode=ClockStatus.MODE_REALTIME if self.realtime else ClockStatus.MODE_LOCKSTEP,
             state=self.state, tick=max(self.tick, 0), dt_s=self.p["dt_s"],
             end_time_s=float("inf") if self.end_ns is None else self.end_ns * 1e-9,
             rate_factor=self.p["rate_factor"], achieved_rate_factor=self.achieved_rate_factor(),
             overruns=self.overruns, participants=self.participants,
+            latency_p50_s=latency[0], latency_p99_s=latency[1],
             waiting_for=self._waiting_for() if self.tick >= 0 else [])
         msg.header.stamp = stamp_of(max(self.tick, 0) * self.dt_ns)
         self._status_pub.publish(msg)
@@ -363,6 +388,10 @@ class ClockNode(Node):
                   "sim_time_s": f"{max(self.tick, 0) * self.dt_ns * 1e-9:.6f}",
                   "overruns": str(self.overruns), "resends": str(self.resends),
                   "achieved_rate_factor": f"{self.achieved_rate_factor():.4f}"}
+        p50, p99 = self.latency_percentiles_s()
+        if p50 == p50:  # not NaN: real time has completed ticks
+            values.update({"latency_p50_ms": f"{1e3 * p50:.3f}",
+                           "latency_p99_ms": f"{1e3 * p99:.3f}"})
         level = 1 if self.overruns or self.resends else 0  # WARN
         return level, f"{states[self.state]}, {self.overruns} overruns", values
 

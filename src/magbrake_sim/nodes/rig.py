@@ -275,6 +275,8 @@ class _Watcher:
             clock = {"mode": "realtime" if c.mode == c.MODE_REALTIME else "lockstep",
                      "rate_factor": c.rate_factor, "achieved_rate_factor": c.achieved_rate_factor,
                      "overruns": c.overruns, "ticks": c.tick + 1}
+            if c.mode == c.MODE_REALTIME:
+                clock.update(latency_p50_s=c.latency_p50_s, latency_p99_s=c.latency_p99_s)
             paths = self.recorder.write(self.args.out, plot=not self.args.no_plot,
                                         final_tick=c.tick, extra={"clock": clock})
             s = self.recorder.summary(c.tick)

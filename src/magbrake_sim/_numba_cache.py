@@ -14,19 +14,23 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 from pathlib import Path
 
 import numba
 
 _PACKAGE = Path(__file__).resolve().parent
+# A module that holds kernels imports numba; one that only mentions the word (a comment in the
+# nodes) must not make its edits recompile every kernel.
+_IMPORTS_NUMBA = re.compile(rb"^[ \t]*(?:import|from)[ \t]+numba\b", re.MULTILINE)
 
 
 def kernel_sources_digest(package: Path = _PACKAGE) -> str:
-    """Digest of the package's modules that use numba (path and contents)."""
+    """Digest of the package's modules that import numba (path and contents)."""
     digest = hashlib.sha256()
     for path in sorted(package.rglob("*.py")):
         text = path.read_bytes()
-        if b"numba" in text:
+        if _IMPORTS_NUMBA.search(text):
             digest.update(path.relative_to(package).as_posix().encode())
             digest.update(text)
     return digest.hexdigest()[:16]

@@ -16,6 +16,9 @@ def test_kernel_digest_changes_with_any_kernel_module_and_only_with_those(tmp_pa
     before = _numba_cache.kernel_sources_digest(package)
     (package / "config.py").write_text("NAME = 'b'\n")
     assert _numba_cache.kernel_sources_digest(package) == before
+    # Mentioning numba (a comment, a docstring) does not make a module a kernel module.
+    (package / "config.py").write_text("# numba's threads are limited elsewhere\nNAME = 'c'\n")
+    assert _numba_cache.kernel_sources_digest(package) == before
     (package / "em" / "kernel.py").write_text("import numba\nK = 2.0\n")
     assert _numba_cache.kernel_sources_digest(package) != before
 

@@ -44,9 +44,10 @@ HOUSEKEEPING_PERIOD_S = 0.05  # discovery wait and re-sends
 # endpoints DDS failed to match): said as an error, and the re-sends go on.
 START_FAULT_S = 10.0
 # Real time: a histogram of the ticks' latencies (from a tick's wall-clock time to its last
-# acknowledgement), in bins of LATENCY_BIN_S up to LATENCY_BINS bins (the last one: beyond).
-LATENCY_BIN_S = 1e-5
-LATENCY_BINS = 10_000
+# acknowledgement) in bins of 1/LATENCY_BINS_PER_PERIOD of the period, up to the re-anchoring
+# lag and a margin (the last bin: beyond).
+LATENCY_BINS_PER_PERIOD = 100
+LATENCY_BINS = LATENCY_BINS_PER_PERIOD * (MAX_LAG_TICKS + 10)
 
 PARAMS = [
     ParamSpec("mode", "lockstep", "lockstep (advance when all participants acknowledged) or "
@@ -245,7 +246,7 @@ class ClockNode(Node):
             if now > due + self.period_s:
                 self.overruns += 1
             # (a tick may open up to 0.5 ms early: _due_tick)
-            bin_index = int(max(now - due, 0.0) / LATENCY_BIN_S)
+            bin_index = int(max(now - due, 0.0) / self.period_s * LATENCY_BINS_PER_PERIOD)
             self._latency_counts[min(bin_index, LATENCY_BINS - 1)] += 1
         self._counted = max(self._counted, done)
 
@@ -355,12 +356,13 @@ class ClockNode(Node):
     # -- status --------------------------------------------------------------------------
     def latency_percentiles_s(self) -> tuple[float, float]:
         """Real time: median and 99th percentile of the ticks' latency since the start [s]
-        (to the upper edge of a LATENCY_BIN_S bin; NaN before the first completed tick)."""
+        (to the upper edge of a bin, a hundredth of the period; NaN before the first completed
+        tick)."""
         cumulative = np.cumsum(self._latency_counts)
         if cumulative[-1] == 0:
             return float("nan"), float("nan")
         bins = np.searchsorted(cumulative, [0.5 * cumulative[-1], 0.99 * cumulative[-1]])
-        p50, p99 = ((bins + 1) * LATENCY_BIN_S).tolist()
+        p50, p99 = ((bins + 1) * (self.period_s / LATENCY_BINS_PER_PERIOD)).tolist()
         return p50, p99
 
     def achieved_rate_factor(self) -> float:

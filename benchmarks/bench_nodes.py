@@ -147,7 +147,8 @@ class Listener:
 def run_case(listener: Listener, config: Path, *, one_process: bool, mode: str, dt_s: float,
              duration_s: float, executor: str = "events", lookahead: int | None = None,
              record: bool = False, out: Path | None = None, baseline_src: Path | None = None,
-             extra_env: dict[str, str] | None = None, timeout_s: float = 240.0) -> dict:
+             extra_env: dict[str, str] | None = None, timeout_s: float = 240.0,
+             rate_factor: float | None = None) -> dict:
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                **(extra_env or {}))
     cmd = [sys.executable, "-m", "magbrake_sim.nodes.rig", "--quiet", "--config", str(config),
@@ -157,6 +158,8 @@ def run_case(listener: Listener, config: Path, *, one_process: bool, mode: str, 
         env["PYTHONPATH"] = str(baseline_src / "src")
     else:
         cmd += ["--executor", executor]
+    if rate_factor is not None:
+        cmd += ["--rate-factor", str(rate_factor)]
     if lookahead is not None and baseline_src is None:
         cmd += ["--lookahead", str(lookahead)]
     if record and out is not None:

@@ -233,8 +233,21 @@ class ClockNode(Node):
                 # Too far behind to catch up: the schedule restarts at the next tick.
                 self._anchor_wall, self._anchor_tick = now, self.tick + 1
             limit = min(limit, self._due_tick(now))
+            if limit > self.tick:
+                self._open(limit)
+            self._arm_pace(now)
+            return
         if limit > self.tick:
             self._open(limit)
+
+    def _arm_pace(self, now: float) -> None:
+        """Real time: the pace timer fires when the next tick is due (a timer at the period,
+        out of phase with the schedule, opened ticks half a period late on average); when
+        that tick waits for acknowledgements instead, they open it, and the timer checks
+        again a period later."""
+        wait = self._due_wall(self.tick + 1) - now
+        self._pace_timer.timer_period_ns = int((wait if wait > 0 else self.period_s) * 1e9)
+        self._pace_timer.reset()
 
     def _count_overruns(self, done: int) -> None:
         """Real time: every newly completed tick whose successor was already due overran; its

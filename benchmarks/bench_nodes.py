@@ -72,12 +72,12 @@ def _rig_config(pads: int, model: str, folder: Path) -> Path:
     return path
 
 
-def _params_running_on(tree: Path) -> Path:
+def _params_running_on(tree: Path, folder: Path) -> Path:
     """``tree``'s own ROS parameter file with the clock's ``stop_when_finished`` off (what
     ``rig --keep-running`` does; older trees lack that option), see RUN_S."""
     params = yaml.safe_load((tree / "config" / "rig.params.yaml").read_text())
     params["clock"]["ros__parameters"]["stop_when_finished"] = False
-    path = Path(tempfile.gettempdir()) / f"magbrake_bench_{abs(hash(str(tree)))}.params.yaml"
+    path = folder / f"{'baseline' if tree != REPO else 'now'}.params.yaml"
     path.write_text(yaml.safe_dump(params))
     return path
 
@@ -153,7 +153,7 @@ def run_case(listener: Listener, config: Path, *, one_process: bool, mode: str, 
                **(extra_env or {}))
     cmd = [sys.executable, "-m", "magbrake_sim.nodes.rig", "--quiet", "--config", str(config),
            "--mode", mode, "--dt", str(dt_s), "--duration", str(duration_s),
-           "--params", str(_params_running_on(baseline_src or REPO))]
+           "--params", str(_params_running_on(baseline_src or REPO, config.parent))]
     if baseline_src is not None:  # another tree: its own options and defaults
         env["PYTHONPATH"] = str(baseline_src / "src")
     else:

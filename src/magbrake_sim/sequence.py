@@ -142,25 +142,38 @@ class TestSequence:
     def probe(self, obs: Observation) -> bool:
         """Whether :meth:`update` would change anything at ``obs`` (an actuator mode or the
         phase), without changing self (the integrators bisect on it to locate a transition).
-        The same conditions as :meth:`update`'s, evaluated without a trial copy."""
+        The same predicates as :meth:`update`'s, evaluated without a trial copy."""
         s = self.s
-        t = obs.t_s
         if self.phase == "contact":
-            return (t - self.phase_start_s >= s.contact_min_s and self._steady(obs)) or \
-                t >= self.phase_start_s + s.contact_max_s - 1e-12
+            return self._contact_done(obs)
         if self.phase == "pull":
-            return bool(np.any((self.mode == MODE_FORCE) & (obs.gap_m > s.detachment_gap_m))
-                        or np.all(self.detached))
+            return bool(np.any(self._newly_detached(obs)) or np.all(self.detached))
         if self.phase == "hold":
-            return t >= self.phase_start_s + s.lift_time_s - 1e-12
+            return self._elapsed(obs.t_s, s.lift_time_s)
         if self.phase == "lower":
-            servo = self.mode == MODE_SERVO
-            landed = servo & obs.in_contact
-            return bool(np.any(landed) or (not np.any(servo & ~landed)
-                                           and np.all(obs.in_contact)))
+            # update frees the landed servos first, so with every pad in contact none is left
+            return bool(np.any(self._landed(obs)) or np.all(obs.in_contact))
         if self.phase == "dwell":
-            return t >= self.phase_start_s + s.dwell_s - 1e-12
+            return self._elapsed(obs.t_s, s.dwell_s)
         return False
+
+    def _elapsed(self, t_s: float, duration_s: float) -> bool:
+        """The current phase has lasted ``duration_s``."""
+        return t_s >= self.phase_start_s + duration_s - 1e-12
+
+    def _contact_done(self, obs: Observation) -> bool:
+        """Contact phase over: steady current after the minimum time, or the maximum time."""
+        s = self.s
+        return (obs.t_s - self.phase_start_s >= s.contact_min_s and self._steady(obs)) or \
+            self._elapsed(obs.t_s, s.contact_max_s)
+
+    def _newly_detached(self, obs: Observation) -> np.ndarray:
+        """Pads still pulled whose gap passed the detachment threshold."""
+        return (self.mode == MODE_FORCE) & (obs.gap_m > self.s.detachment_gap_m)
+
+    def _landed(self, obs: Observation) -> np.ndarray:
+        """Pads lowered by the servo that are back in contact."""
+        return (self.mode == MODE_SERVO) & obs.in_contact
 
     def _steady(self, obs: Observation) -> bool:
         """The ammeter current's rate within the steady-current tolerance."""
@@ -174,12 +187,11 @@ class TestSequence:
         changed = False
         self.last_contact_s = np.where(obs.in_contact, t, self.last_contact_s)
         if self.phase == "contact":
-            if (t - self.phase_start_s >= s.contact_min_s and self._steady(obs)) or \
-                    t >= self.phase_start_s + s.contact_max_s - 1e-12:
+            if self._contact_done(obs):
                 self._start_pull(t)
                 changed = True
         elif self.phase == "pull":
-            newly = np.nonzero((self.mode == MODE_FORCE) & (obs.gap_m > s.detachment_gap_m))[0]
+            newly = np.nonzero(self._newly_detached(obs))[0]
             if newly.size:
                 t_lost = self.last_contact_s[newly]
                 load = self.force_start_N[newly] + self.force_rate_N_s[newly] * (
@@ -200,20 +212,20 @@ class TestSequence:
                 self.cycle += 1
                 self._enter("hold", t)
         elif self.phase == "hold":
-            if t >= self.phase_start_s + s.lift_time_s - 1e-12:
+            if self._elapsed(t, s.lift_time_s):
                 self._enter("lower", t)
                 lifted = np.nonzero(self.mode == MODE_SERVO)[0]
                 self._start_servo(lifted, t, obs.gap_m, obs.gap_rate_m_s, 0.0)
                 changed = bool(lifted.size)
         elif self.phase == "lower":
-            landed = (self.mode == MODE_SERVO) & obs.in_contact
+            landed = self._landed(obs)
             if np.any(landed):
                 self.mode[landed] = MODE_FREE
                 changed = True
             if not np.any(self.mode == MODE_SERVO) and np.all(obs.in_contact):
                 self._enter("dwell", t)
         elif self.phase == "dwell":
-            if t >= self.phase_start_s + s.dwell_s - 1e-12:
+            if self._elapsed(t, s.dwell_s):
                 if self.cycle >= s.detachments:
                     self._enter("done", t)
                 else:

@@ -13,6 +13,7 @@ This node runs on wall-clock time (it is the source of /clock).
 """
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -404,7 +405,7 @@ class ClockNode(Node):
                   "overruns": str(self.overruns), "resends": str(self.resends),
                   "achieved_rate_factor": f"{self.achieved_rate_factor():.4f}"}
         p50, p99 = self.latency_percentiles_s()
-        if p50 == p50:  # not NaN: real time has completed ticks
+        if not math.isnan(p50):  # real time has completed ticks
             values.update({"latency_p50_ms": f"{1e3 * p50:.3f}",
                            "latency_p99_ms": f"{1e3 * p99:.3f}"})
         level = 1 if self.overruns or self.resends else 0  # WARN

@@ -20,7 +20,10 @@ summary). Methods: ``stiff`` (scipy Radau, the default), ``compiled`` (numba Ros
 models with a compiled kernel only) and ``fixed`` (the nodes' partitioned step, 10 pads at
 most); ``compiled_exact`` is ``compiled`` with every output row evaluated exactly
 (``compiled.EXACT_ROWS``, the behaviour before the rows' loads were interpolated), to compare
-the two side by side. The scaling exponent is the slope of log(wall) against log(pads) between
+the two side by side; ``compiled_every_pad`` is ``compiled`` integrating every pad
+(``simulation.group_identical_pads: false``): the window's pads are identical, so ``compiled``
+integrates them as one group (see compiled._PadGroups), and this is the cost of as many
+distinct pads. The scaling exponent is the slope of log(wall) against log(pads) between
 consecutive pad counts.
 """
 from __future__ import annotations
@@ -66,7 +69,8 @@ def window_case(model: str, pads: int, method: str, pkg: SimpleNamespace | None 
     load_config, simulate, create_model, compiled = (pkg.load_config, pkg.simulate,
                                                      pkg.create_model, pkg.compiled)
     exact_rows = method == "compiled_exact"
-    method = "compiled" if exact_rows else method
+    every_pad = method == "compiled_every_pad"
+    method = "compiled" if exact_rows or every_pad else method
     settle_model = settle_model or model
     cfg = load_config(None).with_changes(**{
         "pads.count": pads, "electromagnetic.model": settle_model,
@@ -88,6 +92,9 @@ def window_case(model: str, pads: int, method: str, pkg: SimpleNamespace | None 
         "sequence.pull_start_N": 0.8 * hold, "sequence.pull_rate_N_per_s": 0.2 * hold / 0.1,
         "sequence.lift_time_s": 1.0, "simulation.method": method,
         "electromagnetic.model": model, **(changes or {})})
+    if every_pad and "group_identical_pads" in type(run_cfg.simulation).model_fields:
+        # Older trees (a baseline) integrate every pad anyway.
+        run_cfg = run_cfg.with_changes(**{"simulation.group_identical_pads": False})
 
     def run():
         compiled.EXACT_ROWS = exact_rows

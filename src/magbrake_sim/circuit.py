@@ -79,10 +79,12 @@ def power_and_loss(set_voltage_V: float, voltage_V: float, supply_current_A: flo
 def parallel_rates(set_voltage_V, supply_current_A, common_resistance_ohm, limit_A, current_A,
                    temperature_C, incremental_inductance_H, motional_emf_V, r20_ohm, alpha_per_K,
                    thermal_enabled, heat_capacity_J_per_K, thermal_resistance_K_per_W,
-                   ambient_C, dj_out, dtemp_out) -> tuple[float, float]:
+                   ambient_C, multiplicity, dj_out, dtemp_out) -> tuple[float, float]:
     """Parallel pads without mutual coupling (diagonal inductance): di_k/dt [A/s] and
     dT_k/dt [K/s]; returns (supply power V_set I_s, resistive loss) [W] at this state.
-    The supply current is an argument so that a block Jacobian can hold it fixed."""
+    The supply current is an argument so that a block Jacobian can hold it fixed.
+    ``multiplicity[k]``: how many identical pads entry k stands for (1 each, unless the
+    compiled integrator groups identical pads; the loss counts each of them)."""
     v, _ = foldback(set_voltage_V, supply_current_A, limit_A)
     common = v - common_resistance_ohm * supply_current_A
     loss = 0.0
@@ -92,7 +94,7 @@ def parallel_rates(set_voltage_V, supply_current_A, common_resistance_ohm, limit
         dj_out[k] = (common - r * i - motional_emf_V[k]) / incremental_inductance_H[k]
         dtemp_out[k] = ((r * i * i - (temperature_C[k] - ambient_C[k]) / thermal_resistance_K_per_W[k])
                         / heat_capacity_J_per_K[k]) if thermal_enabled[k] else 0.0
-        loss += r * i * i
+        loss += multiplicity[k] * r * i * i
     return power_and_loss(set_voltage_V, v, supply_current_A, common_resistance_ohm, loss)
 
 
@@ -197,6 +199,7 @@ class SupplyCircuit:
             mutual[k, k + 1] = mutual[k + 1, k] = c.mutual_inductance_H
         self.mutual_matrix = mutual
         self._diagonal = c.topology == "parallel" and not np.any(mutual)
+        self._single = np.ones(n)  # parallel_rates' multiplicity: every pad counted once
         self._check_mutual(cfg)
 
     def _check_mutual(self, cfg: RigConfig) -> None:
@@ -257,7 +260,7 @@ class SupplyCircuit:
                            np.ascontiguousarray(motional_emf_V, dtype=float),
                            p.resistance_20C_ohm, p.alpha_per_K, p.thermal_enabled,
                            p.heat_capacity_J_per_K, p.thermal_resistance_K_per_W, p.ambient_C,
-                           dj, dtemp)
+                           self._single, dj, dtemp)
             return dj, dtemp
         b, c = self.branch_matrix, self.supply_vector
         i = b @ branch_currents

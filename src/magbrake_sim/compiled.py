@@ -51,6 +51,7 @@ from .sequence import MODE_FORCE, Observation
 __all__ = ["run_compiled", "compiled_em", "EVENT_RESOLUTION_S"]
 
 EVENT_RESOLUTION_S = 1e-9  # transitions and contact losses are located to this
+GROUP_TOLERANCE = 1e-6  # pads' states closer than this × the error scale are one group
 # Output rows: False (default) interpolates the loads of steps holding two or more rows from
 # one evaluation at the step midpoint (see _segment); True evaluates every row exactly on the
 # dense output (the reference, for tests and benchmarks).
@@ -118,10 +119,11 @@ def _geometry(y, model, ws):
     (r2, th2, v2, w2, pose, rate, arms, pvel, emout, guess, act, load, cforce, cmom, normal,
      current) = ws[:16]
     n = pose.shape[0]
+    multiplicity = model[16]
     supply = 0.0
     for k in range(n):
         current[k] = y[k]
-        supply += y[k]
+        supply += multiplicity[k] * y[k]
         for a in range(3):
             r2[k, a] = y[2 * n + 3 * k + a]
             th2[k, a] = y[5 * n + 3 * k + a]
@@ -147,8 +149,9 @@ def _rhs(t, y, frozen_supply, model, ws, dy, power):
     """dy/dt (ODE part) and (supply power, loss, field's mechanical power) at (t, y). With a
     finite ``frozen_supply`` the common-resistance drop uses it instead of Σ j (block
     Jacobian). Leaves pose, rate, EM output, actuator and contact loads in ``ws``."""
-    mass, gravity, gen_mass, circ, sc, prof_t, prof_v, thermal = (
-        model[5], model[6], model[7], model[8], model[10], model[13], model[14], model[15])
+    mass, gravity, gen_mass, circ, sc, prof_t, prof_v, thermal, multiplicity = (
+        model[5], model[6], model[7], model[8], model[10], model[13], model[14], model[15],
+        model[16])
     (r2, th2, v2, w2, pose, rate, arms, pvel, emout, guess, act, load, cforce, cmom, normal,
      current, emf, dj, dtemp, fy, mom, rot) = ws
     n = pose.shape[0]
@@ -160,7 +163,7 @@ def _rhs(t, y, frozen_supply, model, ws, dy, power):
         e = 0.0
         for q in range(6):
             e += emout[k, 2 + q] * rate[k, q]
-            mech_power += emout[k, 8 + q] * rate[k, q]
+            mech_power += multiplicity[k] * emout[k, 8 + q] * rate[k, q]
         emf[k] = e
         for a in range(3):
             fy[k, a] = emout[k, 8 + a]
@@ -168,7 +171,7 @@ def _rhs(t, y, frozen_supply, model, ws, dy, power):
     set_v = profile_value(int(sc[8]), prof_t, prof_v, t)
     supply_power, loss = parallel_rates(
         set_v, supply, sc[0], sc[1], current, y[n:2 * n], emout[:, 1], emf, circ[:, 0],
-        circ[:, 1], thermal, circ[:, 3], circ[:, 4], circ[:, 5], dj, dtemp)
+        circ[:, 1], thermal, circ[:, 3], circ[:, 4], circ[:, 5], multiplicity, dj, dtemp)
     applied_loads(rot, model[3], mass, gravity, fy, mom, act, load)
     for k in range(n):
         dy[k] = dj[k]
@@ -267,9 +270,10 @@ def _block_solve(lu, piv, index, b, local):
 
 
 @numba.njit(cache=True)
-def _factor(jac, coupling, h, lu, piv, index, z, local):
-    """LU of each pad's I − h d J_k, and z = D⁻¹u for the rank-1 term u 1ᵀ (u_k = h d R/L_k
-    in pad k's current row). Returns 1 + Σ z_j (Sherman–Morrison denominator)."""
+def _factor(jac, coupling, h, lu, piv, index, z, local, multiplicity):
+    """LU of each pad's I − h d J_k, and z = D⁻¹u for the rank-1 term u wᵀ (u_k = h d R/L_k
+    in pad k's current row; w = ``multiplicity``, since I_s = Σ w_k j_k). Returns 1 + wᵀz
+    (Sherman–Morrison denominator)."""
     n = jac.shape[0]
     hd = h * _D
     for k in range(n):
@@ -291,18 +295,18 @@ def _factor(jac, coupling, h, lu, piv, index, z, local):
     _block_solve(lu, piv, index, z, local)
     total = 1.0
     for k in range(n):
-        total += z[k]
+        total += multiplicity[k] * z[k]
     return total
 
 
 @numba.njit(cache=True)
-def _solve(lu, piv, index, z, denominator, b, local):
+def _solve(lu, piv, index, z, denominator, b, local, multiplicity):
     """b <- W⁻¹ b (Sherman–Morrison on the block-diagonal LU)."""
     n = lu.shape[0]
     _block_solve(lu, piv, index, b, local)
     s = 0.0
     for k in range(n):
-        s += b[k]
+        s += multiplicity[k] * b[k]
     f = s / denominator
     for i in range(b.shape[0]):
         b[i] -= f * z[i]
@@ -333,10 +337,10 @@ def _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power
     the rank-1 ``coupling`` −∂ḋj_k/∂I_s·… = (R_c + fold-back slope)/L_k), and ∂f/∂t;
     ``inductance`` gets L_k at (t, y)."""
     n = jac.shape[0]
-    sc = model[10]
+    sc, multiplicity = model[10], model[16]
     supply = 0.0
     for k in range(n):
-        supply += y[k]
+        supply += multiplicity[k] * y[k]
     eps = math.sqrt(np.finfo(np.float64).eps)
     thermal = False
     for k in range(n):
@@ -423,7 +427,7 @@ def _in_contact(normal, out):
 
 
 @numba.njit(cache=True)
-def _watched(t, y, dy, ws, watch, gap_threshold, contact_ref, contact_now):
+def _watched(t, y, dy, ws, watch, gap_threshold, contact_ref, contact_now, multiplicity):
     """Whether a watched observable is set at a state whose RHS has just been evaluated:
     watch = (steady-current flag, its earliest time, its tolerance, contact flag)."""
     pose, normal = ws[4], ws[14]
@@ -440,8 +444,8 @@ def _watched(t, y, dy, ws, watch, gap_threshold, contact_ref, contact_now):
         supply = 0.0
         rate = 0.0
         for k in range(n):
-            supply += y[k]
-            rate += dy[k]
+            supply += multiplicity[k] * y[k]
+            rate += multiplicity[k] * dy[k]
         if abs(rate) <= watch[2] * max(abs(supply), 1e-9):
             return True
     return False
@@ -530,10 +534,11 @@ def _sample_interpolated(t, s, y0, k1, k2, h, nodes, va, vb, vc, model, row, the
     la = (t - tb) * (t - tc) / ((ta - tb) * (ta - tc))
     lb = (t - ta) * (t - tc) / ((tb - ta) * (tb - tc))
     lc = (t - ta) * (t - tb) / ((tc - ta) * (tc - tb))
+    multiplicity = model[16]
     supply = 0.0
     for k in range(n):
         j = y0[k] + h * (a * k1[k] + b * k2[k])
-        supply += j
+        supply += multiplicity[k] * j
         row[5 + 5 * k] = j
         for c in range(4):
             row[6 + 5 * k + c] = la * va[c, k] + lb * vb[c, k] + lc * vc[c, k]
@@ -558,7 +563,7 @@ def _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, index, z, local,
     # size, W = I − h d (h_f / h) J, which a W-method allows, saved 5-7 % but moved the
     # steady-current instant beyond test_compiled's bound: results_core.md, session 3.)
     if factored[0] != h or factored[1] != stats[_ST_JAC]:
-        factored[2] = _factor(jac, coupling, h, lu, piv, index, z, local)
+        factored[2] = _factor(jac, coupling, h, lu, piv, index, z, local, model[16])
         stats[_ST_FACTOR] += 1
         factored[0] = h
         factored[1] = stats[_ST_JAC]
@@ -567,20 +572,20 @@ def _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, index, z, local,
     hd = h * _D
     for i in range(m):
         k1[i] = f0[i] + hd * dfdt[i]
-    _solve(lu, piv, index, z, denominator, k1, local)
+    _solve(lu, piv, index, z, denominator, k1, local, model[16])
     for i in range(m):
         y1[i] = y[i] + 0.5 * h * k1[i]
     _rhs(t + 0.5 * h, y1, np.nan, model, ws, f1, power)
     for i in range(m):
         k2[i] = f1[i] - k1[i]
-    _solve(lu, piv, index, z, denominator, k2, local)
+    _solve(lu, piv, index, z, denominator, k2, local, model[16])
     for i in range(m):
         k2[i] += k1[i]
         ynew[i] = y[i] + h * k2[i]
     _rhs(t + h, ynew, np.nan, model, ws, f2, power)
     for i in range(m):
         k3[i] = f2[i] - _E32 * (k2[i] - f1[i]) - 2.0 * (k1[i] - f0[i]) + hd * dfdt[i]
-    _solve(lu, piv, index, z, denominator, k3, local)
+    _solve(lu, piv, index, z, denominator, k3, local, model[16])
     for i in range(m):
         k3[i] = h / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i])
     stats[_ST_RHS] += 2
@@ -615,6 +620,16 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
     coupling, lu, piv, z = np.empty(n), np.empty((n, _NL, _NL)), np.empty((n, _NL), np.int64), \
         np.empty(m)
     index = _index_map(n)
+    # Identical pads grouped (see run_compiled): entry k stands for multiplicity[k] pads, and
+    # the error norm is the one of the full system (each state weighted by its pad's count).
+    multiplicity = model[16]
+    state_weight = np.empty(m)
+    for k in range(n):
+        for l in range(_NL):
+            state_weight[index[k, l]] = multiplicity[k]
+    weight_total = 0.0
+    for i in range(m):
+        weight_total += state_weight[i]
     local = np.empty(_NL + 8)  # a pad's local vector, then its reduced unknowns
     factored = np.array([-1.0, -1.0, 0.0])
     power = np.empty(3)
@@ -667,8 +682,8 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
         err = 0.0
         for i in range(m):
             scale = atol[i] + rtol * max(abs(y[i]), abs(ynew[i]))
-            err += (k3[i] / scale) ** 2
-        err = math.sqrt(err / m)
+            err += state_weight[i] * (k3[i] / scale) ** 2
+        err = math.sqrt(err / weight_total)
         if not (err <= 1.0):  # also catches NaN
             stats[_ST_REJECTED] += 1
             # A fresh Jacobian only if the current one has served a few steps: rejections at
@@ -686,7 +701,8 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
                 raise RuntimeError("step size underflow")
             continue
         # Accepted: a watched event inside the step? Locate it and redo the step up to it.
-        event = _watched(t + h, ynew, f2, ws, watch, gap_threshold, contact_ref, contact_tmp)
+        event = _watched(t + h, ynew, f2, ws, watch, gap_threshold, contact_ref, contact_tmp,
+                         multiplicity)
         if event:
             lo, hi = 0.0, 1.0
             while (hi - lo) * h > EVENT_RESOLUTION_S:
@@ -695,7 +711,7 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
                 _rhs(t + mid * h, yprobe, np.nan, model, ws, fs, power)
                 stats[_ST_RHS] += 1
                 if _watched(t + mid * h, yprobe, fs, ws, watch, gap_threshold, contact_ref,
-                            contact_tmp):
+                            contact_tmp, multiplicity):
                     hi = mid
                 else:
                     lo = mid
@@ -722,15 +738,15 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
                     kink = True
         supply = 0.0
         for p in range(n):
-            supply += ynew[p]
+            supply += multiplicity[p] * ynew[p]
         if supply > peaks[0]:
             peaks[0], peaks[1] = supply, t_new
         # A maximum inside the step: the dense output is quadratic in s, so it is explicit.
         c1, c2, supply0 = 0.0, 0.0, 0.0
         for p in range(n):
-            c1 += k1[p]
-            c2 += k2[p]
-            supply0 += y[p]
+            c1 += multiplicity[p] * k1[p]
+            c2 += multiplicity[p] * k2[p]
+            supply0 += multiplicity[p] * y[p]
         if c1 != c2:
             s_max = (c1 - 2.0 * _D * c2) / (2.0 * (c1 - c2))
             if 0.0 < s_max < 1.0:
@@ -861,14 +877,101 @@ def _model_tuple(rig, em: tuple[int, np.ndarray, np.ndarray]):
     code, params, tables = em
     # Indices: 0 code, 1-2 EM params/tables, 3 com, 4 contact points, 5 mass, 6 gravity,
     # 7 generalised mass, 8 circuit columns, 9 sequence columns, 10 scalars, 11-12 friction
-    # table, 13-14 supply profile, 15 thermal flags.
+    # table, 13-14 supply profile, 15 thermal flags, 16 multiplicity (pads per entry, see
+    # _PadGroups).
     return (code, params, tables, np.ascontiguousarray(mech.com_offset, float),
             np.ascontiguousarray(mech.contact_points, float), np.ascontiguousarray(mech.mass, float),
             np.ascontiguousarray(mech.gravity, float),
             np.ascontiguousarray(mech.generalized_mass, float), circ,
             seq.actuator_columns(), sc, np.ascontiguousarray(mech.friction_speed, float),
             np.ascontiguousarray(mech.friction_coefficient, float), times, values,
-            np.ascontiguousarray(p.thermal_enabled, dtype=np.bool_))
+            np.ascontiguousarray(p.thermal_enabled, dtype=np.bool_), np.ones(rig.pads))
+
+
+_PER_PAD_ENTRIES = (1, 3, 4, 5, 7, 8, 9, 15)  # the model tuple's per-pad arrays (first axis)
+
+
+class _PadGroups:
+    """Identical pads integrated once. Pads in parallel with equal parameters (every
+    per-pad entry of the model tuple, the sequence's actuator columns among them) and equal
+    states stay equal: the only coupling, the common resistance, sees their sum. So each group
+    of such pads is integrated as one entry of multiplicity m (the supply current, the losses,
+    the field's work and the error norm count it m times) and expanded back afterwards: the
+    cost of a segment scales with the number of distinct pads, not of pads.
+
+    "Equal states" allows a difference of ``GROUP_TOLERANCE`` times the error-control scale
+    (atol + rtol |y|) per state: identical pads settled by the stiff integrator differ by
+    rounding (up to 4e-9 of that scale, magnetic_circuit), which the grouping removes; the
+    integrator's own error per step is up to the whole scale. Pad 1 always represents group 0
+    (the load cell and the summary's pad-1 columns)."""
+
+    def __init__(self, model, y: np.ndarray, atol: np.ndarray, rtol: float,
+                 last_contact: np.ndarray, enabled: bool = True) -> None:
+        n = model[5].shape[0]
+        index = _index_map(n)
+        if not enabled or n == 1:
+            self.pads, self.count, self.active = n, n, False
+            return
+        local = y[index]  # (n, 14)
+        scale = np.atleast_2d(atol[index] + rtol * np.abs(local))
+        keys = np.column_stack([np.reshape(model[e], (n, -1)).astype(float)
+                                for e in _PER_PAD_ENTRIES] + [last_contact[:, None]])
+        group_of = np.full(n, -1)
+        representatives = []
+        for k in range(n):
+            if group_of[k] >= 0:
+                continue
+            same = (group_of < 0) & np.all((keys == keys[k]) | (np.isnan(keys)
+                                                               & np.isnan(keys[k])), axis=1)
+            same &= np.all(np.abs(local - local[k]) <= GROUP_TOLERANCE
+                           * np.minimum(scale, scale[k]), axis=1)
+            group_of[same] = len(representatives)
+            representatives.append(k)
+        self.pads = n
+        self.group_of = group_of
+        self.representatives = np.array(representatives)
+        self.count = len(representatives)
+        self.active = self.count < n
+        self._index = index
+        self._reduced_index = _index_map(self.count)
+
+    def model(self, model):
+        """The model tuple of the groups' representatives, with their multiplicities."""
+        if not self.active:
+            return model
+        reps = self.representatives
+        entries = list(model)
+        for e in _PER_PAD_ENTRIES:
+            entries[e] = np.ascontiguousarray(model[e][reps])
+        entries[16] = np.bincount(self.group_of, minlength=self.count).astype(float)
+        return tuple(entries)
+
+    def reduce_state(self, y: np.ndarray) -> np.ndarray:
+        if not self.active:
+            return y
+        reduced = np.empty(self.count * _NL)
+        reduced[self._reduced_index] = y[self._index[self.representatives]]
+        return reduced
+
+    def expand_state(self, reduced: np.ndarray, y: np.ndarray) -> None:
+        """y (full, in place) <- every pad takes its group's state."""
+        if self.active:
+            y[self._index] = reduced[self._reduced_index[self.group_of]]
+
+    def reduce_pads(self, values: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(values[self.representatives]) if self.active else values
+
+    def expand_pads(self, reduced: np.ndarray) -> np.ndarray:
+        return reduced[self.group_of] if self.active else reduced
+
+    def row_columns(self, thermal: bool) -> np.ndarray | None:
+        """Full output row column -> reduced row column (None when not grouped)."""
+        if not self.active:
+            return None
+        g = self.group_of
+        per_pad = (5 + 5 * g[:, None] + np.arange(5)).ravel()
+        heat = 5 + 5 * self.count + g if thermal else np.zeros(0, int)
+        return np.concatenate([np.arange(5), per_pad, heat])
 
 
 def _watch(seq, t_s: float, in_contact: np.ndarray):
@@ -931,6 +1034,7 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
                np.empty(y.shape[0]), np.empty(3))
 
     segments = 0
+    group_counts = []  # distinct pads integrated, per segment
     while t < t_end - 1e-12 and not (stop_when_done and seq.finished):
         # Transitions due now (scheduled times, conditions already met at a restart).
         seq.last_contact_s[:] = last_contact
@@ -951,19 +1055,29 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
             t_bound = t_end
         model = model[:9] + (seq.actuator_columns(),) + model[10:]
         watch, threshold, contact_ref = _watch(seq, t, obs.in_contact)
-        rows = np.empty((rows_capacity, columns))
+        groups = _PadGroups(model, y, atol, sim.rtol, last_contact, sim.group_identical_pads)
+        group_counts.append(groups.count)
+        y_segment = groups.reduce_state(y)
+        last_segment = groups.reduce_pads(last_contact)
+        row_columns = groups.row_columns(thermal)
+        rows = np.empty((rows_capacity, columns if row_columns is None else
+                         5 + groups.count * (6 if thermal else 5)))
         stats[:] = 0
         try:
             status, t, h, recorder.next_t = _segment(
-                t, y, t_bound, h, energy, model, atol, sim.rtol, max_step, watch, threshold,
-                contact_ref, last_contact, recorder.next_t, recorder.interval_s, rows, thermal,
-                peaks, stats, EXACT_ROWS)
+                t, y_segment, t_bound, h, energy, groups.model(model),
+                groups.reduce_state(atol), sim.rtol, max_step, watch,
+                groups.reduce_pads(threshold), groups.reduce_pads(contact_ref), last_segment,
+                recorder.next_t, recorder.interval_s, rows, thermal, peaks, stats, EXACT_ROWS)
         except (RuntimeError, ZeroDivisionError) as exc:
             raise SolverError(f"compiled integrator failed after t = {t:.6g} s: {exc}") from None
+        groups.expand_state(y_segment, y)
+        last_contact[:] = groups.expand_pads(last_segment)
         totals += stats
         segments += 1
         if stats[_ST_ROWS]:
-            recorder.rows.append(rows[:stats[_ST_ROWS]])
+            rows = rows[:stats[_ST_ROWS]]
+            recorder.rows.append(rows if row_columns is None else rows[:, row_columns])
         if status == _EVENT:
             h = min(h, 1e-5)  # the loads may jump at the transition
         if reporter:
@@ -977,5 +1091,6 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
                  "rhs_evaluations": int(totals[_ST_RHS]),
                  "jacobian_evaluations": int(totals[_ST_JAC]),
                  "factorizations": int(totals[_ST_FACTOR]), "events": int(totals[_ST_EVENTS]),
-                 "segments": segments}
+                 "segments": segments,
+                 "distinct_pads": max(group_counts) if group_counts else rig.pads}
     return rig.unpack(t, np.r_[y, energy]), stats_out

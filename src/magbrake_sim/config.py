@@ -266,6 +266,9 @@ class SimulationConfig(Strict):
     atol_position_m: Positive = 1e-8
     fixed_step_s: Positive = 5e-5
     output_interval_s: Positive = 5e-4
+    # method compiled: pads with equal parameters and states are integrated once (exact for
+    # identical pads in parallel; see compiled._PadGroups). False integrates every pad.
+    group_identical_pads: bool = True
 
 
 class RigConfig(Strict):

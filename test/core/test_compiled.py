@@ -199,3 +199,74 @@ def test_compiled_flux_map_kernel_is_the_model():
         np.testing.assert_allclose(getattr(got, name), reference, rtol=1e-10,
                                    atol=1e-12 * max(np.abs(reference).max(), 1.0), err_msg=name)
         np.testing.assert_array_equal(getattr(via_model, name), getattr(got, name))
+
+
+def _every_pad(cfg):
+    return cfg.with_changes(**{"simulation.group_identical_pads": False})
+
+
+def test_identical_pads_are_integrated_once():
+    """Ten identical pads in parallel: the grouped run (one entry of multiplicity 10, the
+    default) and the run integrating every pad give the same test. Measured: detachment
+    5e-8 s apart (so is the pull start: the end of the contact phase is ill-conditioned),
+    peak current 1.1e-6, detachment load 2.4e-9, energy terms <= 2e-6 apart; the ammeter
+    column 6.0e-5 of its peak, at the detachment, where the current moves ~1e5 A/s."""
+    grouped = _runs("magnetic_circuit", 10)[1]
+    every = simulate(_every_pad(_case("magnetic_circuit", 10)), method="compiled",
+                     duration_s=DURATION_S)
+    g, e = grouped.summary, every.summary
+    assert g["integrator"]["distinct_pads"] == 1 and e["integrator"]["distinct_pads"] == 10
+    assert g["peak_current_A"] == pytest.approx(e["peak_current_A"], rel=5e-6)
+    assert abs(g["detachments"][0]["t_s"] - e["detachments"][0]["t_s"]) < 2e-7
+    assert g["detachments"][0]["load_cell_N"] == pytest.approx(
+        e["detachments"][0]["load_cell_N"], rel=1e-6)
+    assert len(g["pad_detachments"]) == 10
+    for term in ("supply_J", "resistive_loss_J", "magnetic_energy_J", "mechanical_work_J"):
+        assert g["energy_balance"][term] == pytest.approx(e["energy_balance"][term], rel=1e-4)
+    ts, te = grouped.timeseries, every.timeseries
+    assert list(ts) == list(te)
+    peak = np.abs(te["ammeter_current_A"]).max()
+    assert np.abs(ts["ammeter_current_A"] - te["ammeter_current_A"]).max() < 2e-4 * peak
+    # The ammeter reads all ten pads, each pad's columns are its group's.
+    np.testing.assert_allclose(ts["ammeter_current_A"], 10 * ts["pad1_current_A"], rtol=1e-12)
+    for k in range(2, 11):
+        np.testing.assert_array_equal(ts[f"pad{k}_gap_m"], ts["pad1_gap_m"])
+
+
+def test_pad_groups_follow_the_overrides():
+    """A pad with its own resistance is its own group, the others one group; the result is
+    the run integrating every pad, to the integrator's rounding-driven differences (measured:
+    pad detachment times 1.6e-10 s, loads 3e-9; currents 1.3e-4 of their largest value, at
+    the detachment; gaps 3.8e-7 of theirs)."""
+    cfg = _case("magnetic_circuit", 5).with_changes(**{
+        "pads.overrides": [{"pad": 3, "resistance_ohm": 5.0}]})
+    grouped = simulate(cfg, method="compiled", duration_s=DURATION_S)
+    every = simulate(_every_pad(cfg), method="compiled", duration_s=DURATION_S)
+    assert grouped.summary["integrator"]["distinct_pads"] == 2
+    assert every.summary["integrator"]["distinct_pads"] == 5
+    by_pad = {d["pad"]: d for d in every.summary["pad_detachments"]}
+    assert sorted(by_pad) == [1, 2, 3, 4, 5]
+    for d in grouped.summary["pad_detachments"]:
+        assert abs(d["t_s"] - by_pad[d["pad"]]["t_s"]) < 1e-8
+        assert d["load_cell_N"] == pytest.approx(by_pad[d["pad"]]["load_cell_N"], rel=1e-7)
+    ts, te = grouped.timeseries, every.timeseries
+    for k in range(1, 6):
+        for column, tolerance in ((f"pad{k}_current_A", 5e-4), (f"pad{k}_gap_m", 2e-6)):
+            scale = np.abs(te[column]).max()
+            assert np.abs(ts[column] - te[column]).max() < tolerance * scale, column
+    assert not np.allclose(ts["pad3_current_A"], ts["pad1_current_A"], rtol=1e-3)
+    for k in (2, 4, 5):
+        np.testing.assert_array_equal(ts[f"pad{k}_current_A"], ts["pad1_current_A"])
+
+
+def test_pads_in_different_states_are_not_grouped():
+    """Equal parameters but one pad starting 0.1 mm higher: no grouping of it (its states
+    differ by far more than GROUP_TOLERANCE of the error scale)."""
+    cfg = _case("magnetic_circuit", 3)
+    rig = Rig(cfg)
+    state = rig.initial_state()
+    state.mech.position_m[1, 1] += 1e-4
+    result = simulate(cfg, method="compiled", duration_s=0.02, initial_state=state)
+    assert result.summary["integrator"]["distinct_pads"] == 2
+    assert not np.allclose(result.timeseries["pad2_gap_m"], result.timeseries["pad1_gap_m"])
+    np.testing.assert_array_equal(result.timeseries["pad3_gap_m"], result.timeseries["pad1_gap_m"])

@@ -77,6 +77,10 @@ def _em_model(cfg: RigConfig) -> ElectromagneticModel:
 # and each gets its own copy of the EM model (warm starts and buffers are run state).
 _PARTS_CACHE: dict[tuple, "_RigParts"] = {}
 _PARTS_CACHE_SIZE = 16
+_MEMO_SIZE = 32  # entries of a _RigParts' memo
+# The EM models whose evaluation is a function of (parameters, currents, pose) alone: no warm
+# start or other run state (magnetic_circuit's Newton starts from its previous solution).
+_STATELESS_EM = ("literature", "lumped", "table")
 _DATA_PATHS: dict[tuple, tuple] = {}  # (dump, source, cwd) -> the data files it reads
 
 
@@ -86,9 +90,18 @@ class _RigParts:
     mechanics: PadMechanics
     pad: object  # pad 1's PadParameters (the summary's parameters)
     em: ElectromagneticModel | None  # None: a model _em_model does not reuse (built per rig)
+    # The summary's figures that depend on these parts alone, computed once (see
+    # Rig.model_parameters and Rig.steady_current_expected_A).
+    memo: dict = field(default_factory=dict, compare=False)
 
     def new_em(self, cfg: RigConfig) -> ElectromagneticModel:
         return _em_model(cfg) if self.em is None else copy.deepcopy(self.em)
+
+    def remember(self, key, value):
+        if len(self.memo) >= _MEMO_SIZE:
+            self.memo.pop(next(iter(self.memo)))
+        self.memo[key] = value
+        return value
 
 
 def _data_files(cfg: RigConfig) -> tuple:
@@ -186,6 +199,8 @@ class Rig:
         parts = _rig_parts(cfg)
         self.circuit = parts.circuit
         self.em = em if em is not None else parts.new_em(cfg)
+        self._parts = parts
+        self._parts_em = self.em if em is None else None  # the parts' copy (model_parameters)
         self.mechanics = parts.mechanics
         self.pad1_parameters = parts.pad  # read only
         self.sequence = TestSequence(cfg, self.pads)
@@ -364,6 +379,48 @@ class Rig:
         new.mechanical_work_J = state.mechanical_work_J + field_work_J(
             m0.generalized_force, m1.generalized_force, pose, pose1)
         return new
+
+    # -- the summary's figures of the configuration --------------------------------------
+    def model_parameters(self) -> dict:
+        """``self.em.describe()``: the parameters it reports depend on the model's construction
+        only, so a rig whose model is its parts' copy reuses the parts' answer (the describe of
+        the lumped and literature models evaluates the inductance at contact)."""
+        parts = self._parts
+        if parts.em is None or self.em is not self._parts_em:
+            return self.em.describe()
+        described = parts.memo.get("describe")
+        if described is None:
+            described = parts.remember("describe", parts.em.describe())
+        return copy.deepcopy(described) if any(
+            isinstance(v, (dict, list)) for v in described.values()) else dict(described)
+
+    def steady_current_expected_A(self, supply_voltage_V: float) -> float:
+        """``circuit.steady_current_A(V)`` (a function of the shared circuit and V only),
+        remembered per voltage."""
+        if type(supply_voltage_V) is not float or supply_voltage_V == 0.0:
+            # not a key: an external profile's array; 0.0 and -0.0 (one key, two answers)
+            return float(self.circuit.steady_current_A(supply_voltage_V))
+        key = ("steady", supply_voltage_V)
+        steady = self._parts.memo.get(key)
+        if steady is None:
+            steady = self._parts.remember(
+                key, float(self.circuit.steady_current_A(supply_voltage_V)))
+        return steady
+
+    def start_magnetic_energy_J(self, state: RigState) -> float:
+        """``magnetic_energy_J(state)`` at a run's initial state, remembered per state when the
+        EM model is its parts' copy of a model without run state (runs restarted from one saved
+        state, as the benchmark's windows, evaluate it once)."""
+        if self.em is not self._parts_em or self.em.name not in _STATELESS_EM:
+            return self.magnetic_energy_J(state)
+        mech = state.mech
+        arrays = (state.branch_current_A, mech.position_m, mech.angles_rad, mech.velocity_m_s,
+                  mech.angular_velocity_rad_s)
+        key = ("start energy",) + tuple((a.dtype.str, a.shape, a.tobytes()) for a in arrays)
+        energy = self._parts.memo.get(key)
+        if energy is None:
+            energy = self._parts.remember(key, self.magnetic_energy_J(state))
+        return energy
 
     # -- what the controller and the instruments see ------------------------------------
     def observe(self, state: RigState, current_rate_A_s: float = 0.0) -> Observation:

@@ -99,10 +99,8 @@ class TestSequence:
     def actuator_columns(self) -> np.ndarray:
         """The per-pad actuator modes packed for :func:`kernels.actuator_law` (n, 7)."""
         columns = np.empty((self.pads, 7))
-        for c, values in enumerate((self.mode, self.force_start_N, self.force_rate_N_s,
-                                    self.mode_start_s, self.target_goal_m, self.target_a_m,
-                                    self.target_b_m_s)):
-            columns[:, c] = values
+        columns.T[:] = (self.mode, self.force_start_N, self.force_rate_N_s, self.mode_start_s,
+                        self.target_goal_m, self.target_a_m, self.target_b_m_s)
         return columns
 
     def actuator_force(self, t_s: float, gap_m: np.ndarray, gap_rate_m_s: np.ndarray) -> np.ndarray:
@@ -147,12 +145,12 @@ class TestSequence:
         if self.phase == "contact":
             return self._contact_done(obs)
         if self.phase == "pull":
-            return bool(np.any(self._newly_detached(obs)) or np.all(self.detached))
+            return bool(self._newly_detached(obs).any() or self.detached.all())
         if self.phase == "hold":
             return self._elapsed(obs.t_s, s.lift_time_s)
         if self.phase == "lower":
             # update frees the landed servos first, so with every pad in contact none is left
-            return bool(np.any(self._landed(obs)) or np.all(obs.in_contact))
+            return bool(self._landed(obs).any() or np.all(obs.in_contact))
         if self.phase == "dwell":
             return self._elapsed(obs.t_s, s.dwell_s)
         return False
@@ -191,7 +189,7 @@ class TestSequence:
                 self._start_pull(t)
                 changed = True
         elif self.phase == "pull":
-            newly = np.nonzero(self._newly_detached(obs))[0]
+            newly = self._newly_detached(obs).nonzero()[0]
             if newly.size:
                 t_lost = self.last_contact_s[newly]
                 load = self.force_start_N[newly] + self.force_rate_N_s[newly] * (
@@ -208,21 +206,21 @@ class TestSequence:
                 else:
                     self.mode[newly] = MODE_FREE
                 changed = True
-            if np.all(self.detached):
+            if self.detached.all():
                 self.cycle += 1
                 self._enter("hold", t)
         elif self.phase == "hold":
             if self._elapsed(t, s.lift_time_s):
                 self._enter("lower", t)
-                lifted = np.nonzero(self.mode == MODE_SERVO)[0]
+                lifted = (self.mode == MODE_SERVO).nonzero()[0]
                 self._start_servo(lifted, t, obs.gap_m, obs.gap_rate_m_s, 0.0)
                 changed = bool(lifted.size)
         elif self.phase == "lower":
             landed = self._landed(obs)
-            if np.any(landed):
+            if landed.any():
                 self.mode[landed] = MODE_FREE
                 changed = True
-            if not np.any(self.mode == MODE_SERVO) and np.all(obs.in_contact):
+            if not (self.mode == MODE_SERVO).any() and np.all(obs.in_contact):
                 self._enter("dwell", t)
         elif self.phase == "dwell":
             if self._elapsed(t, s.dwell_s):

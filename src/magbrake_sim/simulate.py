@@ -97,18 +97,25 @@ class _Recorder:
                actuator_N: np.ndarray | None) -> MagneticState:
         """Appends the row at ``state``; returns the EM model's answer there."""
         rig = self.rig
-        i, pose, rate, magnetic = rig.magnetics(state)
+        mechanics = rig.mechanics
+        # One kinematics pass for both the EM model's pose and the contact loads.
+        pose, rate, arms, point_velocity, _ = mechanics._kinematics(state.mech)
+        i = rig.circuit.pad_currents(state.branch_current_A)
+        magnetic = rig.em.evaluate(i, pose)
         if actuator_N is None:
             actuator_N = rig.sequence.actuator_force(state.t_s, pose[:, 1], rate[:, 1])
-        contact, _, _ = rig.mechanics.contact_forces(state.mech)
+        contact = mechanics._contact(state.mech, arms, point_velocity)[0]
         supply = rig.circuit.supply_current(state.branch_current_A)
-        per_pad = np.stack([i, pose[:, 1], magnetic.force_N[:, 1], contact[:, 1], actuator_N],
-                           axis=1).ravel()
-        row = [np.array([state.t_s, rig.circuit.effective_supply_voltage(voltage_V, supply),
-                         supply, actuator_N[0], pose[0, 1]]), per_pad]
+        n = rig.pads
+        row = np.empty(len(self.columns))
+        row[:5] = (state.t_s, rig.circuit.effective_supply_voltage(voltage_V, supply), supply,
+                   actuator_N[0], pose[0, 1])
+        # Per pad: current, gap, EM force, contact force, load cell (see _columns).
+        row[5:5 + 5 * n].reshape(n, 5).T[:] = (i, pose[:, 1], magnetic.force_N[:, 1],
+                                               contact[:, 1], actuator_N)
         if self.thermal:
-            row.append(state.temperature_C)
-        self.rows.append(np.concatenate(row))
+            row[5 + 5 * n:] = state.temperature_C
+        self.rows.append(row)
         return magnetic
 
     def due(self, t_s: float) -> bool:
@@ -120,7 +127,7 @@ class _Recorder:
     def table(self) -> dict[str, np.ndarray]:
         # Rows are single samples or blocks of them (the compiled integrator's).
         data = np.vstack(self.rows) if self.rows else np.zeros((0, len(self.columns)))
-        return {name: data[:, k] for k, name in enumerate(self.columns)}
+        return dict(zip(self.columns, data.T))  # data.T's rows: the columns of data (views)
 
 
 def simulate(cfg: RigConfig | str | None = None, *, model: str | None = None,
@@ -154,7 +161,7 @@ def simulate(cfg: RigConfig | str | None = None, *, model: str | None = None,
     tracker = _Tracker(rig)
     state = rig.initial_state() if initial_state is None else initial_state.copy()
     state.magnetic = None
-    t_start, magnetic_energy_start = state.t_s, rig.magnetic_energy_J(state)
+    t_start, magnetic_energy_start = state.t_s, rig.start_magnetic_energy_J(state)
     energy_start = (state.supply_energy_J, state.resistive_loss_J, state.mechanical_work_J)
     if state.t_s:
         recorder.next_t = state.t_s
@@ -194,14 +201,19 @@ class _Tracker:
         self.initial_magnetic_energy_J = 0.0
 
     def see(self, state: RigState, load_cell_N: float, phase_before: str) -> None:
-        supply = self.rig.circuit.supply_current(state.branch_current_A)
-        if supply > self.peak_current_A:
-            self.peak_current_A, self.t_peak_s = supply, state.t_s
+        self.see_supply(state.t_s, self.rig.circuit.supply_current(state.branch_current_A),
+                        load_cell_N, phase_before)
+
+    def see_supply(self, t_s: float, supply_current_A: float, load_cell_N: float,
+                   phase_before: str) -> None:
+        """:meth:`see` with the supply (ammeter) current at hand instead of the state."""
+        if supply_current_A > self.peak_current_A:
+            self.peak_current_A, self.t_peak_s = supply_current_A, t_s
         if load_cell_N > self.peak_load_cell_N:
-            self.peak_load_cell_N, self.t_peak_load_s = load_cell_N, state.t_s
+            self.peak_load_cell_N, self.t_peak_load_s = load_cell_N, t_s
         if self.steady_current_A is None and phase_before == "contact" and \
                 self.rig.sequence.phase != "contact":
-            self.steady_current_A = supply
+            self.steady_current_A = supply_current_A
 
     def see_peak(self, supply_current_A: float, t_s: float) -> None:
         if supply_current_A > self.peak_current_A:
@@ -460,12 +472,12 @@ def _summary(rig: Rig, state: RigState, tracker: _Tracker, stats, wall_s, method
         "topology": rig.circuit.topology,
         "method": method,
         "parameters": run_parameters(cfg, voltage(0.0), rig.pad1_parameters),
-        "model_parameters": rig.em.describe(),
+        "model_parameters": rig.model_parameters(),
         "sim_time_s": sim_time,
         "wall_time_s": wall_s,
         "time_ratio": wall_s / sim_time if sim_time > 0 else None,
         "steady_current_A": tracker.steady_current_A,
-        "steady_current_expected_A": float(rig.circuit.steady_current_A(voltage(0.0))),
+        "steady_current_expected_A": rig.steady_current_expected_A(voltage(0.0)),
         "peak_current_A": tracker.peak_current_A,
         "t_peak_current_s": tracker.t_peak_s,
         "detachments": [{"t_s": d.t_s, "load_cell_N": d.load_cell_N} for d in pad1],

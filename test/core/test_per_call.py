@@ -1,6 +1,9 @@
 """What the per-call savings of session 4 rely on: the rig parts reused from an unchanged
 configuration (and rebuilt from a changed one), the sequence's probe as a predicate of its
-update, the exact ∂f/∂t of the compiled integrator, and the small-angle cos/sin."""
+update, the exact ∂f/∂t of the compiled integrator, and the small-angle cos/sin; and those of
+session 6: the summary's figures remembered by the rig parts (model parameters, expected
+steady current, the initial magnetic energy of the models without run state), the recorder's
+row assembled in place and the sequence's packed actuator columns."""
 import copy
 import os
 
@@ -14,6 +17,7 @@ from magbrake_sim.circuit import PROFILE_HOLD, PROFILE_LINEAR, PROFILE_STEPS, pr
 from magbrake_sim.kernels import MODE_FORCE, MODE_FREE, MODE_SERVO, actuator_law, \
     actuator_law_rate, cos_sin
 from magbrake_sim.sequence import Observation
+from magbrake_sim.simulate import _Recorder
 
 DERIVATIVE_REL = 1e-6  # central differences at h ~ 1e-6 of the scale: measured <= 3e-9
 
@@ -150,3 +154,90 @@ def test_small_angle_cos_sin_is_libm_to_rounding():
         assert c == pytest.approx(np.cos(x), rel=2.3e-16, abs=0.0)
         assert s == pytest.approx(np.sin(x), rel=2.3e-16, abs=0.0)
     assert cos_sin(0.0) == (1.0, 0.0)
+
+
+@pytest.mark.parametrize("model", ["literature", "lumped", "table", "magnetic_circuit"])
+def test_remembered_summary_figures_are_the_computed_ones(model):
+    cfg = load_config(None).with_changes(**{"pads.count": 3, "electromagnetic.model": model})
+    a, b = Rig(cfg), Rig(cfg)
+    first = a.model_parameters()
+    assert first == a.em.describe() and b.model_parameters() == b.em.describe()
+    first["model"] = "changed"  # a copy: the remembered answer is not the caller's
+    assert b.model_parameters() == b.em.describe()
+    for v in (24.0, 12.5, 1e-300):
+        assert a.steady_current_expected_A(v) == float(a.circuit.steady_current_A(v))
+        assert b.steady_current_expected_A(v) == float(b.circuit.steady_current_A(v))
+    for v in (0.0, -0.0):  # not remembered: one key, two signs
+        assert str(b.steady_current_expected_A(v)) == str(float(b.circuit.steady_current_A(v)))
+    state = a.initial_state()
+    state.branch_current_A[:] = [4.0, 3.5, 4.2]
+    state.mech.position_m[1, 1] += 2e-4
+    moved = state.copy()
+    moved.mech.position_m[2, 1] += 1e-4  # another state: evaluated, not the first's answer
+    for s in (state, moved, state, moved):
+        # each on a fresh rig, as simulate's (magnetic_circuit: Newton from the same start)
+        assert Rig(cfg).start_magnetic_energy_J(s) == Rig(cfg).magnetic_energy_J(s)
+    assert a.start_magnetic_energy_J(moved) != a.start_magnetic_energy_J(state)
+    remembered = [k for k in a._parts.memo if k[0] == "start energy"]
+    # magnetic_circuit's Newton warm start is run state: its energy is evaluated every time
+    assert len(remembered) == (0 if model == "magnetic_circuit" else 2)
+
+
+def test_rig_model_given_explicitly_is_described_by_itself():
+    cfg = load_config(None).with_changes(**{"pads.count": 2, "electromagnetic.model": "lumped"})
+    rig = Rig(cfg)
+    rig.model_parameters()  # remembered for these parts
+    em = copy.deepcopy(rig.em)
+    em.alpha = 2.0
+    explicit = Rig(cfg, em=em)
+    assert explicit.model_parameters() == em.describe()
+    assert explicit.model_parameters()["alpha"] == 2.0 != rig.model_parameters()["alpha"]
+
+
+@pytest.mark.parametrize("thermal", [False, True])
+def test_recorder_row_is_the_per_quantity_assembly(thermal):
+    cfg = load_config(None).with_changes(**{"pads.count": 3, "electromagnetic.model": "lumped",
+                                            "pads.defaults.thermal.enabled": thermal})
+    rig = Rig(cfg)
+    state = rig.initial_state()
+    state.branch_current_A[:] = [4.0, 3.5, 4.2]
+    state.mech.position_m[:, 1] += [1e-4, 0.0, 3e-4]
+    state.mech.velocity_m_s[:, 1] = [1e-3, 0.0, -2e-3]
+    state.temperature_C[:] = [21.0, 22.0, 23.0]
+    rig.sequence.mode[:] = MODE_FORCE
+    rig.sequence.force_start_N[:] = [100.0, 200.0, 300.0]
+    recorder = _Recorder(rig, 1e-3)
+    magnetic = recorder.sample(state, 24.0, None)
+    i, pose, rate, expected_magnetic = rig.magnetics(state)
+    actuator = rig.sequence.actuator_force(state.t_s, pose[:, 1], rate[:, 1])
+    contact = rig.mechanics.contact_forces(state.mech)[0]
+    supply = rig.circuit.supply_current(state.branch_current_A)
+    expected = [np.array([state.t_s, rig.circuit.effective_supply_voltage(24.0, supply), supply,
+                          actuator[0], pose[0, 1]]),
+                np.stack([i, pose[:, 1], expected_magnetic.force_N[:, 1], contact[:, 1],
+                          actuator], axis=1).ravel()]
+    if thermal:
+        expected.append(state.temperature_C)
+    row = recorder.rows[-1]
+    assert row.tobytes() == np.concatenate(expected).tobytes()
+    assert row.size == len(recorder.columns)
+    assert magnetic.force_N.tobytes() == expected_magnetic.force_N.tobytes()
+    table = recorder.table()
+    assert list(table) == recorder.columns
+    assert all(table[name][0] == row[k] for k, name in enumerate(recorder.columns))
+
+
+def test_actuator_columns_are_the_modes_column_by_column():
+    cfg = load_config(None).with_changes(**{"pads.count": 4, "electromagnetic.model": "lumped"})
+    seq = Rig(cfg).sequence
+    seq.mode[:] = [MODE_FORCE, MODE_SERVO, MODE_FREE, MODE_FORCE]
+    for k, name in enumerate(("force_start_N", "force_rate_N_s", "mode_start_s",
+                              "target_goal_m", "target_a_m", "target_b_m_s")):
+        getattr(seq, name)[:] = np.arange(4) * 0.1 + k
+    columns = seq.actuator_columns()
+    assert columns.dtype == np.float64 and columns.flags.c_contiguous
+    assert columns.shape == (4, 7)
+    for c, values in enumerate((seq.mode, seq.force_start_N, seq.force_rate_N_s,
+                                seq.mode_start_s, seq.target_goal_m, seq.target_a_m,
+                                seq.target_b_m_s)):
+        assert columns[:, c].tobytes() == np.asarray(values, float).tobytes()

@@ -23,7 +23,7 @@ import numpy as np
 
 from .config import RigConfig
 from .errors import ConfigError
-from .tables import read_csv_table
+from .tables import read_csv_table, search_right
 
 __all__ = ["SupplyProfile", "SupplyCircuit", "CURRENT_LIMIT_FOLDBACK_OHM"]
 
@@ -32,13 +32,22 @@ NO_CURRENT_LIMIT = -1.0  # the kernels' encoding of "no current limit"
 PROFILE_HOLD, PROFILE_STEPS, PROFILE_LINEAR = 0, 1, 2  # kinds of tabulated supply profiles
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def profile_value(kind: int, times_s, values_V, t_s: float) -> float:
     """A tabulated supply profile at t: steps (the value of the last time <= t, the first
     value before it) or linear interpolation held at both ends (ramp, CSV)."""
+    k = search_right(times_s, t_s) - 1
     if kind == PROFILE_LINEAR:
-        return np.interp(t_s, times_s, values_V)
-    k = np.searchsorted(times_s, t_s, side="right") - 1
+        # np.interp's formula (held at both ends), written out (see tables.search_right).
+        last = times_s.shape[0] - 1
+        if t_s != t_s:  # NaN
+            return t_s
+        if t_s >= times_s[last]:
+            return values_V[last]
+        if k < 0:
+            return values_V[0]
+        slope = (values_V[k + 1] - values_V[k]) / (times_s[k + 1] - times_s[k])
+        return slope * (t_s - times_s[k]) + values_V[k]
     return values_V[max(k, 0)]
 
 
@@ -49,13 +58,13 @@ def profile_rate(kind: int, times_s, values_V, t_s: float) -> float:
     the table."""
     if kind != PROFILE_LINEAR:
         return 0.0
-    k = np.searchsorted(times_s, t_s, side="right") - 1
+    k = search_right(times_s, t_s) - 1
     if k < 0 or k >= times_s.shape[0] - 1:
         return 0.0
     return (values_V[k + 1] - values_V[k]) / (times_s[k + 1] - times_s[k])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def foldback(set_voltage_V: float, supply_current_A: float, limit_A: float) -> tuple[float, float]:
     """Effective supply voltage [V] above the current limit (fold-back droop) and its slope
     −dV/dI_s [Ω] (0 below the limit)."""
@@ -65,7 +74,7 @@ def foldback(set_voltage_V: float, supply_current_A: float, limit_A: float) -> t
     return set_voltage_V, 0.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def power_and_loss(set_voltage_V: float, voltage_V: float, supply_current_A: float,
                    common_resistance_ohm: float, winding_loss_W: float) -> tuple[float, float]:
     """Supply power V_set I_s and resistive loss [W]; the fold-back droop dissipates inside
@@ -75,7 +84,7 @@ def power_and_loss(set_voltage_V: float, voltage_V: float, supply_current_A: flo
             + (set_voltage_V - voltage_V) * supply_current_A)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def parallel_rates(set_voltage_V, supply_current_A, common_resistance_ohm, limit_A, current_A,
                    temperature_C, incremental_inductance_H, motional_emf_V, r20_ohm, alpha_per_K,
                    thermal_enabled, heat_capacity_J_per_K, thermal_resistance_K_per_W,

@@ -86,7 +86,16 @@ def compiled_em(model) -> tuple[int, np.ndarray, np.ndarray]:
 
 
 # -- the right-hand side ---------------------------------------------------------------------
-@numba.njit(cache=True, inline="always")
+# Reference counting: numba increments and decrements the count of every array a function
+# holds (its arguments, the members of the ``model`` and ``ws`` tuples, every view), with an
+# atomic operation each, unless its pruning pass can pair them up. Measured: 129 pairs per
+# 1-pad RHS, a third of a window run's time. So the functions called per step or per RHS
+# allocate nothing and are compiled without the runtime (_nrt=False: no counting at all; an
+# allocation in them fails to compile); only _segment, which allocates the work arrays once,
+# keeps it. The arrays are owned by _segment's caller for the whole call. error_model="numpy":
+# a division by zero gives inf/NaN, which the error norm rejects (a NaN step ends in a
+# SolverError), instead of raising (the raise paths also defeat the pruning).
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _em(code, current, pose, params, tables, guess, out):
     if code == 0:
         circuit_packed(current, pose, params, tables, guess, out)
@@ -98,7 +107,7 @@ def _em(code, current, pose, params, tables, guess, out):
         flux_map_packed(current, pose, params, tables, guess, out)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _g(n, k, l):
     """Global index of pad k's local state l in Rig's packed layout (parallel: m = n)."""
     if l < 2:
@@ -106,13 +115,13 @@ def _g(n, k, l):
     return 2 * n + 3 * n * ((l - 2) // 3) + 3 * k + (l - 2) % 3
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _actuator(t, gap, gap_rate, seq, sc, out):
     """The sequence's actuator law for the segment's modes (the one kernel both use)."""
     actuator_law(t, gap, gap_rate, seq, sc[5], sc[6], sc[7], out)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _geometry(y, model, ws):
     """State -> pose, rate and contact loads in ``ws`` (no EM); returns Σ j."""
     com, points, sc, fric_s, fric_c = model[3], model[4], model[10], model[11], model[12]
@@ -134,7 +143,7 @@ def _geometry(y, model, ws):
     return supply
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _loads(t, y, model, ws):
     """Pose, rate, contact loads, EM output and actuator force at (t, y) in ``ws``."""
     supply = _geometry(y, model, ws)
@@ -144,7 +153,7 @@ def _loads(t, y, model, ws):
     return supply
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _rhs(t, y, frozen_supply, model, ws, dy, power):
     """dy/dt (ODE part) and (supply power, loss, field's mechanical power) at (t, y). With a
     finite ``frozen_supply`` the common-resistance drop uses it instead of Σ j (block
@@ -186,8 +195,24 @@ def _rhs(t, y, frozen_supply, model, ws, dy, power):
     power[2] = mech_power
 
 
+@numba.njit(cache=True, inline="always", error_model="numpy", _nrt=False)
+def _copy1(dst, src):
+    """dst[:] = src for 1-D arrays (a slice assignment may copy the source to a temporary:
+    an allocation per call)."""
+    for i in range(dst.shape[0]):
+        dst[i] = src[i]
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", _nrt=False)
+def _copy2(dst, src):
+    """dst[:] = src for 2-D arrays (see _copy1)."""
+    for i in range(dst.shape[0]):
+        for j in range(dst.shape[1]):
+            dst[i, j] = src[i, j]
+
+
 # -- linear algebra: per-pad LU plus the rank-1 circuit coupling ----------------------------
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _index_map(n):
     """Global index of every pad's local states (see _g), looked up in the solves."""
     index = np.empty((n, _NL), np.int64)
@@ -197,7 +222,7 @@ def _index_map(n):
     return index
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _lu_factor(lu, piv, k):
     """In-place LU with partial pivoting of pad k's reduced 8 × 8 system lu[k, :8, :8]
     (indexed through k rather than on a view: measurably cheaper at this size)."""
@@ -221,7 +246,7 @@ def _lu_factor(lu, piv, k):
                     lu[k, r, q] -= f * lu[k, c, q]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _lu_solve(lu, piv, k, x):
     for c in range(8):
         p = piv[k, c]
@@ -239,13 +264,13 @@ def _lu_solve(lu, piv, k, x):
         x[r] = s / lu[k, r, r]
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _reduced(a):
     """Local index of the reduced system's unknown a: j, T, then v (3), ω (3)."""
     return a if a < 2 else a + 6
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _block_solve(lu, piv, index, b, local):
     """b <- D⁻¹ b for the block-diagonal W = I − h d J. The position rows of J are exactly
     ṙ = v, θ̇ = ω, so each pad's positions are eliminated: x_p = b_p + h d x_v(p), and an 8 × 8
@@ -269,7 +294,7 @@ def _block_solve(lu, piv, index, b, local):
             b[index[k, _reduced(a)]] = x[a]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _factor(jac, coupling, h, lu, piv, index, z, local, multiplicity):
     """LU of each pad's I − h d J_k, and z = D⁻¹u for the rank-1 term u wᵀ (u_k = h d R/L_k
     in pad k's current row; w = ``multiplicity``, since I_s = Σ w_k j_k). Returns 1 + wᵀz
@@ -299,7 +324,7 @@ def _factor(jac, coupling, h, lu, piv, index, z, local, multiplicity):
     return total
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _solve(lu, piv, index, z, denominator, b, local, multiplicity):
     """b <- W⁻¹ b (Sherman–Morrison on the block-diagonal LU)."""
     n = lu.shape[0]
@@ -312,7 +337,7 @@ def _solve(lu, piv, index, z, denominator, b, local, multiplicity):
         b[i] -= f * z[i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _time_derivative(t, model, inductance, rate, dfdt):
     """dfdt = ∂f/∂t at (t, y), exactly: only the supply set-point and the actuator law depend
     on t explicitly, so ∂(dj_k/dt)/∂t = (dV/dt) / L_k (the fold-back droop has ∂V/∂V_set = 1)
@@ -329,7 +354,7 @@ def _time_derivative(t, model, inductance, rate, dfdt):
         dfdt[8 * n + 3 * k + 1] = rate[k] / gen_mass[k, 1]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power, inductance,
               stats):
     """Per-pad block Jacobian by forward differences (each local column perturbed on every
@@ -353,7 +378,7 @@ def _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power
                 for r in range(_NL):
                     jac[k, r, 1] = 0.0
             continue
-        scratch[:] = y
+        _copy1(scratch, y)
         for k in range(n):
             i = _g(n, k, l)
             step = eps * max(abs(y[i]), atol[i] * 1e3)
@@ -377,7 +402,7 @@ def _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power
     stats[_ST_JAC] += 1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _interpolate(y0, k1, k2, h, s, out):
     """ode23s dense output at t0 + s h."""
     a = s * (1.0 - s) / (1.0 - 2.0 * _D)
@@ -386,7 +411,7 @@ def _interpolate(y0, k1, k2, h, s, out):
         out[i] = y0[i] + h * (a * k1[i] + b * k2[i])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _pad_in_contact_at(y0, k1, k2, h, s, model, ws, p):
     """Whether pad p is in contact at t0 + s h on the step's dense output, evaluating pad p
     only (a contact-loss search per pad then costs O(1), not O(n))."""
@@ -416,7 +441,7 @@ def _pad_in_contact_at(y0, k1, k2, h, s, model, ws, p):
     return False
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _in_contact(normal, out):
     for k in range(normal.shape[0]):
         c = False
@@ -426,7 +451,7 @@ def _in_contact(normal, out):
         out[k] = c
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _watched(t, y, dy, ws, watch, gap_threshold, contact_ref, contact_now, multiplicity):
     """Whether a watched observable is set at a state whose RHS has just been evaluated:
     watch = (steady-current flag, its earliest time, its tolerance, contact flag)."""
@@ -451,7 +476,7 @@ def _watched(t, y, dy, ws, watch, gap_threshold, contact_ref, contact_now, multi
     return False
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _sample(t, y, model, ws, row, thermal):
     """One output row (the columns of simulate's _Recorder) at (t, y)."""
     supply = _loads(t, y, model, ws)
@@ -474,7 +499,7 @@ def _sample(t, y, model, ws, row, thermal):
     return supply, act[0]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _row_values(ws, out):
     """The non-state per-pad row columns at the state ws describes: out = (gap, EM force y,
     contact force y, actuator force) × pads."""
@@ -486,7 +511,7 @@ def _row_values(ws, out):
         out[3, k] = act[k]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _contact_heights(ws, out):
     """Height of every contact point above the rail (negative: penetration), from ws."""
     r2, arms = ws[0], ws[6]
@@ -495,7 +520,7 @@ def _contact_heights(ws, out):
             out[k, c] = r2[k, 1] + arms[k, c, 1]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _no_contact_switch(h0, hm, h1, normal_mid):
     """Whether no contact point can touch or lift inside the step, given its heights at the
     step start, the dense output's midpoint and the end (the dense output is quadratic in
@@ -520,7 +545,7 @@ def _no_contact_switch(h0, hm, h1, normal_mid):
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _sample_interpolated(t, s, y0, k1, k2, h, nodes, va, vb, vc, model, row, thermal):
     """One output row at t = t0 + s h without an EM or contact evaluation: currents and
     temperatures from the step's dense output (as _sample), the per-pad gap, EM force,
@@ -553,7 +578,7 @@ def _sample_interpolated(t, s, y0, k1, k2, h, nodes, va, vb, vc, model, row, the
     return supply, row[3]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, index, z, local, k1, k2, k3, y1,
           f1, ynew, f2, power, stats, factored):
     """One Rosenbrock-W step: ynew, f2 = f(t + h, ynew), the error estimate in k3 and the
@@ -591,7 +616,7 @@ def _step(t, y, h, f0, dfdt, jac, coupling, model, ws, lu, piv, index, z, local,
     stats[_ST_RHS] += 2
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _workspace(n, k):
     """Buffers of the RHS for n pads with k contact points each (see _rhs for the order)."""
     return (np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
@@ -602,7 +627,7 @@ def _workspace(n, k):
             np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3, 3)))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_threshold,
              contact_ref, last_contact, next_output_t, output_interval, rows, thermal, peaks,
              stats, exact_rows):
@@ -785,7 +810,7 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
             due = int((t_new + 1e-12 - next_output_t) / output_interval) + 1
         # The rows must not steer the integration: keep the EM warm start of the step end
         # (else the two row modes' trajectories drift apart by the EM solver's tolerance).
-        guess_saved[:] = ws[9]
+        _copy2(guess_saved, ws[9])
         quadratic = False
         if due >= 2 and not exact_rows and not kink and model[0] != 2:
             _interpolate(y, k1, k2, h, 0.5, yprobe)
@@ -812,14 +837,14 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
             row_count += 1
             next_output_t += output_interval
         t = t_new
-        y[:] = ynew
-        f0[:] = f2
-        inductance[:] = inductance_end
-        ws[9][:] = guess_saved
-        at_start[:] = at_end
-        pattern_start[:] = pattern_end
-        heights_start[:] = heights_end
-        contact_prev[:] = contact_now
+        _copy1(y, ynew)
+        _copy1(f0, f2)
+        _copy1(inductance, inductance_end)
+        _copy2(ws[9], guess_saved)
+        _copy2(at_start, at_end)
+        _copy2(pattern_start, pattern_end)
+        _copy2(heights_start, heights_end)
+        _copy1(contact_prev, contact_now)
         stats[_ST_STEPS] += 1
         jac_age += 1
         jac_fresh = False

@@ -9,6 +9,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from .tables import search_right
+
 _ACTIVE_SET_ITERATIONS = 6
 
 # Actuator modes of the test sequence (see sequence.py).
@@ -31,38 +33,41 @@ def cos_sin(x):
     return np.cos(x), np.sin(x)
 
 
+# The kernels index (pad, ...) arrays in full instead of taking per-pad views (rot[p],
+# arms[p, c]) or allocating scratch: in numba every view and allocation is a reference-count
+# pair (atomic operations) per pad and call, measured as a third of a window run's time.
 @numba.njit(cache=True, inline="always")
-def _rotation_into(a, b, g, r):
-    """R = Rz(γ) Ry(β) Rx(α), written into r (3, 3): the pad loops reuse one buffer instead
-    of allocating per pad and call."""
+def _rotation_into(a, b, g, r, p):
+    """R = Rz(γ) Ry(β) Rx(α), written into r[p] (r: (n, 3, 3))."""
     ca, sa = cos_sin(a)
     cb, sb = cos_sin(b)
     cg, sg = cos_sin(g)
-    r[0, 0] = cg * cb
-    r[0, 1] = cg * sb * sa - sg * ca
-    r[0, 2] = cg * sb * ca + sg * sa
-    r[1, 0] = sg * cb
-    r[1, 1] = sg * sb * sa + cg * ca
-    r[1, 2] = sg * sb * ca - cg * sa
-    r[2, 0] = -sb
-    r[2, 1] = cb * sa
-    r[2, 2] = cb * ca
+    r[p, 0, 0] = cg * cb
+    r[p, 0, 1] = cg * sb * sa - sg * ca
+    r[p, 0, 2] = cg * sb * ca + sg * sa
+    r[p, 1, 0] = sg * cb
+    r[p, 1, 1] = sg * sb * sa + cg * ca
+    r[p, 1, 2] = sg * sb * ca - cg * sa
+    r[p, 2, 0] = -sb
+    r[p, 2, 1] = cb * sa
+    r[p, 2, 2] = cb * ca
 
 
 @numba.njit(cache=True, inline="always")
 def _rotation(a, b, g):
     """R = Rz(γ) Ry(β) Rx(α)."""
-    r = np.empty((3, 3))
-    _rotation_into(a, b, g, r)
-    return r
+    r = np.empty((1, 3, 3))
+    _rotation_into(a, b, g, r, 0)
+    return r[0]
 
 
 @numba.njit(cache=True, inline="always")
-def _face_arm_into(rot, com_offset_p, arm):
-    """Vector from the CoM to the face centre, in the rail frame: −R c (into arm (3,))."""
-    for i in range(3):
-        arm[i] = -(rot[i, 0] * com_offset_p[0] + rot[i, 1] * com_offset_p[1]
-                   + rot[i, 2] * com_offset_p[2])
+def _face_arm(rot, com_offset, p):
+    """Vector from the CoM to pad p's face centre, in the rail frame: −R c."""
+    c0, c1, c2 = com_offset[p, 0], com_offset[p, 1], com_offset[p, 2]
+    return (-(rot[p, 0, 0] * c0 + rot[p, 0, 1] * c1 + rot[p, 0, 2] * c2),
+            -(rot[p, 1, 0] * c0 + rot[p, 1, 1] * c1 + rot[p, 1, 2] * c2),
+            -(rot[p, 2, 0] * c0 + rot[p, 2, 1] * c1 + rot[p, 2, 2] * c2))
 
 
 @numba.njit(cache=True, inline="always")
@@ -70,7 +75,7 @@ def _friction(speed, table_speed, table_coefficient):
     last = table_speed.shape[0] - 1
     if speed >= table_speed[last]:
         return table_coefficient[last]
-    k = np.searchsorted(table_speed, speed, side="right") - 1
+    k = search_right(table_speed, speed) - 1
     t = (speed - table_speed[k]) / (table_speed[k + 1] - table_speed[k])
     return table_coefficient[k] + t * (table_coefficient[k + 1] - table_coefficient[k])
 
@@ -79,7 +84,7 @@ def _friction(speed, table_speed, table_coefficient):
 def rotations(angles, rot_out):
     """R = Rz(γ) Ry(β) Rx(α) of every pad, (n, 3, 3)."""
     for p in range(angles.shape[0]):
-        _rotation_into(angles[p, 0], angles[p, 1], angles[p, 2], rot_out[p])
+        _rotation_into(angles[p, 0], angles[p, 1], angles[p, 2], rot_out, p)
 
 
 @numba.njit(cache=True, inline="always")
@@ -90,31 +95,30 @@ def kinematics(position, angles, velocity, omega, com_offset, points, pose_out, 
     the costliest part of the mechanics: done once per evaluation)."""
     n = position.shape[0]
     k = points.shape[1]
-    arm = np.empty(3)
     for p in range(n):
-        rot = rot_out[p]
-        _rotation_into(angles[p, 0], angles[p, 1], angles[p, 2], rot)
-        _face_arm_into(rot, com_offset[p], arm)
-        w = omega[p]
-        pose_out[p, 0] = position[p, 0] + arm[0]
-        pose_out[p, 1] = position[p, 1] + arm[1]
-        pose_out[p, 2] = position[p, 2] + arm[2]
-        rate_out[p, 0] = velocity[p, 0] + w[1] * arm[2] - w[2] * arm[1]
-        rate_out[p, 1] = velocity[p, 1] + w[2] * arm[0] - w[0] * arm[2]
-        rate_out[p, 2] = velocity[p, 2] + w[0] * arm[1] - w[1] * arm[0]
+        _rotation_into(angles[p, 0], angles[p, 1], angles[p, 2], rot_out, p)
+        arm0, arm1, arm2 = _face_arm(rot_out, com_offset, p)
+        w0, w1, w2 = omega[p, 0], omega[p, 1], omega[p, 2]
+        pose_out[p, 0] = position[p, 0] + arm0
+        pose_out[p, 1] = position[p, 1] + arm1
+        pose_out[p, 2] = position[p, 2] + arm2
+        rate_out[p, 0] = velocity[p, 0] + w1 * arm2 - w2 * arm1
+        rate_out[p, 1] = velocity[p, 1] + w2 * arm0 - w0 * arm2
+        rate_out[p, 2] = velocity[p, 2] + w0 * arm1 - w1 * arm0
         for i in range(3):
             pose_out[p, 3 + i] = angles[p, i]
-            rate_out[p, 3 + i] = w[i]
+            rate_out[p, 3 + i] = omega[p, i]
         for c in range(k):
             local0 = points[p, c, 0] - com_offset[p, 0]
             local1 = points[p, c, 1] - com_offset[p, 1]
             local2 = points[p, c, 2] - com_offset[p, 2]
             for i in range(3):
-                arms_out[p, c, i] = rot[i, 0] * local0 + rot[i, 1] * local1 + rot[i, 2] * local2
-            a = arms_out[p, c]
-            point_velocity_out[p, c, 0] = velocity[p, 0] + w[1] * a[2] - w[2] * a[1]
-            point_velocity_out[p, c, 1] = velocity[p, 1] + w[2] * a[0] - w[0] * a[2]
-            point_velocity_out[p, c, 2] = velocity[p, 2] + w[0] * a[1] - w[1] * a[0]
+                arms_out[p, c, i] = (rot_out[p, i, 0] * local0 + rot_out[p, i, 1] * local1
+                                     + rot_out[p, i, 2] * local2)
+            a0, a1, a2 = arms_out[p, c, 0], arms_out[p, c, 1], arms_out[p, c, 2]
+            point_velocity_out[p, c, 0] = velocity[p, 0] + w1 * a2 - w2 * a1
+            point_velocity_out[p, c, 1] = velocity[p, 1] + w2 * a0 - w0 * a2
+            point_velocity_out[p, c, 2] = velocity[p, 2] + w0 * a1 - w1 * a0
 
 
 @numba.njit(cache=True, inline="always")
@@ -128,28 +132,28 @@ def contact_loads(position, arms, point_velocity, stiffness, damping, table_spee
             force_out[p, i] = 0.0
             moment_out[p, i] = 0.0
         for c in range(k):
-            a = arms[p, c]
-            vel = point_velocity[p, c]
-            penetration = -(position[p, 1] + a[1])
+            a0, a1, a2 = arms[p, c, 0], arms[p, c, 1], arms[p, c, 2]
+            v0, v1, v2 = point_velocity[p, c, 0], point_velocity[p, c, 1], point_velocity[p, c, 2]
+            penetration = -(position[p, 1] + a1)
             normal = 0.0
             if penetration > 0.0:
-                normal = stiffness * penetration - damping * vel[1]
+                normal = stiffness * penetration - damping * v1
                 if normal < 0.0:
                     normal = 0.0  # a contact never pulls
             normal_out[p, c] = normal
             fx = 0.0
             fz = 0.0
-            speed = np.sqrt(vel[0] * vel[0] + vel[2] * vel[2])
+            speed = np.sqrt(v0 * v0 + v2 * v2)
             if normal > 0.0 and speed > 0.0:
                 mu = _friction(speed, table_speed, table_coefficient)
-                fx = -mu * normal * vel[0] / speed
-                fz = -mu * normal * vel[2] / speed
+                fx = -mu * normal * v0 / speed
+                fz = -mu * normal * v2 / speed
             force_out[p, 0] += fx
             force_out[p, 1] += normal
             force_out[p, 2] += fz
-            moment_out[p, 0] += a[1] * fz - a[2] * normal
-            moment_out[p, 1] += a[2] * fx - a[0] * fz
-            moment_out[p, 2] += a[0] * normal - a[1] * fx
+            moment_out[p, 0] += a1 * fz - a2 * normal
+            moment_out[p, 1] += a2 * fx - a0 * fz
+            moment_out[p, 2] += a0 * normal - a1 * fx
 
 
 @numba.njit(cache=True, inline="always")
@@ -158,16 +162,15 @@ def applied_loads(rot, com_offset, mass, gravity, em_force, em_moment, actuator_
     """Magnetic force (at the face centre) and moment, gravity and actuator (+y at the CoM):
     generalised load about the CoM (n, 6); ``rot`` (n, 3, 3) from kinematics or rotations."""
     n = rot.shape[0]
-    arm = np.empty(3)
     for p in range(n):
-        _face_arm_into(rot[p], com_offset[p], arm)
-        f = em_force[p]
+        arm0, arm1, arm2 = _face_arm(rot, com_offset, p)
+        f0, f1, f2 = em_force[p, 0], em_force[p, 1], em_force[p, 2]
         for i in range(3):
-            load_out[p, i] = f[i] + mass[p] * gravity[i]
+            load_out[p, i] = em_force[p, i] + mass[p] * gravity[i]
         load_out[p, 1] += actuator_force[p]
-        load_out[p, 3] = em_moment[p, 0] + arm[1] * f[2] - arm[2] * f[1]
-        load_out[p, 4] = em_moment[p, 1] + arm[2] * f[0] - arm[0] * f[2]
-        load_out[p, 5] = em_moment[p, 2] + arm[0] * f[1] - arm[1] * f[0]
+        load_out[p, 3] = em_moment[p, 0] + arm1 * f2 - arm2 * f1
+        load_out[p, 4] = em_moment[p, 1] + arm2 * f0 - arm0 * f2
+        load_out[p, 5] = em_moment[p, 2] + arm0 * f1 - arm1 * f0
 
 
 @numba.njit(cache=True)
@@ -248,7 +251,7 @@ def semi_implicit_step(dt, position, angles, velocity, omega, arms, point_veloci
             out_angles[p, i] = angles[p, i] + dt * u_new[3 + i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def actuator_law(t, gap, gap_rate, columns, omega, stiffness, damping, out):
     """The test sequence's actuator force along +y [N] per pad. ``columns`` (n, 7): mode, ramp
     start force, ramp rate, mode start time, servo goal, A, B. Servo reference: a critically

@@ -16,6 +16,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from .errors import ConfigError
+from .tables import search_right
 
 __all__ = ["MU0", "BHCurve", "bh_eval"]
 
@@ -35,7 +36,7 @@ def _bh_scalar(b: float, nodes_b, nodes_h, slopes, energy_at_nodes):
         h = nodes_h[last] + db / 4e-7 / np.pi
         w = energy_at_nodes[last] + nodes_h[last] * db + 0.5 * db * db / (4e-7 * np.pi)
         return sign * h, 1.0 / (4e-7 * np.pi), w
-    k = np.searchsorted(nodes_b, b, side="right") - 1
+    k = search_right(nodes_b, b) - 1
     if k < 0:
         k = 0
     step = nodes_b[k + 1] - nodes_b[k]

@@ -3,11 +3,27 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from .errors import ConfigError
 
-__all__ = ["read_csv_table"]
+__all__ = ["read_csv_table", "search_right"]
+
+
+@numba.njit(cache=True, inline="always")
+def search_right(nodes, x: float) -> int:
+    """np.searchsorted(nodes, x, side="right") (NaN after every node, as numpy sorts it),
+    written out: inside the compiled right-hand side a call to numpy's would keep numba
+    from pruning the reference counts of every array the caller holds (see kernels.py)."""
+    lo, hi = 0, nodes.shape[0]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if x < nodes[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
 
 
 def read_csv_table(path: Path, columns: tuple[str, ...], what: str, *, increasing: str,

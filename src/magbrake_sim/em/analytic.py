@@ -17,7 +17,7 @@ from scipy.interpolate import PchipInterpolator
 
 from ..errors import ConfigError
 from ..materials import MU0
-from ..tables import read_csv_table
+from ..tables import read_csv_table, search_right
 from .base import ElectromagneticModel, MagneticState
 from .magnetic_circuit import OUT_COLUMNS, state_from_packed
 
@@ -32,7 +32,7 @@ def literature_inductance(gap_m, turns, area_m2, path_length_m, relative_permeab
     return numerator / denominator, -numerator / denominator**2
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _lumped_scalar(gap_m, turns, area_m2, path_length_m, relative_permeability, alpha,
                    dispersed_gap_m):
     """Eq 15 for one pad: L(y) [H] and dL/dy [H/m]; y < 0 is taken as contact."""
@@ -66,13 +66,13 @@ def lumped_inductance(gap_m, turns, area_m2, path_length_m, relative_permeabilit
     return inductance.reshape(shape), slope.reshape(shape)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def eq16_force(dl_dy, current_A):
     """Eq 16: F_y = ½ L'(y) i² (negative: attracting); scalars or arrays."""
     return 0.5 * dl_dy * current_A * current_A
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _fill_inductance(out, p, current_A, inductance_H, dl_dy, force_y_N):
     """One pad of an L(y) model in the compiled EM output layout (see OUT_COLUMNS)."""
     for c in range(out.shape[1]):
@@ -91,7 +91,7 @@ def inductance_packed_state(current_A, inductance_H, dl_dy, force_y_N, out):
         _fill_inductance(out, p, current_A[p], inductance_H[p], dl_dy[p], force_y_N[p])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def lumped_packed(current, pose, params, tables, guess, out):
     """The lumped model over n pads in the compiled EM kernels' common signature; params
     (n, 6): turns, A_g, l, μr, α, y2."""
@@ -101,13 +101,13 @@ def lumped_packed(current, pose, params, tables, guess, out):
         _fill_inductance(out, p, current[p], inductance, slope, eq16_force(slope, current[p]))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _table_scalar(gap_m, nodes, values, slopes):
     """The C1 (PCHIP) table interpolant and its slope at one gap, with the stated
     extrapolation: linear below the first gap, held above the last."""
     last = nodes.shape[0] - 1
     g = min(max(gap_m, nodes[0]), nodes[last])
-    k = min(max(np.searchsorted(nodes, g, side="right") - 1, 0), last - 1)
+    k = min(max(search_right(nodes, g) - 1, 0), last - 1)
     step = nodes[k + 1] - nodes[k]
     t = (g - nodes[k]) / step
     t2 = t * t
@@ -130,7 +130,7 @@ def _table_array(gap_m, nodes, values, slopes, scale, inductance_out, slope_out)
         inductance_out[k], slope_out[k] = scale[k] * value, scale[k] * slope
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def table_packed(current, pose, params, tables, guess, out):
     """The table model over n pads in the compiled EM kernels' common signature; params
     (n, 1): scale; tables: [m, gaps (m), L (m), PCHIP slopes (m)]."""

@@ -141,7 +141,7 @@ def _interval(breaks, x):
     return lo
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def flux_map_packed(current, pose, params, tables, guess, out):
     """The flux_map model over n pads (see the module docstring). params (n, 1): unused
     (identical pads); tables: :func:`power_basis_tables`."""

@@ -42,7 +42,7 @@ OUT_COLUMNS = 21  # the compiled EM kernels' output layout (see _circuit_kernel)
 GUESS_COLUMNS = 9
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _gap_reluctance(g, a, b, k):
     """Reluctance [A/Wb] of one sub-gap and its derivative d/dg."""
     aa = a + k * g
@@ -57,7 +57,7 @@ def _gap_reluctance(g, a, b, k):
 MU0_ = MU0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width, pole_offset,
                     fringing, core_length, core_area, rail_length, rail_area, leakage,
                     core_b, core_h, core_s, core_w, rail_b, rail_h, rail_s, rail_w, guess, out):
@@ -70,9 +70,6 @@ def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width,
     iteration from Φ_g itself; the prediction is ~1e-6 off), or from Φ_g if the prediction
     leaves the bracket, instead of a dozen iterations from the bracket's middle."""
     n = current.shape[0]
-    dpa = np.empty(3)  # ∂P/∂(y, α, γ) for each pole (buffers shared by the pad loop)
-    dpb = np.empty(3)
-    dr_gap = np.empty(3)
     for p in range(n):
         i = current[p]
         y, alpha, gamma = pose[p, 1], pose[p, 3], pose[p, 5]
@@ -85,8 +82,8 @@ def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width,
         inv_pb = 0.0
         pa = 0.0
         pb = 0.0
-        dpa[:] = 0.0
-        dpb[:] = 0.0
+        # ∂P/∂(y, α, γ) of each pole, as scalars (no per-call buffers: see kernels.py)
+        dpa0 = dpa1 = dpa2 = dpb0 = dpb1 = dpb2 = 0.0
         g0 = residual_gap[p]
         for pole in range(2):
             z = pole_offset[p] if pole == 0 else -pole_offset[p]
@@ -103,19 +100,20 @@ def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width,
                 dperm_dg = -dr / (r * r) * slope_factor
                 if pole == 0:
                     pa += perm
-                    dpa[0] += dperm_dg
-                    dpa[1] += dperm_dg * (-z * ca)
-                    dpa[2] += dperm_dg * (xs * cg)
+                    dpa0 += dperm_dg
+                    dpa1 += dperm_dg * (-z * ca)
+                    dpa2 += dperm_dg * (xs * cg)
                 else:
                     pb += perm
-                    dpb[0] += dperm_dg
-                    dpb[1] += dperm_dg * (-z * ca)
-                    dpb[2] += dperm_dg * (xs * cg)
+                    dpb0 += dperm_dg
+                    dpb1 += dperm_dg * (-z * ca)
+                    dpb2 += dperm_dg * (xs * cg)
         inv_pa = 1.0 / pa
         inv_pb = 1.0 / pb
         r_gap = inv_pa + inv_pb
-        for q in range(3):
-            dr_gap[q] = -dpa[q] * inv_pa * inv_pa - dpb[q] * inv_pb * inv_pb
+        dr_gap0 = -dpa0 * inv_pa * inv_pa - dpb0 * inv_pb * inv_pb
+        dr_gap1 = -dpa1 * inv_pa * inv_pa - dpb1 * inv_pb * inv_pb
+        dr_gap2 = -dpa2 * inv_pa * inv_pa - dpb2 * inv_pb * inv_pb
 
         mmf = turns[p] * i
         sign = 1.0
@@ -168,15 +166,15 @@ def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width,
         for j in range(6):
             out[p, 2 + j] = 0.0
             out[p, 8 + j] = 0.0
-        qidx = (1, 3, 5)  # y, α, γ positions in the pose
-        for q in range(3):
+        for q in range(3):  # y, α, γ: positions 1, 3, 5 of the pose
+            dr_gap_q = dr_gap0 if q == 0 else (dr_gap1 if q == 1 else dr_gap2)
             # ∂r/∂q at fixed Φ_g, then ∂Φ_g/∂q = −(∂r/∂q)/(∂r/∂Φ_g) at constant current.
-            dphi_c_dq_fixed = leakage[p] * phi * dr_gap[q]
-            dr_dq = dh_core * core_length[p] / core_area[p] * dphi_c_dq_fixed + phi * dr_gap[q]
+            dphi_c_dq_fixed = leakage[p] * phi * dr_gap_q
+            dr_dq = dh_core * core_length[p] / core_area[p] * dphi_c_dq_fixed + phi * dr_gap_q
             dphi_dq = -dr_dq / derivative
             dpsi_dq = turns[p] * (dphi_c_dphi * dphi_dq + dphi_c_dq_fixed)
-            out[p, 2 + qidx[q]] = sign * dpsi_dq
-            out[p, 8 + qidx[q]] = -0.5 * phi * phi * dr_gap[q]
+            out[p, 3 + 2 * q] = sign * dpsi_dq
+            out[p, 9 + 2 * q] = -0.5 * phi * phi * dr_gap_q
             guess[p, 6 + q] = dphi_dq
         guess[p, 0] = phi
         guess[p, 1] = abs(i)
@@ -197,7 +195,7 @@ def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width,
         out[p, 20] = phi
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def circuit_packed(current, pose, params, tables, guess, out):
     """:func:`_circuit_kernel` with the parameters packed as :meth:`MagneticCircuitModel.packed`
     lays them out (the common signature of the compiled EM kernels)."""

@@ -931,7 +931,7 @@ class _PadGroups:
     (the load cell and the summary's pad-1 columns)."""
 
     def __init__(self, model, y: np.ndarray, atol: np.ndarray, rtol: float,
-                 last_contact: np.ndarray, enabled: bool = True) -> None:
+                 last_contact: np.ndarray, enabled: bool = True, static_keys=None) -> None:
         n = model[5].shape[0]
         index = _index_map(n)
         if not enabled or n == 1:
@@ -939,8 +939,11 @@ class _PadGroups:
             return
         local = y[index]  # (n, 14)
         scale = np.atleast_2d(atol[index] + rtol * np.abs(local))
-        keys = np.column_stack([np.reshape(model[e], (n, -1)).astype(float)
-                                for e in _PER_PAD_ENTRIES] + [last_contact[:, None]])
+        if static_keys is None:
+            keys = np.column_stack([np.reshape(model[e], (n, -1)).astype(float)
+                                    for e in _PER_PAD_ENTRIES] + [last_contact[:, None]])
+        else:  # the same columns, reordered: equality per row does not depend on the order
+            keys = np.column_stack((static_keys, model[9], last_contact))
         group_of = np.full(n, -1)
         representatives = []
         for k in range(n):
@@ -1033,11 +1036,23 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
     # The stiff driver's observation (RHS-based current rate) and tolerances.
     from .simulate import absolute_tolerances
     _check_supported(rig, voltage, external)
-    em = compiled_em(rig.em)
     sim = rig.cfg.simulation
-    atol = absolute_tolerances(rig)
     seq = rig.sequence
-    model = _model_tuple(rig, em)
+    # What depends on the configuration only (the packed model, tolerances, the pads' fixed
+    # group keys) is kept by the rig's parts for the next call with the same configuration;
+    # the kernels never write into the model tuple's arrays.
+    cached = rig._parts.memo.get("compiled") if rig.em is rig._parts_em else None
+    if cached is None:
+        em = compiled_em(rig.em)
+        model0 = _model_tuple(rig, em)
+        n0 = model0[5].shape[0]
+        static_keys = np.column_stack([np.reshape(model0[e], (n0, -1)).astype(float)
+                                       for e in _PER_PAD_ENTRIES if e != 9])
+        cached = (model0, absolute_tolerances(rig), static_keys)
+        if rig.em is rig._parts_em:
+            rig._parts.remember("compiled", cached)
+    model, atol, static_keys = cached
+    model = model[:9] + (seq.actuator_columns(),) + model[10:]
     full = rig.pack(state)
     y = np.ascontiguousarray(full[:rig.ode_size])
     energy = full[rig.ode_size:].copy()
@@ -1069,9 +1084,8 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
                 break
             phase = seq.phase
             seq.update(obs)
-            current = rig.unpack(t, np.r_[y, energy])
-            tracker.see(current, float(seq.actuator_force(t, obs.gap_m, obs.gap_rate_m_s)[0]),
-                        phase)
+            tracker.see_supply(t, obs.supply_current_A,
+                               float(seq.actuator_force(t, obs.gap_m, obs.gap_rate_m_s)[0]), phase)
         if stop_when_done and seq.finished:
             break
         last_contact[:] = seq.last_contact_s
@@ -1080,7 +1094,8 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
             t_bound = t_end
         model = model[:9] + (seq.actuator_columns(),) + model[10:]
         watch, threshold, contact_ref = _watch(seq, t, obs.in_contact)
-        groups = _PadGroups(model, y, atol, sim.rtol, last_contact, sim.group_identical_pads)
+        groups = _PadGroups(model, y, atol, sim.rtol, last_contact, sim.group_identical_pads,
+                            static_keys)
         group_counts.append(groups.count)
         y_segment = groups.reduce_state(y)
         last_segment = groups.reduce_pads(last_contact)
@@ -1118,4 +1133,4 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
                  "factorizations": int(totals[_ST_FACTOR]), "events": int(totals[_ST_EVENTS]),
                  "segments": segments,
                  "distinct_pads": max(group_counts) if group_counts else rig.pads}
-    return rig.unpack(t, np.r_[y, energy]), stats_out
+    return rig.unpack(t, np.concatenate((y, energy))), stats_out

@@ -134,3 +134,6 @@ simulation:
   rtol: 1.0e-5
   output_interval_s: 5.0e-4
   fixed_step_s: 5.0e-5
+  # method compiled: pads with equal parameters and states (identical pads in parallel) are
+  # integrated once with their multiplicity, exactly (false: every pad integrated)
+  group_identical_pads: true

@@ -916,6 +916,41 @@ def _model_tuple(rig, em: tuple[int, np.ndarray, np.ndarray]):
 _PER_PAD_ENTRIES = (1, 3, 4, 5, 7, 8, 9, 15)  # the model tuple's per-pad arrays (first axis)
 
 
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
+def _group_pads(keys, local, scale, tolerance, group_of, representatives):
+    """Pads k and r share a group when keys[k] == keys[r] (NaN equal to NaN) and
+    |local[k] - local[r]| <= tolerance × min(scale[k], scale[r]) everywhere; the first pad of a
+    group represents it. Returns the number of groups (see _PadGroups)."""
+    n = keys.shape[0]
+    count = 0
+    for k in range(n):
+        group_of[k] = -1
+    for k in range(n):
+        if group_of[k] >= 0:
+            continue
+        group_of[k] = count
+        representatives[count] = k
+        for r in range(k + 1, n):
+            if group_of[r] >= 0:
+                continue
+            same = True
+            for c in range(keys.shape[1]):
+                a, b = keys[k, c], keys[r, c]
+                if a != b and not (a != a and b != b):
+                    same = False
+                    break
+            if same:
+                for c in range(local.shape[1]):
+                    bound = tolerance * min(scale[k, c], scale[r, c])
+                    if not abs(local[k, c] - local[r, c]) <= bound:
+                        same = False
+                        break
+            if same:
+                group_of[r] = count
+        count += 1
+    return count
+
+
 class _PadGroups:
     """Identical pads integrated once. Pads in parallel with equal parameters (every
     per-pad entry of the model tuple, the sequence's actuator columns among them) and equal
@@ -944,21 +979,15 @@ class _PadGroups:
                                     for e in _PER_PAD_ENTRIES] + [last_contact[:, None]])
         else:  # the same columns, reordered: equality per row does not depend on the order
             keys = np.column_stack((static_keys, model[9], last_contact))
-        group_of = np.full(n, -1)
-        representatives = []
-        for k in range(n):
-            if group_of[k] >= 0:
-                continue
-            same = (group_of < 0) & np.all((keys == keys[k]) | (np.isnan(keys)
-                                                               & np.isnan(keys[k])), axis=1)
-            same &= np.all(np.abs(local - local[k]) <= GROUP_TOLERANCE
-                           * np.minimum(scale, scale[k]), axis=1)
-            group_of[same] = len(representatives)
-            representatives.append(k)
+        group_of = np.empty(n, np.int64)
+        representatives = np.empty(n, np.int64)
+        count = _group_pads(np.ascontiguousarray(keys), np.ascontiguousarray(local),
+                            np.ascontiguousarray(scale), GROUP_TOLERANCE, group_of,
+                            representatives)
         self.pads = n
         self.group_of = group_of
-        self.representatives = np.array(representatives)
-        self.count = len(representatives)
+        self.representatives = representatives[:count]
+        self.count = count
         self.active = self.count < n
         self._index = index
         self._reduced_index = _index_map(self.count)

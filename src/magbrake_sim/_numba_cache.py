@@ -15,6 +15,8 @@ from __future__ import annotations
 import hashlib
 import os
 import re
+import shutil
+import time
 from pathlib import Path
 
 import numba
@@ -47,6 +49,25 @@ def _writable_dir(path: Path) -> bool:
         return False
 
 
+_KEEP_STALE = 2  # caches of earlier sources kept besides the current one (switching back)
+_STALE_AGE_S = 600.0  # and none younger than this (a process of that version may still run)
+
+
+def prune_stale(current: Path, keep: int = _KEEP_STALE, min_age_s: float = _STALE_AGE_S) -> list[Path]:
+    """Remove the caches of earlier kernel sources beside ``current`` (each edit of a kernel
+    module starts a new one, ~10 MB): all but the ``keep`` most recently used, and only those
+    unused for ``min_age_s``. Returns what was removed."""
+    others = [p for p in current.parent.glob("numba-*") if p.is_dir() and p != current]
+    others.sort(key=lambda p: p.stat().st_mtime, reverse=True)
+    removed = []
+    now = time.time()
+    for path in others[keep:]:
+        if now - path.stat().st_mtime >= min_age_s:
+            shutil.rmtree(path, ignore_errors=True)
+            removed.append(path)
+    return removed
+
+
 def configure() -> str:
     """Point numba's cache at a directory for the current kernel sources; returns it."""
     if os.environ.get("NUMBA_CACHE_DIR"):
@@ -57,6 +78,8 @@ def configure() -> str:
         root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
         target = root / "magbrake" / name
         target.mkdir(parents=True, exist_ok=True)
+    target.touch()  # its mtime says when it was last used (prune_stale)
+    prune_stale(target)
     # The environment too: numba's compiler reloads its configuration from it.
     os.environ["NUMBA_CACHE_DIR"] = str(target)
     numba.config.CACHE_DIR = str(target)

@@ -270,3 +270,21 @@ def test_pads_in_different_states_are_not_grouped():
     assert result.summary["integrator"]["distinct_pads"] == 2
     assert not np.allclose(result.timeseries["pad2_gap_m"], result.timeseries["pad1_gap_m"])
     np.testing.assert_array_equal(result.timeseries["pad3_gap_m"], result.timeseries["pad1_gap_m"])
+
+
+def test_pad_groups_carry_the_temperatures():
+    """With winding heating the temperatures are states and output columns of the groups too
+    (measured against every pad: 1.7e-10 K after 0.5 s)."""
+    cfg = _case("magnetic_circuit", 4).with_changes(**{
+        "pads.defaults.thermal.enabled": True,
+        "pads.overrides": [{"pad": 2, "resistance_ohm": 5.0}]})
+    grouped = simulate(cfg, method="compiled", duration_s=0.5)
+    every = simulate(_every_pad(cfg), method="compiled", duration_s=0.5)
+    assert grouped.summary["integrator"]["distinct_pads"] == 2
+    ts, te = grouped.timeseries, every.timeseries
+    for k in range(1, 5):
+        column = f"pad{k}_temperature_C"
+        assert ts[column][-1] > 20.02  # the windings heat
+        assert np.abs(ts[column] - te[column]).max() < 1e-8, column
+    assert ts["pad2_temperature_C"][-1] != ts["pad1_temperature_C"][-1]
+    np.testing.assert_array_equal(ts["pad3_temperature_C"], ts["pad1_temperature_C"])

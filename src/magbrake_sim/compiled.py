@@ -916,6 +916,14 @@ def _model_tuple(rig, em: tuple[int, np.ndarray, np.ndarray]):
 _PER_PAD_ENTRIES = (1, 3, 4, 5, 7, 8, 9, 15)  # the model tuple's per-pad arrays (first axis)
 
 
+def _static_group_keys(model) -> np.ndarray:
+    """The per-pad entries of the model tuple that do not change during a run (all but the
+    sequence's columns, entry 9), one row per pad: the fixed part of _PadGroups' keys."""
+    n = model[5].shape[0]
+    return np.column_stack([np.reshape(model[e], (n, -1)).astype(float)
+                            for e in _PER_PAD_ENTRIES if e != 9])
+
+
 @numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _group_pads(keys, local, scale, tolerance, group_of, representatives):
     """Pads k and r share a group when keys[k] == keys[r] (NaN equal to NaN) and
@@ -966,7 +974,8 @@ class _PadGroups:
     (the load cell and the summary's pad-1 columns)."""
 
     def __init__(self, model, y: np.ndarray, atol: np.ndarray, rtol: float,
-                 last_contact: np.ndarray, enabled: bool = True, static_keys=None) -> None:
+                 last_contact: np.ndarray, enabled: bool = True,
+                 static_keys: np.ndarray | None = None) -> None:
         n = model[5].shape[0]
         index = _index_map(n)
         if not enabled or n == 1:
@@ -975,10 +984,8 @@ class _PadGroups:
         local = y[index]  # (n, 14)
         scale = np.atleast_2d(atol[index] + rtol * np.abs(local))
         if static_keys is None:
-            keys = np.column_stack([np.reshape(model[e], (n, -1)).astype(float)
-                                    for e in _PER_PAD_ENTRIES] + [last_contact[:, None]])
-        else:  # the same columns, reordered: equality per row does not depend on the order
-            keys = np.column_stack((static_keys, model[9], last_contact))
+            static_keys = _static_group_keys(model)
+        keys = np.column_stack((static_keys, model[9], last_contact))
         group_of = np.empty(n, np.int64)
         representatives = np.empty(n, np.int64)
         count = _group_pads(np.ascontiguousarray(keys), np.ascontiguousarray(local),
@@ -1072,12 +1079,8 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
     # the kernels never write into the model tuple's arrays.
     cached = rig._parts.memo.get("compiled") if rig.em is rig._parts_em else None
     if cached is None:
-        em = compiled_em(rig.em)
-        model0 = _model_tuple(rig, em)
-        n0 = model0[5].shape[0]
-        static_keys = np.column_stack([np.reshape(model0[e], (n0, -1)).astype(float)
-                                       for e in _PER_PAD_ENTRIES if e != 9])
-        cached = (model0, absolute_tolerances(rig), static_keys)
+        model0 = _model_tuple(rig, compiled_em(rig.em))
+        cached = (model0, absolute_tolerances(rig), _static_group_keys(model0))
         if rig.em is rig._parts_em:
             rig._parts.remember("compiled", cached)
     model, atol, static_keys = cached

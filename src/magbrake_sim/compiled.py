@@ -11,7 +11,8 @@ right-hand side: only the supply set-point and the actuator law depend on t.
 Per step it solves three linear systems with W = I − h d J, d = 1/(2 + √2). The Jacobian is the per-pad block (14 × 14: current,
 temperature, 12 mechanical states) by finite differences, every pad at once, plus the only
 coupling between pads, the rank-1 common-resistance term −R_c/L_k of the parallel circuit,
-handled exactly by Sherman–Morrison: the cost is linear in the number of pads.
+handled exactly by Sherman–Morrison: the cost is linear in the number of distinct pads
+(identical pads in parallel are integrated once with their multiplicity: _PadGroups).
 The block's position rows are exactly ṙ = v, θ̇ = ω, so W is solved on an 8 × 8 system per
 pad (positions eliminated, see _block_solve).
 

@@ -61,7 +61,9 @@ def _magnetic_circuit(cfg: RigConfig) -> ElectromagneticModel:
 def _lazy(module: str, attr: str) -> Callable[[RigConfig], ElectromagneticModel]:
     def build(cfg: RigConfig) -> ElectromagneticModel:
         try:
-            factory = getattr(importlib.import_module(module), attr)
+            # Relative to this package: a copy imported under another name (a benchmark's
+            # baseline tree) gets its own FEM package, not the installed one.
+            factory = getattr(importlib.import_module(module, __package__), attr)
         except (ImportError, AttributeError) as exc:
             raise ModelError(f"model needs {module}.{attr}, which is not available ({exc})") from None
         return factory(cfg)
@@ -74,8 +76,8 @@ _FACTORIES: dict[str, Callable[[RigConfig], ElectromagneticModel]] = {
     "table": _table,
     "magnetic_circuit": _magnetic_circuit,
     # The complete model and its flux map live in magbrake_sim.fem (imported on demand).
-    "flux_map": _lazy("magbrake_sim.fem.models", "flux_map_from_config"),
-    "fem": _lazy("magbrake_sim.fem.models", "fem_from_config"),
+    "flux_map": _lazy("..fem.models", "flux_map_from_config"),
+    "fem": _lazy("..fem.models", "fem_from_config"),
 }
 MODEL_NAMES = tuple(_FACTORIES)
 

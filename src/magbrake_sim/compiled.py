@@ -646,7 +646,7 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
     coupling, lu, piv, z = np.empty(n), np.empty((n, _NL, _NL)), np.empty((n, _NL), np.int64), \
         np.empty(m)
     index = _index_map(n)
-    # Identical pads grouped (see run_compiled): entry k stands for multiplicity[k] pads, and
+    # Identical pads grouped (see _PadGroups): entry k stands for multiplicity[k] pads, and
     # the error norm is the one of the full system (each state weighted by its pad's count).
     multiplicity = model[16]
     state_weight = np.empty(m)
@@ -978,12 +978,12 @@ class _PadGroups:
                  last_contact: np.ndarray, enabled: bool = True,
                  static_keys: np.ndarray | None = None) -> None:
         n = model[5].shape[0]
-        index = _index_map(n)
         if not enabled or n == 1:
             self.pads, self.count, self.active = n, n, False
             return
+        index = _index_map(n)
         local = y[index]  # (n, 14)
-        scale = np.atleast_2d(atol[index] + rtol * np.abs(local))
+        scale = atol[index] + rtol * np.abs(local)
         if static_keys is None:
             static_keys = _static_group_keys(model)
         keys = np.column_stack((static_keys, model[9], last_contact))
@@ -1078,13 +1078,12 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
     # What depends on the configuration only (the packed model, tolerances, the pads' fixed
     # group keys) is kept by the rig's parts for the next call with the same configuration;
     # the kernels never write into the model tuple's arrays.
-    cached = rig._parts.memo.get("compiled") if rig.em is rig._parts_em else None
-    if cached is None:
+    def configuration_parts():
         model0 = _model_tuple(rig, compiled_em(rig.em))
-        cached = (model0, absolute_tolerances(rig), _static_group_keys(model0))
-        if rig.em is rig._parts_em:
-            rig._parts.remember("compiled", cached)
-    model, atol, static_keys = cached
+        return model0, absolute_tolerances(rig), _static_group_keys(model0)
+
+    model, atol, static_keys = (rig._parts.recall("compiled", configuration_parts)
+                                if rig.em is rig._parts_em else configuration_parts())
     model = model[:9] + (seq.actuator_columns(),) + model[10:]
     full = rig.pack(state)
     y = np.ascontiguousarray(full[:rig.ode_size])

@@ -16,6 +16,7 @@ import copy
 import json
 import os
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -97,10 +98,13 @@ class _RigParts:
     def new_em(self, cfg: RigConfig) -> ElectromagneticModel:
         return _em_model(cfg) if self.em is None else copy.deepcopy(self.em)
 
-    def remember(self, key, value):
+    def recall(self, key, compute: Callable[[], object]):
+        """The memo's value for ``key``, computed (and kept, the oldest evicted) if absent."""
+        if key in self.memo:
+            return self.memo[key]
         if len(self.memo) >= _MEMO_SIZE:
             self.memo.pop(next(iter(self.memo)))
-        self.memo[key] = value
+        value = self.memo[key] = compute()
         return value
 
 
@@ -388,9 +392,7 @@ class Rig:
         parts = self._parts
         if parts.em is None or self.em is not self._parts_em:
             return self.em.describe()
-        described = parts.memo.get("describe")
-        if described is None:
-            described = parts.remember("describe", parts.em.describe())
+        described = parts.recall("describe", parts.em.describe)
         return copy.deepcopy(described) if any(
             isinstance(v, (dict, list)) for v in described.values()) else dict(described)
 
@@ -400,12 +402,9 @@ class Rig:
         if type(supply_voltage_V) is not float or supply_voltage_V == 0.0:
             # not a key: an external profile's array; 0.0 and -0.0 (one key, two answers)
             return float(self.circuit.steady_current_A(supply_voltage_V))
-        key = ("steady", supply_voltage_V)
-        steady = self._parts.memo.get(key)
-        if steady is None:
-            steady = self._parts.remember(
-                key, float(self.circuit.steady_current_A(supply_voltage_V)))
-        return steady
+        return self._parts.recall(
+            ("steady", supply_voltage_V),
+            lambda: float(self.circuit.steady_current_A(supply_voltage_V)))
 
     def start_magnetic_energy_J(self, state: RigState) -> float:
         """``magnetic_energy_J(state)`` at a run's initial state, remembered per state when the
@@ -417,10 +416,7 @@ class Rig:
         arrays = (state.branch_current_A, mech.position_m, mech.angles_rad, mech.velocity_m_s,
                   mech.angular_velocity_rad_s)
         key = ("start energy",) + tuple((a.dtype.str, a.shape, a.tobytes()) for a in arrays)
-        energy = self._parts.memo.get(key)
-        if energy is None:
-            energy = self._parts.remember(key, self.magnetic_energy_J(state))
-        return energy
+        return self._parts.recall(key, lambda: self.magnetic_energy_J(state))
 
     # -- what the controller and the instruments see ------------------------------------
     def observe(self, state: RigState, current_rate_A_s: float = 0.0) -> Observation:

@@ -1,10 +1,12 @@
-"""``magbrake bag info``: what a bag holds (topics, types, counts, duration, rates)."""
+"""``magbrake bag info``: what a bag holds (storage, compression, topics, types, counts,
+duration, rates), answered from the storage's summary and indexes without reading a message
+(an MCAP file with a summary section; sqlite3 counts in SQL). An empty bag is shown as empty."""
 from __future__ import annotations
 
 from pathlib import Path
 from typing import NamedTuple
 
-from .reader import open_bag
+from .reader import is_service_event, open_bag
 
 __all__ = ["TopicInfo", "BagInfo", "bag_info", "format_info"]
 
@@ -17,6 +19,7 @@ class TopicInfo(NamedTuple):
     last_ns: int  # receive time of the last message [ns]
     rate_hz: float  # mean rate (count - 1) / (last - first); 0 for fewer than 2 messages
     reliability: str  # of the first offered QoS profile, "" if the bag does not say
+    service_event: bool  # a /<service>/_service_event topic (not played by default)
 
 
 class BagInfo(NamedTuple):
@@ -27,6 +30,10 @@ class BagInfo(NamedTuple):
     message_count: int
     topics: list[TopicInfo]
     custom_data: dict[str, str]
+    compression: str = ""  # "" or e.g. "zstd (file)"
+    files: int = 1  # storage files (a split bag has several)
+    metadata_version: int = 0
+    warnings: tuple[str, ...] = ()
 
     @property
     def duration_s(self) -> float:
@@ -34,42 +41,50 @@ class BagInfo(NamedTuple):
 
 
 def bag_info(path: Path | str) -> BagInfo:
-    """Summarise a bag; per-topic first/last times come from one pass over the messages."""
-    with open_bag(path) as bag:
-        first: dict[str, int] = {}
-        last: dict[str, int] = {}
-        for conn, t_ns, _ in bag.messages():
-            first.setdefault(conn.topic, t_ns)
-            last[conn.topic] = t_ns
+    """Summarise a bag from its summary and indexes (no message is decoded)."""
+    with open_bag(path, decode=False, allow_empty=True) as bag:
+        times = bag.topic_times()
         topics = []
         for t in bag.topics():
-            t0, t1 = first.get(t.name, 0), last.get(t.name, 0)
+            t0, t1 = times.get(t.name, (0, 0))
             rate = (t.count - 1) / ((t1 - t0) * 1e-9) if t.count > 1 and t1 > t0 else 0.0
             rel = t.qos[0].reliability.name.lower() if t.qos else ""
-            topics.append(TopicInfo(t.name, t.msgtype, t.count, t0, t1, rate, rel))
+            topics.append(TopicInfo(t.name, t.msgtype, t.count, t0, t1, rate, rel,
+                                    is_service_event(t.name)))
         return BagInfo(
             bag.path, bag.storage, bag.start_ns, bag.end_ns, bag.message_count, topics,
-            bag.custom_data,
+            bag.custom_data, bag.compression, len(bag.files), bag.metadata_version,
+            tuple(bag.warnings),
         )
 
 
 def format_info(info: BagInfo) -> str:
     """Text in the manner of ``ros2 bag info``."""
+    storage = info.storage + (f", {info.files} files (split)" if info.files > 1 else "")
     lines = [
         f"Bag:          {info.path}",
-        f"Storage:      {info.storage}",
-        f"Duration:     {info.duration_s:.6f} s",
-        f"Start:        {info.start_ns} ns",
-        f"End:          {info.end_ns} ns",
-        f"Messages:     {info.message_count}",
+        f"Storage:      {storage}",
+        f"Compression:  {info.compression or 'none'}",
     ]
+    if info.message_count == 0:
+        lines.append("Messages:     0 (the bag is empty)")
+    else:
+        lines += [
+            f"Duration:     {info.duration_s:.6f} s",
+            f"Start:        {info.start_ns} ns",
+            f"End:          {info.end_ns} ns",
+            f"Messages:     {info.message_count}",
+        ]
     for key, value in sorted(info.custom_data.items()):
         lines.append(f"Custom data:  {key}={value}")
-    lines.append("Topics:")
+    lines.append("Topics:" if info.topics else "Topics:       none")
     width = max((len(t.name) for t in info.topics), default=0)
     for t in info.topics:
         lines.append(
             f"  {t.name:<{width}}  {t.msgtype}  count={t.count}  rate={t.rate_hz:.3f} Hz"
             + (f"  qos={t.reliability}" if t.reliability else "")
+            + ("  (service events: not played unless --include-service-events)"
+               if t.service_event else "")
         )
+    lines += [f"Warning:      {w}" for w in info.warnings]
     return "\n".join(lines)

@@ -10,14 +10,26 @@ import os
 import sys
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from rosbags.typesys import TypesysError
+from rosbags.typesys import (
+    Stores,
+    TypesysError,
+    get_types_from_idl,
+    get_types_from_msg,
+    get_typestore,
+)
 from rosbags.typesys.store import Typestore
 
 from .errors import BagTypeError
 
-__all__ = ["MSG_PACKAGE", "find_msg_dir", "magbrake_typestore", "registered_magbrake_types"]
+if TYPE_CHECKING:
+    from rosbags.interfaces import MessageDefinition
+
+__all__ = [
+    "MSG_PACKAGE", "find_msg_dir", "fresh_typestore", "magbrake_typestore",
+    "registered_magbrake_types", "types_from_definition",
+]
 
 MSG_PACKAGE = "magbrake_msgs"
 
@@ -49,12 +61,40 @@ def _types_from_dir(msg_dir: Path) -> dict:
     return types
 
 
-@lru_cache(maxsize=8)
-def _cached_store(msg_dir: str | None) -> Typestore:
+def _build_store(msg_dir: Path | None) -> Typestore:
     store = get_typestore(Stores.ROS2_KILTED)
     if msg_dir is not None:
-        store.register(_types_from_dir(Path(msg_dir)))
+        store.register(_types_from_dir(msg_dir))
     return store
+
+
+@lru_cache(maxsize=8)
+def _cached_store(msg_dir: str | None) -> Typestore:
+    return _build_store(Path(msg_dir) if msg_dir is not None else None)
+
+
+def fresh_typestore(*, msg_dir: Path | None = None) -> Typestore:
+    """A new Kilted + magbrake store of the caller's own, on which it may register types."""
+    return _build_store(msg_dir if msg_dir is not None else find_msg_dir())
+
+
+def types_from_definition(msgtype: str, msgdef: MessageDefinition) -> dict:
+    """The types of a definition a bag embeds (``ros2msg`` text with its ``MSG:``
+    dependencies, or ``ros2idl``). BagTypeError, in one line, if it cannot be parsed."""
+    from rosbags.interfaces import MessageDefinitionFormat
+
+    text = msgdef.data
+    if "/srv/" in msgtype and "\n---\n" in f"\n{text}\n":
+        raise BagTypeError(f"the bag embeds a service definition (.srv text) as the definition "
+                           f"of the message type {msgtype}, which cannot be decoded from it.")
+    try:
+        if msgdef.format == MessageDefinitionFormat.IDL:
+            return get_types_from_idl(text)
+        return get_types_from_msg(text, msgtype)
+    except (TypesysError, ValueError, KeyError, IndexError) as exc:
+        first = next((ln for ln in str(exc).splitlines() if ln.strip()), type(exc).__name__)
+        raise BagTypeError(f"the bag's embedded definition of {msgtype} cannot be parsed: "
+                           f"{first[:160]}") from None
 
 
 def magbrake_typestore(*, msg_dir: Path | None = None) -> Typestore:

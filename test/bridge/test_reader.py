@@ -2,9 +2,9 @@
 from __future__ import annotations
 
 import pytest
+from bridge_helpers import READINGS, write_other_tool_bag, write_readings_bag
 from rosbags.rosbag2 import StoragePlugin
 
-from bridge_helpers import READINGS, write_other_tool_bag, write_readings_bag
 from magbrake_sim.cli import main
 from rig_bridge.errors import BagError, BagTypeError
 from rig_bridge.info import bag_info
@@ -18,7 +18,8 @@ def test_bags_of_other_tools_are_read(tmp_path, store, storage) -> None:
     path = write_other_tool_bag(tmp_path / "other", store, storage=storage, count=5)
     info = bag_info(path)
     assert info.storage == storage.name.lower()
-    assert [(t.name, t.msgtype, t.count) for t in info.topics] == [("/chatter", "std_msgs/msg/String", 5)]
+    assert [(t.name, t.msgtype, t.count) for t in info.topics] == [
+        ("/chatter", "std_msgs/msg/String", 5)]
     assert info.topics[0].rate_hz == pytest.approx(10.0)  # 5 messages over 0.4 s
     assert info.duration_s == pytest.approx(0.4)
 
@@ -67,21 +68,24 @@ def test_unknown_type_without_definition(tmp_path, store) -> None:
     import sqlite3
 
     from rosbags.rosbag2 import Writer
-    from rosbags.typesys import get_types_from_msg, get_typestore, Stores
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     other = get_typestore(Stores.ROS2_KILTED)
     other.register(get_types_from_msg("float64 value", "foo_msgs/msg/Bar"))
     with Writer(tmp_path / "foo", version=8, storage_plugin=StoragePlugin.SQLITE3) as w:
         conn = w.add_connection("/foo", "foo_msgs/msg/Bar", typestore=other)
-        w.write(conn, 1, other.serialize_cdr(other.types["foo_msgs/msg/Bar"](value=1.0), "foo_msgs/msg/Bar"))
+        msg = other.types["foo_msgs/msg/Bar"](value=1.0)
+        w.write(conn, 1, other.serialize_cdr(msg, "foo_msgs/msg/Bar"))
     with sqlite3.connect(tmp_path / "foo" / "foo.db3") as db:
         db.execute("DELETE FROM message_definitions")
-    with pytest.raises(BagTypeError, match=r"foo: topic /foo has unknown message type 'foo_msgs/msg/Bar'"):
+    with pytest.raises(BagTypeError,
+                       match=r"foo: topic /foo has unknown message type 'foo_msgs/msg/Bar'"):
         open_bag(tmp_path / "foo")
 
 
 def test_wrong_type_on_a_rig_topic(tmp_path, store) -> None:
-    path = write_other_tool_bag(tmp_path / "wrong", store, storage=StoragePlugin.MCAP, topic=READINGS)
+    path = write_other_tool_bag(tmp_path / "wrong", store, storage=StoragePlugin.MCAP,
+                                topic=READINGS)
     with pytest.raises(BagTypeError, match=rf"wrong: topic {READINGS} carries std_msgs/msg/String, "
                                            r"expected magbrake_msgs/msg/InstrumentReadings"):
         open_bag(path, expected_types=RIG_TOPIC_TYPES)
@@ -91,9 +95,11 @@ def test_empty_bag(tmp_path, store, capsys) -> None:
     with BagWriter(tmp_path / "empty", typestore=store) as bag:
         bag.add_topic(READINGS, "magbrake_msgs/msg/InstrumentReadings")
     with pytest.raises(BagError, match=r"empty: the bag holds no messages"):
-        open_bag(tmp_path / "empty")
-    assert main(["bag", "info", str(tmp_path / "empty")]) == 1
-    assert "the bag holds no messages" in capsys.readouterr().err
+        open_bag(tmp_path / "empty")  # nothing to validate or play
+    assert main(["bag", "info", str(tmp_path / "empty")]) == 0  # but info shows it as empty
+    out = capsys.readouterr().out
+    assert "Messages:     0 (the bag is empty)" in out
+    assert f"{READINGS}  magbrake_msgs/msg/InstrumentReadings  count=0" in out
 
 
 def test_missing_bag_exits_non_zero(tmp_path, capsys) -> None:

@@ -7,6 +7,7 @@ uint8 STATE_IDLE = 0              # not started yet
 uint8 STATE_RUNNING = 1
 uint8 STATE_PAUSED = 2
 uint8 STATE_FINISHED = 3          # end time reached
+uint8 STATE_FAULT = 4             # stopped on a fault (see fault): no tick opens any more, the supply goes to its safe state; the run failed
 std_msgs/Header header            # stamp: simulation time of the current tick; frame_id: unused
 uint8 mode                        # MODE_*
 uint8 state                       # STATE_*
@@ -20,3 +21,4 @@ float64 latency_p50_s             # [s] real time: median time from a tick's wal
 float64 latency_p99_s             # [s] real time: 99th percentile of the same
 string[] participants             # nodes whose StepDone the clock waits for
 string[] waiting_for              # participants that have not acknowledged the current tick
+string fault                      # STATE_FAULT: what went wrong, naming the node(s) or the overruns ('' otherwise)

@@ -1,14 +1,12 @@
-"""``magbrake bag {record,play,info,import-csv,recover}`` and ``magbrake validate``.
+"""``magbrake bag {record,play,info,import,recover}`` and ``magbrake validate``.
 
 Registered by ``magbrake_sim.cli`` through :func:`register`. rclpy is imported only by the
-subcommands that start a node, so ``info``, ``import-csv`` and ``validate`` work without ROS.
+subcommands that start a node, so ``info``, ``import`` and ``validate`` work without ROS.
 """
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
-
-from .errors import CsvImportError
 
 __all__ = ["register"]
 
@@ -27,10 +25,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=None, help="new bag (default: name without .partial)")
     p.set_defaults(func=_recover)
 
-    p = bag_sub.add_parser("import-csv", help="convert a rig acquisition CSV into a bag")
-    p.add_argument("csv", type=Path)
-    p.add_argument("--out", type=Path, required=True, help="bag folder to create (never overwritten)")
-    p.add_argument("--mapping", type=Path, help="mapping YAML (see rig_bridge.csv_import)")
+    p = bag_sub.add_parser(
+        "import", aliases=["import-csv"],
+        help="convert an acquisition file (CSV, MATLAB .mat, NI TDMS) into a bag",
+        description="Convert a test centre's acquisition export into a bag on the rig's topics. "
+                    "The format follows the suffix (.csv/.txt/.tsv, .mat, .tdms; else the file's "
+                    "first bytes) or --format; import-csv is the same command. Columns are CSV "
+                    "header names, MATLAB variables or struct fields (S.field), TDMS channels "
+                    "(group/channel, or channel where unique; without a time channel, the "
+                    "waveform's time track). The mapping is the same for every format.")
+    p.add_argument("source", type=Path, metavar="FILE", help="acquisition file")
+    p.add_argument("--out", type=Path, required=True,
+                   help="bag folder to create (never overwritten; missing parents are created)")
+    p.add_argument("--format", choices=["csv", "mat", "tdms"], help="default: by suffix")
+    p.add_argument("--mapping", type=Path, help="mapping YAML (see rig_bridge.acquisition.mapping)")
     p.add_argument("--time-column", help="time column (default: time)")
     p.add_argument("--time-unit", choices=["s", "ms"])
     p.add_argument("--time-base", choices=["relative", "absolute"])
@@ -40,7 +48,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--column", action="append", default=[], metavar="FIELD=COL[,COL...][:UNIT]",
         help="map a field (ammeter_current_a, supply_voltage_v, load_cell_force_n, "
              "displacement_m, supply_command_v, actuator_force_n) to columns; repeatable")
-    p.set_defaults(func=_import_csv)
+    p.add_argument("--delimiter", help="CSV: field delimiter, e.g. ';' or tab "
+                                       "(default: whichever of ',', ';', tab splits the header)")
+    p.add_argument("--decimal", choices=[".", ","], default=".",
+                   help="CSV: decimal mark (default '.'; ',' for 0,5)")
+    p.add_argument("--encoding", help="CSV: text encoding, e.g. cp1252 (default: by byte-order "
+                                      "mark, UTF-16 by its zero bytes, else UTF-8)")
+    p.set_defaults(func=_import)
 
     p = bag_sub.add_parser("synth", help="synthesise a labelled reference recording from a model")
     p.add_argument("--out", type=Path, required=True, help="bag folder to create")
@@ -90,22 +104,29 @@ def _synth(args: argparse.Namespace) -> int:
     return 0
 
 
-def _import_csv(args: argparse.Namespace) -> int:
-    from .csv_import import ColumnMap, CsvMapping, import_csv, load_mapping
+def _import(args: argparse.Namespace) -> int:
+    import sys
 
-    mapping = load_mapping(args.mapping) if args.mapping else CsvMapping()
+    from .acquisition import Mapping, import_acquisition, load_mapping, parse_column_option
+    from .writer import Terminated, sigterm_raises
+
+    mapping = load_mapping(args.mapping) if args.mapping else Mapping()
     for name in ("time_column", "time_unit", "time_base", "start_ns", "pads"):
         if getattr(args, name) is not None:
             setattr(mapping, name, getattr(args, name))
     for item in args.column:
-        field, sep, rest = item.partition("=")
-        if not sep or not rest:
-            raise CsvImportError(f"{args.csv}: --column {item!r}: expected FIELD=COL[:UNIT].")
-        cols, _, unit = rest.partition(":")
-        from .csv_import import _si_unit
-
-        mapping.fields[field] = ColumnMap([c for c in cols.split(",") if c], unit or _si_unit(field))
-    counts = import_csv(args.csv, args.out, mapping)
-    total = sum(counts.values())
-    print(f"wrote {total} messages to {args.out}: " + ", ".join(f"{k}={v}" for k, v in counts.items()))
+        name, cmap = parse_column_option(item, str(args.source))
+        mapping.fields[name] = cmap
+    delimiter = {"tab": "\t", "\\t": "\t"}.get(args.delimiter, args.delimiter)
+    try:
+        with sigterm_raises():  # a stopped import removes its partial bag
+            counts = import_acquisition(args.source, args.out, mapping, format=args.format,
+                                        delimiter=delimiter, decimal=args.decimal,
+                                        encoding=args.encoding)
+    except Terminated as stop:
+        print(f"magbrake: error: {args.source}: import stopped by SIGTERM; nothing written to "
+              f"{args.out}", file=sys.stderr)
+        return int(stop.code or 1)
+    listed = ", ".join(f"{k}={v}" for k, v in counts.items())
+    print(f"wrote {sum(counts.values())} messages to {args.out}: {listed}")
     return 0

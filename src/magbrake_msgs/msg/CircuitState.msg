@@ -8,3 +8,4 @@ float64 ammeter_current_a         # [A] current through the ammeter (sum of the 
 float64[] pad_current_a           # [A] winding current of each pad at t_n
 float64[] winding_temperature_k   # [K] lumped winding temperature of each pad at t_n
 float64[] winding_resistance_ohm  # [ohm] winding resistance of each pad at its temperature (NaN if unknown)
+builtin_interfaces/Time command_stamp  # header stamp of the supply voltage command in force during the tick (as received; zero: none or the safe state)

@@ -11,3 +11,4 @@ float64[] gap_m                   # [m] air gap at the face centre (= pose y), p
 float64[] contact_force_n         # [N] total contact force on each pad, rail frame (length 3n)
 float64[] actuator_force_n        # [N] actuator force along +y applied during the tick: what the load cell measures (length n)
 bool[] in_contact                 # true while any contact point of the pad touches the rail (length n)
+builtin_interfaces/Time command_stamp  # header stamp of the actuator command in force during the tick (as received; zero: none or the safe state)

@@ -1,0 +1,694 @@
+"""``realtime_rig``: the whole rig stepped in one node, for hardware in the loop at 1 kHz.
+
+One thread of this node advances the core's coupled rig (:meth:`magbrake_sim.rig.Rig.step`,
+the fixed-step partitioned scheme that the separate-node graph also runs, so both give the same
+physics) on the wall-clock schedule of :mod:`.schedule`, and publishes each tick's results on
+the graph's topics: /clock, circuit, magnetic and pad state, the emulated instruments' readings,
+/tf. Only commands and readings cross DDS, so a tick costs the physics (microseconds compiled)
+and a few publications instead of a chain of deliveries between processes. The executor (main
+thread) takes the commands, services, parameters and lifecycle transitions, and publishes
+status and diagnostics, so housekeeping never waits for the ticks nor the ticks for it.
+
+Managed (lifecycle) node: *active* = armed, the supply and the actuators follow the commands;
+any transition out of active (deactivate, cleanup, shutdown, error) and a fault disarm it:
+supply at ``safe_supply_voltage_v``, actuators at zero force, said in the log and on
+/diagnostics. The rig keeps ticking while disarmed (the currents decay), so a controller sees
+the safe state in the readings. Command limits take effect on the next tick when set.
+
+Commands (``magbrake_msgs/SupplyCommand``, ``ActuatorCommand``) follow the stamp and frame rules
+of :mod:`.commands`; the stamp of the command in force is echoed in the circuit and pad state
+(``command_stamp``). A controller that stamps its command with the stamp of the reading it
+reacts to gets its loop's round trip measured (``command_round_trip`` on /diagnostics).
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock
+from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_srvs.srv import Trigger
+
+from magbrake_msgs.msg import (ActuatorCommand, CircuitState, ClockStatus, InstrumentReadings,
+                               MagneticState, PadState, SequenceStatus, SupplyCommand)
+from magbrake_msgs.srv import Step
+
+from ..rig import Rig, RigState
+from .commands import CommandGate, Watchdog
+from .common import (STEADY, ParamSpec, RuntimeStats, declare, farray, load_rig_config,
+                     set_stamp, stamp_of, time_ns_of)
+from .em_solver import to_msg as magnetic_msg
+from .instruments import Acquisition, Channel
+from .pad_dynamics import PadDynamicsNode
+from .qos import qos_of
+from .rig_sensors import CHANNELS
+from .rig_sensors import PARAMS as INSTRUMENT_PARAMS
+from .schedule import OVERRUN_POLICIES, LatencyHistogram, TickSchedule
+from .topics import (ACTUATOR_COMMAND, CIRCUIT_STATE, CLOCK, CLOCK_STATUS, DIAGNOSTICS,
+                     INSTRUMENT_READINGS, MAGNETIC_STATE, PAD_STATE, RAIL_FRAME, SEQUENCE_STATUS,
+                     SRV_PAUSE, SRV_RESUME, SRV_START, SRV_STEP, SUPPLY_COMMAND, TF)
+
+try:  # the ros-* wheels have no tf2_msgs; magbrake_msgs' pip build supplies it when missing
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pragma: no cover - without it there is simply no /tf
+    TFMessage = None
+
+__all__ = ["RealtimeRigNode", "main", "PARAMS", "NODE_NAME"]
+
+NODE_NAME = "realtime_rig"
+KELVIN_OFFSET = 273.15  # the core works in °C, the messages in K
+STATUS_PERIOD_S = 0.5  # wall-clock period of the latched status
+DIAGNOSTICS_PERIOD_S = 1.0  # wall-clock period of /diagnostics (the recent window of levels)
+IDLE_WAIT_S = 0.05  # the tick thread's wait while not running
+ERROR_LOG_THROTTLE_S = 2.0
+PUBLISHED_RING = 4096  # ticks whose publication time is kept for the commands' round trip
+_PR_SET_TIMERSLACK = 29  # prctl: wake-up slack of the calling thread [ns]
+STATE_FAULT = getattr(ClockStatus, "STATE_FAULT", 4)
+STATE_NAMES = {ClockStatus.STATE_IDLE: "idle", ClockStatus.STATE_RUNNING: "running",
+               ClockStatus.STATE_PAUSED: "paused", ClockStatus.STATE_FINISHED: "finished",
+               STATE_FAULT: "fault"}
+OK, WARN, ERROR = 0, 1, 2
+
+PARAMS = [
+    ParamSpec("config_file", "", "rig configuration YAML ('' = default)", read_only=True),
+    ParamSpec("model", "", "electromagnetic model; '' takes electromagnetic.model of the rig "
+              "configuration", read_only=True),
+    ParamSpec("dt_s", 1e-3, "tick length [s]", 1e-5, 1.0, read_only=True),
+    ParamSpec("rate_factor", 1.0, "simulated seconds per wall-clock second [1]", 1e-3, 1e3),
+    ParamSpec("end_time_s", -1.0, "simulation time at which the rig stops [s]; -1 never; 0 "
+              "takes simulation.duration_s (else max_duration_s) of the rig configuration",
+              -1.0, 1e9, read_only=True),
+    ParamSpec("sequence", False, "run the rig's own test sequence in process (true) or follow "
+              "an external controller's commands (false)", read_only=True),
+    ParamSpec("stop_when_finished", True, "with sequence: finish when the test sequence is done"),
+    ParamSpec("autostart", True, "configure, arm and start ticking at start-up (false: wait for "
+              "the start or step service and the lifecycle transitions)", read_only=True),
+    ParamSpec("overrun_policy", "catch_up", "when behind schedule: catch_up (compute late ticks "
+              "back to back, re-anchor beyond max_lag_ticks), slow_down (re-anchor at once: "
+              "fresh readings, simulated time runs slow) or fault (catch_up, and fault the rig "
+              "into its safe state when the recent overruns pass overrun_error_fraction)"),
+    ParamSpec("overrun_error_fraction", 0.01, "fraction of overrun ticks in the last "
+              "diagnostics period above which /diagnostics reports ERROR [1]", 0.0, 1.0),
+    ParamSpec("rate_error_below", 0.99, "achieved / requested rate factor over the last "
+              "diagnostics period below which /diagnostics reports ERROR [1]", 0.0, 1.0),
+    ParamSpec("max_lag_ticks", 100, "catch_up: further behind than this, re-anchor the schedule",
+              1, 100000, read_only=True),
+    ParamSpec("realtime_priority", 0, "SCHED_FIFO priority of this process's threads (1-99; "
+              "needs CAP_SYS_NICE or an rtprio limit, else a warning); 0 = normal scheduling",
+              0, 99, read_only=True),
+    ParamSpec("min_supply_voltage_v", -60.0, "lowest accepted supply voltage command [V]",
+              -1e4, 1e4),
+    ParamSpec("max_supply_voltage_v", 60.0, "highest accepted supply voltage command [V]",
+              -1e4, 1e4),
+    ParamSpec("safe_supply_voltage_v", 0.0, "supply voltage of the safe state [V]", -1e4, 1e4),
+    ParamSpec("max_actuator_force_n", 5e4, "largest accepted actuator force command, either "
+              "direction [N]", 0.0, 1e7),
+    ParamSpec("command_max_age_s", 0.5, "commands stamped earlier than this before the rig's "
+              "time are stale [s]", 0.0, 1e6),
+    ParamSpec("command_future_tolerance_s", 0.001, "commands stamped later than the rig's /clock "
+              "by more than this are refused [s]", 0.0, 1e6),
+    ParamSpec("watchdog_timeout_s", 0.5, "after a first valid command: safe state when no valid "
+              "command came for this wall time [s]; 0 disables", 0.0, 3600.0),
+    ParamSpec("tf_rate_hz", 50.0, "rate of /tf in simulation time [Hz]; 0 disables", 0.0, 1e4),
+    ParamSpec("pad_spacing_m", 0.2, "display: distance between neighbouring pads in /tf [m]",
+              0.0, 10.0),
+    *INSTRUMENT_PARAMS,
+]
+
+
+def _validate(values: dict[str, Any]) -> str | None:
+    if values["overrun_policy"] not in OVERRUN_POLICIES:
+        return (f"overrun_policy must be one of {', '.join(OVERRUN_POLICIES)}, not "
+                f"'{values['overrun_policy']}'")
+    if values["min_supply_voltage_v"] > values["max_supply_voltage_v"]:
+        return "min_supply_voltage_v must not exceed max_supply_voltage_v"
+    if not values["min_supply_voltage_v"] <= values["safe_supply_voltage_v"] <= \
+            values["max_supply_voltage_v"]:
+        return "safe_supply_voltage_v must lie within the command limits"
+    return None
+
+
+def apply_realtime_priority(priority: int) -> str | None:
+    """SCHED_FIFO at ``priority`` for every thread of this process (the DDS threads too: a
+    command's delivery must not wait behind other work). Returns why it failed, or None."""
+    if priority <= 0:
+        return None
+    failed = None
+    for tid in sorted(int(t) for t in os.listdir("/proc/self/task")):
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        except OSError as exc:  # no CAP_SYS_NICE / rtprio limit, or the thread ended
+            if not os.path.exists(f"/proc/self/task/{tid}"):
+                continue
+            failed = f"{exc.strerror} (needs CAP_SYS_NICE or `ulimit -r {priority}`)"
+    return failed
+
+
+def _tight_wakeups() -> None:
+    """The calling thread's timer slack to 1 µs (default 50 µs), for punctual ticks."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_TIMERSLACK, 1000, 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        pass
+
+
+class _Command:
+    """One command topic: its gate, the stamp of the command in force and its watchdog."""
+
+    def __init__(self, gate: CommandGate, watchdog_timeout_s: float) -> None:
+        self.gate = gate
+        self.stamp_ns = 0  # of the command in force (0: none yet)
+        self.watchdog = Watchdog(watchdog_timeout_s)
+        self.window_rejected = 0
+
+    def diagnostics(self) -> dict[str, str]:
+        name = self.gate.name
+        out = {f"{name}_rejected_{k}": str(v) for k, v in self.gate.rejected.items()}
+        out.update({f"{name}_rejected": str(self.gate.rejected_total),
+                    f"{name}_accepted": str(self.gate.accepted),
+                    f"{name}_watchdog_tripped": str(self.watchdog.tripped),
+                    f"{name}_watchdog_trips": str(self.watchdog.trips)})
+        return out
+
+
+class RealtimeRigNode(LifecycleNode):
+    """The coupled rig of the core, ticked on the wall clock (see the module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self.p = declare(self, PARAMS, _validate)
+        cfg = load_rig_config(self.p["config_file"])
+        if self.p["model"]:
+            cfg = cfg.with_changes(**{"electromagnetic.model": self.p["model"]})
+        self.rig = Rig(cfg)
+        self.n = self.rig.pads
+        self.dt_ns = int(round(self.p["dt_s"] * 1e9))
+        end = self.p["end_time_s"]
+        if end == 0.0:
+            end = cfg.simulation.duration_s or cfg.simulation.max_duration_s
+        self.end_tick = None if end < 0 else -(-int(round(end * 1e9)) // self.dt_ns)
+        self.sequence_enabled = bool(self.p["sequence"])
+        if not self.sequence_enabled:
+            self.rig.sequence.phase = "done"  # commands come from outside
+        self.state: RigState = self.rig.initial_state()
+        self.tick = 0  # the newest tick computed (0: the initial state)
+        self.armed = False
+        self.run_state = ClockStatus.STATE_IDLE
+        self.fault_reason = ""
+        self.step_target: int | None = None
+        self._lock = threading.Lock()  # run-state changes between the executor and the ticks
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self.schedule = TickSchedule(self.p["dt_s"], self.p["rate_factor"],
+                                     self.p["overrun_policy"], self.p["max_lag_ticks"])
+        self.runtime = RuntimeStats()  # compute and publication time per tick
+        self.round_trip = LatencyHistogram(1e-5, 100_000)  # 10 µs bins up to 1 s
+        self._published_wall = np.full(PUBLISHED_RING, np.nan)
+        self._previous_supply_A = float(self.rig.circuit.supply_current(
+            self.state.branch_current_A))
+        self._next_tf_ns = 0
+        self._window_start = (time.monotonic(), 0)
+        self._sequence_reported: tuple[str, int] = ("", -1)
+        # The commands applied during the newest tick (values and stamps), for its messages.
+        self._voltage = float(self.p["safe_supply_voltage_v"])
+        self._force = np.zeros(self.n)
+        self._stamps = (0, 0)
+
+        limit = self.p["max_actuator_force_n"]
+        self.supply = _Command(CommandGate(
+            "supply_voltage", self.p["min_supply_voltage_v"], self.p["max_supply_voltage_v"],
+            held=np.array([self.p["safe_supply_voltage_v"]]), length=1, frame=RAIL_FRAME),
+            self.p["watchdog_timeout_s"])
+        self.actuator = _Command(CommandGate(
+            "actuator_force", -limit, limit, held=np.zeros(self.n), length=self.n,
+            frame=RAIL_FRAME), self.p["watchdog_timeout_s"])
+        channels = [Channel(name, self.p[f"{name}.noise_std_{unit}"],
+                            self.p[f"{name}.resolution_{unit}"], self.p[f"{name}.bandwidth_hz"])
+                    for name, unit, *_ in CHANNELS]
+        self.acquisition = Acquisition(channels, self.p["sample_rate_hz"], self.p["seed"])
+
+        self._clock_pub = self.create_publisher(ClockMsg, CLOCK.name, qos_of(CLOCK))
+        self._circuit_pub = self.create_publisher(CircuitState, CIRCUIT_STATE.name,
+                                                  qos_of(CIRCUIT_STATE))
+        self._magnetic_pub = self.create_publisher(MagneticState, MAGNETIC_STATE.name,
+                                                   qos_of(MAGNETIC_STATE))
+        self._pads_pub = self.create_publisher(PadState, PAD_STATE.name, qos_of(PAD_STATE))
+        self._readings_pub = self.create_publisher(InstrumentReadings, INSTRUMENT_READINGS.name,
+                                                   qos_of(INSTRUMENT_READINGS))
+        self._status_pub = self.create_publisher(ClockStatus, CLOCK_STATUS.name,
+                                                 qos_of(CLOCK_STATUS))
+        self._sequence_pub = self.create_publisher(SequenceStatus, SEQUENCE_STATUS.name,
+                                                   qos_of(SEQUENCE_STATUS))
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS.name,
+                                                      qos_of(DIAGNOSTICS))
+        self._tf_pub = None if TFMessage is None else self.create_publisher(
+            TFMessage, TF.name, qos_of(TF))
+        self._messages = {"clock": ClockMsg(), "circuit": CircuitState(),
+                          "magnetic": MagneticState(), "pads": PadState(),
+                          "readings": InstrumentReadings()}
+        if not self.sequence_enabled:
+            self.create_subscription(SupplyCommand, SUPPLY_COMMAND.name, self._on_supply,
+                                     qos_of(SUPPLY_COMMAND))
+            self.create_subscription(ActuatorCommand, ACTUATOR_COMMAND.name, self._on_actuator,
+                                     qos_of(ACTUATOR_COMMAND))
+        self.create_service(Trigger, SRV_START[0], self._srv_start)
+        self.create_service(Trigger, SRV_PAUSE[0], self._srv_pause)
+        self.create_service(Trigger, SRV_RESUME[0], self._srv_resume)
+        self.create_service(Step, SRV_STEP[0], self._srv_step)
+        steady = Clock(clock_type=STEADY)
+        self.create_timer(STATUS_PERIOD_S, self.publish_status, clock=steady)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=steady)
+
+        # Warm up (JIT compilation, first evaluations) before the schedule starts.
+        self.rig.step(self.state.copy(), self.p["dt_s"], float(self.supply.gate.held[0]),
+                      np.zeros(self.n) if not self.sequence_enabled else None)
+        self._publish_tick(self.state)  # tick 0: the initial state
+        self._thread = threading.Thread(target=self._run, name="realtime_rig_ticks", daemon=True)
+        self._thread.start()
+        failed = apply_realtime_priority(self.p["realtime_priority"])
+        if failed:
+            self.get_logger().warning(f"realtime_priority {self.p['realtime_priority']}: "
+                                      f"{failed}; running at normal priority")
+        self.get_logger().info(
+            f"{self.n} pads, model {self.rig.em.name}, dt = {self.p['dt_s']:g} s at rate "
+            f"factor {self.p['rate_factor']:g}, "
+            f"{'test sequence' if self.sequence_enabled else 'external commands'}, end "
+            f"{'never' if self.end_tick is None else f'{self.end_tick * self.dt_ns * 1e-9:g} s'}"
+            f", overrun policy {self.p['overrun_policy']}")
+        if self.p["autostart"]:
+            self.trigger_configure()
+            self.trigger_activate()
+            self.start()
+
+    # -- lifecycle: arm / disarm ---------------------------------------------------------
+    def _disarm(self, why: str) -> None:
+        was = self.armed
+        self.armed = False
+        if was or why:
+            self.get_logger().warning(
+                f"{why}: disarmed, supply at {self.p['safe_supply_voltage_v']:g} V, actuators "
+                "at 0 N")
+
+    def on_activate(self, state: State) -> TransitionCallbackReturn:
+        if self.run_state == STATE_FAULT:
+            self.get_logger().error(f"not arming: the rig is in fault ({self.fault_reason})")
+            return TransitionCallbackReturn.FAILURE
+        self.armed = True
+        self.get_logger().info("armed: the supply and the actuators follow the commands")
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+        self._disarm("deactivated")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
+        self._disarm("cleaned up")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: State) -> TransitionCallbackReturn:
+        self._disarm("shut down (finalized: stays safe)")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: State) -> TransitionCallbackReturn:
+        self._disarm("lifecycle error")
+        return TransitionCallbackReturn.SUCCESS
+
+    # -- commands ------------------------------------------------------------------------
+    def _offer(self, command: _Command, values: Any, msg: Any) -> None:
+        gate, p = command.gate, self.p
+        gate.max_age_ns = int(p["command_max_age_s"] * 1e9)
+        gate.future_tolerance_ns = int(p["command_future_tolerance_s"] * 1e9)
+        now_ns = self.tick * self.dt_ns
+        stamp_ns = time_ns_of(msg.header.stamp)
+        values = np.asarray(values, dtype=float)
+        reason = gate.offer(values, msg.header.frame_id, stamp_ns, now_ns)
+        wall = time.monotonic()
+        if reason is not None:
+            command.window_rejected += 1
+            self.get_logger().error(gate.describe(values, reason),
+                                    throttle_duration_sec=ERROR_LOG_THROTTLE_S)
+            return
+        command.stamp_ns = stamp_ns or now_ns
+        if command.watchdog.tripped:
+            self.get_logger().info(f"valid {gate.name} command again: leaving the safe state")
+        command.watchdog.feed(wall)
+        if stamp_ns and stamp_ns % self.dt_ns == 0:
+            tick = stamp_ns // self.dt_ns
+            published = self._published_wall[tick % PUBLISHED_RING]
+            if self.tick - PUBLISHED_RING < tick <= self.tick and not math.isnan(published):
+                self.round_trip.add(wall - published)
+
+    def _on_supply(self, msg: SupplyCommand) -> None:
+        self._offer(self.supply, [msg.supply_voltage_v], msg)
+
+    def _on_actuator(self, msg: ActuatorCommand) -> None:
+        self._offer(self.actuator, msg.force_n, msg)
+
+    def _command_in_force(self, command: _Command, safe: np.ndarray, lower: float,
+                          upper: float) -> tuple[np.ndarray, int]:
+        """(values, stamp) applied during the next tick: safe when disarmed or when the
+        watchdog tripped; within the limits in force now (a limit lowered while a command is
+        held bounds it from the next tick on)."""
+        watchdog = command.watchdog
+        if watchdog.check(time.monotonic()):
+            self.get_logger().error(f"watchdog: no valid {command.gate.name} command for "
+                                    f"{watchdog.timeout_s:g} s: safe state")
+        if not self.armed or watchdog.tripped:
+            return safe, 0
+        command.gate.lower, command.gate.upper = lower, upper
+        return np.clip(command.gate.held, lower, upper), command.stamp_ns
+
+    # -- the ticks -----------------------------------------------------------------------
+    def _run(self) -> None:
+        _tight_wakeups()
+        schedule = self.schedule
+        while not self._stop.is_set():
+            if self.run_state != ClockStatus.STATE_RUNNING:
+                self._wake.wait(IDLE_WAIT_S)
+                self._wake.clear()
+                continue
+            tick = self.tick + 1
+            wait_s = schedule.due_s(tick) - time.monotonic()
+            if wait_s > 0:
+                self._stop.wait(wait_s) if wait_s > 2e-3 else time.sleep(wait_s)
+                continue
+            begin = time.monotonic()
+            schedule.before_tick(tick, begin)
+            try:
+                self._advance(tick)
+            except Exception as exc:  # a model failure: fault, never a silent dead thread
+                self.fault(f"tick {tick} failed: {type(exc).__name__}: {exc}")
+                continue
+            now = time.monotonic()
+            self.runtime.add(now - begin)
+            schedule.published(tick, now)
+            self._published_wall[tick % PUBLISHED_RING] = now
+            self._after_tick(tick)
+
+    def _advance(self, tick: int) -> None:
+        """Step the rig from tick-1 to tick with the commands in force, and publish."""
+        p, rig, dt_s = self.p, self.rig, self.dt_ns * 1e-9
+        if self.sequence_enabled:
+            voltage = float(rig.circuit.profile(self.state.t_s)) if self.armed else \
+                p["safe_supply_voltage_v"]
+            force = None if self.armed else np.zeros(self.n)
+            self._stamps = (0, 0)
+        else:
+            v, v_stamp = self._command_in_force(
+                self.supply, np.array([p["safe_supply_voltage_v"]]), p["min_supply_voltage_v"],
+                p["max_supply_voltage_v"])
+            limit = p["max_actuator_force_n"]
+            force, f_stamp = self._command_in_force(self.actuator, np.zeros(self.n), -limit,
+                                                    limit)
+            voltage = float(v[0])
+            self._stamps = (v_stamp, f_stamp)
+        if force is None:
+            pose, rate = rig.mechanics.face_pose(self.state.mech)
+            force = rig.sequence.actuator_force(self.state.t_s, pose[:, 1], rate[:, 1])
+        self._voltage, self._force = voltage, np.asarray(force, dtype=float)
+        state = rig.step(self.state, dt_s, voltage, self._force)
+        self.state, self.tick = state, tick
+        if self.sequence_enabled:
+            supply = float(rig.circuit.supply_current(state.branch_current_A))
+            rig.sequence.update(rig.observe(state, (supply - self._previous_supply_A) / dt_s))
+            self._previous_supply_A = supply
+        self._publish_tick(state)
+
+    def _publish_tick(self, state: RigState) -> None:
+        rig, tick = self.rig, self.tick
+        t_ns = tick * self.dt_ns
+        m = self._messages
+        voltage, force, (v_stamp, f_stamp) = self._voltage, self._force, self._stamps
+        clock = m["clock"]
+        clock.clock = stamp_of(t_ns)
+        self._clock_pub.publish(clock)
+        j = state.branch_current_A
+        supply = float(rig.circuit.supply_current(j))
+        current = rig.circuit.pad_currents(j)
+        circuit = m["circuit"]
+        circuit.tick = tick
+        circuit.supply_voltage_v = rig.circuit.effective_supply_voltage(voltage, supply)
+        circuit.ammeter_current_a = supply
+        circuit.pad_current_a = farray(current)
+        circuit.winding_temperature_k = farray(state.temperature_C + KELVIN_OFFSET)
+        circuit.winding_resistance_ohm = farray(rig.circuit.resistance_ohm(state.temperature_C))
+        set_stamp(circuit.header, t_ns)
+        circuit.command_stamp = stamp_of(v_stamp)
+        pose, rate = rig.mechanics.face_pose(state.mech)
+        contact, _, normal = rig.mechanics.contact_forces(state.mech)
+        pads = m["pads"]
+        pads.tick = tick
+        pads.pose, pads.twist, pads.gap_m = farray(pose), farray(rate), farray(pose[:, 1])
+        pads.contact_force_n, pads.actuator_force_n = farray(contact), farray(force)
+        pads.in_contact = np.any(normal > 0.0, axis=1).tolist()
+        set_stamp(pads.header, t_ns)
+        pads.header.frame_id = RAIL_FRAME
+        pads.command_stamp = stamp_of(f_stamp)
+        sample = self.acquisition.update(t_ns, self.dt_ns * 1e-9, {
+            "ammeter": np.array([supply]), "supply_voltage": np.array([circuit.supply_voltage_v]),
+            "load_cell": force, "displacement": pose[:, 1]})
+        if sample is not None:
+            readings = m["readings"]
+            readings.sequence = self.acquisition.sequence - 1
+            readings.ammeter_current_a = float(sample["ammeter"][0])
+            readings.supply_voltage_v = float(sample["supply_voltage"][0])
+            readings.load_cell_force_n = farray(sample["load_cell"])
+            readings.displacement_m = farray(sample["displacement"])
+            set_stamp(readings.header, t_ns)
+            readings.header.frame_id = RAIL_FRAME
+            self._readings_pub.publish(readings)
+        self._circuit_pub.publish(circuit)
+        self._pads_pub.publish(pads)
+        magnetic = state.magnetic
+        if magnetic is not None:
+            self._magnetic_pub.publish(magnetic_msg(
+                magnetic, rig.em.name, tick, t_ns, current, rate, 0.0, m["magnetic"]))
+        if self._tf_pub is not None and self.p["tf_rate_hz"] > 0 and t_ns >= self._next_tf_ns:
+            self._next_tf_ns = t_ns + int(1e9 / self.p["tf_rate_hz"])
+            self._tf_pub.publish(self._transforms(pose, t_ns))
+
+    def _transforms(self, pose: np.ndarray, t_ns: int) -> Any:
+        return PadDynamicsNode._transforms(self, pose, t_ns)  # type: ignore[arg-type]
+
+    def _pad_x_m(self, k: int) -> float:
+        return (k - (self.n - 1) / 2) * self.p["pad_spacing_m"]
+
+    def _after_tick(self, tick: int) -> None:
+        """Finish, pause at a step target, fault on overruns, report the sequence."""
+        if self.sequence_enabled:
+            key = (self.rig.sequence.phase, len(self.rig.sequence.detachments))
+            if key != self._sequence_reported:
+                self._sequence_reported = key
+                self._sequence_pub.publish(self._sequence_status(tick))
+        finished = self.sequence_enabled and self.p["stop_when_finished"] and \
+            self.rig.sequence.finished
+        if (self.end_tick is not None and tick >= self.end_tick) or finished:
+            self._disarm("")
+            self._set_state(ClockStatus.STATE_FINISHED, f"finished at t = "
+                            f"{tick * self.dt_ns * 1e-9:.6f} s (tick {tick}), "
+                            f"{self.schedule.overruns} overruns")
+        elif self.step_target is not None and tick >= self.step_target:
+            self.step_target = None
+            self._set_state(ClockStatus.STATE_PAUSED, f"paused at tick {tick} (step done)")
+        elif self.p["overrun_policy"] == "fault":
+            window = self.schedule.window
+            if window.ticks >= 100 and window.overrun_fraction > \
+                    self.p["overrun_error_fraction"]:
+                self.fault(f"{window.overruns} of the last {window.ticks} ticks overran "
+                           f"(overrun_policy fault)")
+
+    def _sequence_status(self, tick: int) -> SequenceStatus:
+        seq = self.rig.sequence
+        d = seq.detachments
+        msg = SequenceStatus(
+            tick=tick, phase=seq.phase, cycles_completed=seq.cycle, finished=seq.finished,
+            detachment_pad=[x.pad for x in d], detachment_cycle=[x.cycle for x in d],
+            detachment_time_s=farray([x.t_s for x in d]),
+            detachment_force_n=farray([x.load_cell_N for x in d]),
+            phase_time_s=farray([t for t, _ in seq.phase_log]),
+            phase_name=[ph for _, ph in seq.phase_log])
+        msg.header.stamp = stamp_of(tick * self.dt_ns)
+        return msg
+
+    # -- run state -----------------------------------------------------------------------
+    def _set_state(self, state: int, message: str) -> None:
+        with self._lock:
+            self.run_state = state
+        log = self.get_logger()
+        (log.error if state == STATE_FAULT else log.info)(message)
+        self.publish_status()
+        self._wake.set()
+
+    def start(self) -> bool:
+        if self.run_state != ClockStatus.STATE_IDLE:
+            return False
+        self._resume("started")
+        return True
+
+    def _resume(self, what: str) -> None:
+        self.schedule.start(self.tick + 1, time.monotonic())
+        self._window_start = (time.monotonic(), self.tick)
+        self._set_state(ClockStatus.STATE_RUNNING, f"{what} at tick {self.tick}")
+
+    def fault(self, reason: str) -> None:
+        """Safe state and stop ticking: the rig reports STATE_FAULT until restarted."""
+        self.fault_reason = reason
+        self._disarm("fault")
+        self._set_state(STATE_FAULT, f"fault: {reason}")
+
+    def _srv_start(self, request: Trigger.Request, response: Trigger.Response) -> Any:
+        response.success = self.start()
+        response.message = "started" if response.success else "already started"
+        return response
+
+    def _srv_pause(self, request: Trigger.Request, response: Trigger.Response) -> Any:
+        response.success = self.run_state == ClockStatus.STATE_RUNNING
+        if response.success:
+            self._set_state(ClockStatus.STATE_PAUSED, f"paused at tick {self.tick}")
+        response.message = f"paused at tick {self.tick}" if response.success else "not running"
+        return response
+
+    def _srv_resume(self, request: Trigger.Request, response: Trigger.Response) -> Any:
+        response.success = self.run_state == ClockStatus.STATE_PAUSED
+        if response.success:
+            self.step_target = None
+            self._resume("resumed")
+        response.message = "resumed" if response.success else "not paused"
+        return response
+
+    def _srv_step(self, request: Step.Request, response: Step.Response) -> Any:
+        if request.ticks < 1 or self.run_state not in (ClockStatus.STATE_IDLE,
+                                                       ClockStatus.STATE_PAUSED):
+            response.success = False
+            response.message = "step needs ticks >= 1 and an idle or paused rig"
+            return response
+        self.step_target = self.tick + int(request.ticks)
+        response.tick = self.step_target
+        self._resume(f"stepping {request.ticks} tick(s)")
+        response.success, response.message = True, f"running {request.ticks} tick(s)"
+        return response
+
+    def close(self, why: str = "stopped") -> None:
+        """Stop ticking and leave the supply de-energised (Ctrl-C, the launcher's end)."""
+        self._disarm(why)
+        self._stop.set()
+        self._wake.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5.0)
+        if self.run_state == ClockStatus.STATE_RUNNING:
+            with self._lock:
+                self.run_state = ClockStatus.STATE_PAUSED
+        self.get_logger().info(f"{why}: supply de-energised, {self.tick} ticks")
+
+    # -- status and diagnostics ----------------------------------------------------------
+    def publish_status(self) -> None:
+        schedule, now = self.schedule, time.monotonic()
+        p50, p99 = schedule.latency.percentiles_s(0.5, 0.99)
+        msg = ClockStatus(
+            mode=ClockStatus.MODE_REALTIME, state=self.run_state, tick=self.tick,
+            dt_s=self.p["dt_s"],
+            end_time_s=math.inf if self.end_tick is None else self.end_tick * self.dt_ns * 1e-9,
+            rate_factor=self.p["rate_factor"],
+            achieved_rate_factor=schedule.achieved_rate_factor(self.tick, now),
+            overruns=schedule.overruns, participants=[NODE_NAME], latency_p50_s=p50,
+            latency_p99_s=p99, waiting_for=[])
+        msg.header.stamp = stamp_of(self.tick * self.dt_ns)
+        self._status_pub.publish(msg)
+
+    def diagnostics(self) -> tuple[int, str, dict[str, str]]:
+        """Level, message and values over the last diagnostics period (counts since the start
+        stay in the values)."""
+        now, tick = time.monotonic(), self.tick
+        start_wall, start_tick = self._window_start
+        self._window_start = (now, tick)
+        window = self.schedule.window.take()
+        wall = now - start_wall
+        rate = (tick - start_tick) * self.p["dt_s"] / wall if wall > 0 else 0.0
+        p50, p99 = self.schedule.latency.percentiles_s(0.5, 0.99)
+        rt50, rt99 = self.round_trip.percentiles_s(0.5, 0.99)
+        rejected = self.supply.window_rejected + self.actuator.window_rejected
+        self.supply.window_rejected = self.actuator.window_rejected = 0
+        state = STATE_NAMES.get(self.run_state, str(self.run_state))
+        values = {"state": state, "armed": str(self.armed), **self.runtime.report(),
+                  "sim_time_s": f"{tick * self.dt_ns * 1e-9:.6f}",
+                  "wall_time_s": f"{time.time():.6f}",
+                  "rate_factor": f"{self.p['rate_factor']:g}",
+                  "achieved_rate_factor": f"{rate:.4f}",
+                  "overruns": str(self.schedule.overruns),
+                  "recent_overruns": str(window.overruns), "recent_ticks": str(window.ticks),
+                  "reanchors": str(self.schedule.reanchors),
+                  "latency_p50_ms": f"{1e3 * p50:.3f}", "latency_p99_ms": f"{1e3 * p99:.3f}",
+                  "recent_worst_latency_ms": f"{1e3 * window.worst_latency_s:.3f}",
+                  "command_round_trip_p50_ms": f"{1e3 * rt50:.3f}",
+                  "command_round_trip_p99_ms": f"{1e3 * rt99:.3f}",
+                  "schedule_anchor_monotonic_s": f"{self.schedule.anchor_wall_s:.6f}",
+                  "schedule_anchor_tick": str(self.schedule.anchor_tick),
+                  **self.supply.diagnostics(), **self.actuator.diagnostics()}
+        if self.fault_reason:
+            values["fault"] = self.fault_reason
+        running = self.run_state == ClockStatus.STATE_RUNNING and window.ticks > 0
+        if self.run_state == STATE_FAULT:
+            return ERROR, f"fault: {self.fault_reason}", values
+        if self.supply.watchdog.tripped or self.actuator.watchdog.tripped:
+            return ERROR, "watchdog tripped: supply and actuators in the safe state", values
+        if running and window.overrun_fraction > self.p["overrun_error_fraction"]:
+            return ERROR, (f"cannot keep real time: {window.overruns} of {window.ticks} ticks "
+                           f"overran, rate factor {rate:.3f}"), values
+        if running and rate < self.p["rate_error_below"] * self.p["rate_factor"]:
+            return ERROR, f"cannot keep real time: rate factor {rate:.3f}", values
+        if not self.armed:
+            return WARN, f"{state}, disarmed: supply in the safe state", values
+        if window.overruns or rejected:
+            return WARN, f"{state}: {window.overruns} overruns, {rejected} commands rejected " \
+                "in the last period", values
+        return OK, f"{state}, armed", values
+
+    def publish_diagnostics(self) -> None:
+        level, message, values = self.diagnostics()
+        status = DiagnosticStatus(level=bytes([level]), name=self.get_fully_qualified_name(),
+                                  message=message, hardware_id="magbrake realtime rig",
+                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = stamp_of(self.tick * self.dt_ns)
+        self._diagnostics_pub.publish(msg)
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the node until Ctrl-C / SIGTERM, then leave the supply de-energised and exit 0."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from .common import freeze_heap, make_executor, single_thread_blas
+
+    stop = threading.Event()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    node = None
+    try:
+        single_thread_blas()
+        sys.setswitchinterval(5e-4)  # the tick thread waits at most this for the interpreter
+        node = RealtimeRigNode()
+        executor = make_executor()
+        executor.add_node(node)
+        freeze_heap()
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        if node is not None:
+            node.close("interrupted" if stop.is_set() else "stopped")
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

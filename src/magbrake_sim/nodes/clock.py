@@ -10,17 +10,36 @@ instead of waiting one wake-up chain per tick. A tick acknowledged after its suc
 due counts as an overrun (the schedule then catches up, or re-anchors when more than
 ``MAX_LAG_TICKS`` behind). Services: start, pause, resume, step.
 This node runs on wall-clock time (it is the source of /clock).
+
+Real time degrades, it does not stall: housekeeping (status, re-sends, diagnostics, the
+participant timeout, the overrun policy) runs from every callback of the node when due, not
+only from its own timer, which a busy pace timer can starve. Over the last second
+(``OVERRUN_WINDOW_S``) the clock measures the fraction of completed ticks that overran and the
+achieved rate factor; past ``overrun_error_fraction`` (or below ``min_rate_fraction`` of the
+rate factor) /diagnostics says ERROR and ``overrun_policy`` applies: ``continue`` (keep going
+late), ``slow_down`` (pace at the rate achieved, re-anchored; back up step by step once ticks
+are on time again) or ``fault``.
+
+Faults: when the open ticks make no progress for ``participant_timeout_s`` the clock faults the
+run: state STATE_FAULT with the reason (naming the participants that stopped answering: a live
+participant answers every re-sent tick with its newest acknowledgement, a dead one does not),
+after which no tick opens; the supply circuit and the pad dynamics go to their safe state on it.
+A participant whose acknowledgements go backwards was restarted: it cannot rejoin a running
+rig (its integration state and the inputs of the ticks it missed are gone), so that faults the
+run at once.
 """
 from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from typing import Any
 
 import numpy as np
 
 from rclpy.clock import Clock
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
@@ -39,11 +58,22 @@ DEFAULT_PARTICIPANTS = ["supply_circuit", "em_solver", "pad_dynamics", "rig_sens
                         "test_sequence"]
 MAX_LAG_TICKS = 100  # real time: further behind than this, re-anchor instead of catching up
 STATUS_PERIOD_S = 0.5  # wall-clock period of the latched status while running
-HOUSEKEEPING_PERIOD_S = 0.05  # discovery wait and re-sends
+HOUSEKEEPING_PERIOD_S = 0.05  # discovery wait, re-sends, timeouts, overrun policy
 # Tick 0 unacknowledged for this long after the start: not discovery any more but a fault (a
 # participant that is not running, runs in another ROS_DOMAIN_ID or discovery range, or whose
-# endpoints DDS failed to match): said as an error, and the re-sends go on.
+# endpoints DDS failed to match): said as an error; the participant timeout is at least this
+# before the first tick completed.
 START_FAULT_S = 10.0
+# A participant is "not answering" when it owes an acknowledgement and sent none for this many
+# re-send periods (a live one answers each re-sent tick).
+SILENT_RESENDS = 2
+OVERRUN_WINDOW_S = 1.0  # real time: overrun fraction and rate factor over this wall time
+SLOW_DOWN_MARGIN = 0.9  # overrun_policy slow_down: pace at this fraction of the rate achieved
+SPEED_UP_FACTOR = 1.25  # ... and, a window without overruns later, this much faster again
+OVERRUN_POLICIES = ("continue", "slow_down", "fault")
+STATE_NAMES = {ClockStatus.STATE_IDLE: "idle", ClockStatus.STATE_RUNNING: "running",
+               ClockStatus.STATE_PAUSED: "paused", ClockStatus.STATE_FINISHED: "finished",
+               ClockStatus.STATE_FAULT: "fault"}
 # Real time: a histogram of the ticks' latencies (from a tick's wall-clock time to its last
 # acknowledgement) in bins of 1/LATENCY_BINS_PER_PERIOD of the period, up to the re-anchoring
 # lag and a margin (the last bin: beyond).
@@ -72,6 +102,17 @@ PARAMS = [
               "time [s] (lost messages, late discovery)", 0.01, 60.0),
     ParamSpec("config_file", "", "rig configuration YAML ('' = default); used for end_time_s",
               read_only=True),
+    ParamSpec("participant_timeout_s", 5.0, "fault the run when the open ticks made no "
+              "progress for this wall time [s] (at least START_FAULT_S before the first tick "
+              "completed, and two re-send periods); 0 never", 0.0, 3600.0),
+    ParamSpec("overrun_error_fraction", 0.05, "real time: /diagnostics at ERROR (and "
+              "overrun_policy applies) when more than this fraction of the ticks completed in "
+              "the last second overran [1]", 0.0, 1.0),
+    ParamSpec("min_rate_fraction", 0.9, "real time: the same when the rate factor achieved "
+              "over the last second is below this fraction of the one paced at [1]", 0.0, 1.0),
+    ParamSpec("overrun_policy", "continue", "real time, past those thresholds: continue (keep "
+              "going late), slow_down (pace at the rate achieved, re-anchored; faster again "
+              "once on time) or fault (stop the run in its safe state, STATE_FAULT)"),
 ]
 
 
@@ -97,6 +138,14 @@ class ClockNode(Node):
         self.step_target: int | None = None  # step service: run to this tick, then pause
         self.overruns = 0
         self.resends = 0
+        self.fault = ""  # why the run faulted (STATE_FAULT)
+        self.rate_factor = float(self.p["rate_factor"])  # paced at (slow_down lowers it)
+        self.heard = {name: 0.0 for name in self.participants}  # wall time of the last StepDone
+        self._progress_wall = 0.0  # wall time at which the completed tick last advanced
+        self._window: deque[tuple[float, int, int, int]] = deque()  # wall, counted, overruns, tick
+        self._real_time_error = ""  # real time: the thresholds are exceeded (diagnostics)
+        self._last_housekeeping = 0.0
+        self._reported = {"resends": 0, "overruns": 0}
         self._opened_wall = 0.0
         self._handled = -1  # newest completed tick acted upon
         self._counted = -1  # real time: newest completed tick checked for an overrun
@@ -121,7 +170,9 @@ class ClockNode(Node):
         # waking up every period for nothing costs CPU that the participants need.
         self._pace_timer = self.create_timer(self.period_s, self._pace, clock=steady)
         self._sync_pace_timer()
-        self.diagnostics = DiagnosticsReporter(self, "magbrake clock", self._diagnostics)
+        self.diagnostics = DiagnosticsReporter(self, "magbrake clock", self._diagnostics,
+                                               sim_time_ns=lambda: max(self.tick, 0) * self.dt_ns)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
         self._publish_status()
         self.get_logger().info(
             f"{self.p['mode']} clock, dt = {self.p['dt_s']:g} s, end = "
@@ -132,7 +183,25 @@ class ClockNode(Node):
     def _validate(values: dict[str, Any]) -> str | None:
         if values["mode"] not in ("lockstep", "realtime"):
             return f"mode must be 'lockstep' or 'realtime', not '{values['mode']}'"
+        if values["overrun_policy"] not in OVERRUN_POLICIES:
+            return (f"overrun_policy must be one of {', '.join(OVERRUN_POLICIES)}, not "
+                    f"'{values['overrun_policy']}'")
         return None
+
+    def _on_parameters_set(self, params: list[Parameter]) -> None:
+        if any(p.name == "rate_factor" for p in params):
+            self._set_rate_factor(float(self.p["rate_factor"]), "rate_factor set")
+
+    def _set_rate_factor(self, rate_factor: float, why: str) -> None:
+        """Pace at ``rate_factor`` from the next tick on (re-anchored)."""
+        if rate_factor == self.rate_factor:
+            return
+        self.get_logger().info(f"{why}: pacing at rate factor {rate_factor:.4g} (was "
+                               f"{self.rate_factor:.4g}) from tick {self.tick + 1}")
+        self.rate_factor = rate_factor
+        if self.state == ClockStatus.STATE_RUNNING and self._counted >= 0:
+            self._anchor(self.tick + 1)
+        self._window.clear()
 
     @property
     def realtime(self) -> bool:
@@ -140,7 +209,7 @@ class ClockNode(Node):
 
     @property
     def period_s(self) -> float:
-        return self.p["dt_s"] / self.p["rate_factor"]
+        return self.p["dt_s"] / self.rate_factor
 
     # -- ticks ---------------------------------------------------------------------------
     @property
@@ -173,17 +242,29 @@ class ClockNode(Node):
     def _anchor(self, next_tick: int) -> None:
         self._anchor_wall, self._anchor_tick = time.monotonic(), next_tick
         self._run_wall_start, self._run_tick_start = self._anchor_wall, next_tick
+        self._window.clear()
 
     def _on_done(self, msg: StepDone) -> None:
-        if self.state in (ClockStatus.STATE_IDLE, ClockStatus.STATE_FINISHED) or \
-                msg.node not in self.acked_tick or msg.tick <= self.acked_tick[msg.node] or \
-                msg.tick > self.tick:
+        if self.state in (ClockStatus.STATE_IDLE, ClockStatus.STATE_FINISHED,
+                          ClockStatus.STATE_FAULT) or msg.node not in self.acked_tick:
+            return
+        now = time.monotonic()
+        self._housekeeping_if_due(now)
+        if msg.tick < self.acked_tick[msg.node]:
+            self._fault(f"{msg.node} restarted (acknowledged tick {msg.tick} after tick "
+                        f"{self.acked_tick[msg.node]}): a node cannot rejoin a running rig, "
+                        "its state and the inputs of the ticks it missed are gone; restart the "
+                        "rig")
+            return
+        self.heard[msg.node] = now
+        if msg.tick == self.acked_tick[msg.node] or msg.tick > self.tick:
             return
         self.acked_tick[msg.node] = int(msg.tick)  # acknowledges every tick up to this one
         if msg.finished and (self.finish_tick is None or msg.tick < self.finish_tick):
             self.finish_tick = int(msg.tick)
         if self.completed > self._handled:
             self._handled = self.completed
+            self._progress_wall = now
             self._complete()
 
     @property
@@ -206,16 +287,14 @@ class ClockNode(Node):
                 (stop is not None and done >= stop):
             final = min(t for t in (self.end_tick, stop, done) if t is not None)
             self.tick = final  # participants may have computed up to lookahead - 1 ticks more
-            self._set_state(ClockStatus.STATE_FINISHED)
             wall = time.monotonic() - self._run_wall_start
-            self.get_logger().info(
-                f"finished at t = {final * self.dt_ns * 1e-9:.6f} s (tick {final}): "
-                f"{(final - self._run_tick_start) / wall:.0f} ticks/s since (re)start, "
-                f"{self.overruns} overruns")
+            self._set_state(ClockStatus.STATE_FINISHED,
+                            f"{(final - self._run_tick_start) / wall:.0f} ticks/s since "
+                            f"(re)start, {self.overruns} overruns")
             return
         if self.step_target is not None and done >= self.step_target:
             self.step_target = None
-            self._set_state(ClockStatus.STATE_PAUSED)
+            self._set_state(ClockStatus.STATE_PAUSED, "step done")
             return
         if self.state == ClockStatus.STATE_RUNNING:
             self._open_allowed(stop)
@@ -265,6 +344,7 @@ class ClockNode(Node):
         self._counted = max(self._counted, done)
 
     def _pace(self) -> None:
+        self._housekeeping_if_due(time.monotonic())
         if self.realtime and self.state == ClockStatus.STATE_RUNNING:
             self._open_allowed(self.finish_tick if self.p["stop_when_finished"] else None)
 
@@ -274,30 +354,130 @@ class ClockNode(Node):
         elif not self.realtime and not self._pace_timer.is_canceled():
             self._pace_timer.cancel()
 
+    def _housekeeping_if_due(self, now: float) -> None:
+        """Housekeeping from any callback (the pace timer, acknowledgements) when its own timer
+        has not run for a period: the events executor can starve that timer."""
+        if now - self._last_housekeeping >= HOUSEKEEPING_PERIOD_S:
+            self._housekeeping()
+
     def _housekeeping(self) -> None:
         now = time.monotonic()
+        self._last_housekeeping = now
         self._sync_pace_timer()  # the mode parameter may have changed
         if self.state == ClockStatus.STATE_IDLE and self.p["autostart"]:
             if self._participants_subscribed():
                 self._start()
-        elif self.tick >= 0 and not self.complete and \
-                now - self._opened_wall > self.p["resend_timeout_s"]:
-            self.resends += 1
-            waiting = self._waiting_for()
-            text = (f"tick {self.tick} not acknowledged by {', '.join(waiting)} within "
-                    f"{self.p['resend_timeout_s']:g} s: re-sending")
-            if self.completed < 0 and now - self._run_wall_start > START_FAULT_S:
-                self.get_logger().error(
-                    f"{text}; nothing acknowledged {now - self._run_wall_start:.0f} s after the "
-                    "start: are these nodes running, in this ROS_DOMAIN_ID and discovery range? "
-                    "(ros2 node list)", throttle_duration_sec=10.0)
-            elif self.completed < 0:  # endpoints still being discovered: expected at start
-                self.get_logger().info(text, throttle_duration_sec=5.0)
-            else:
-                self.get_logger().warning(text, throttle_duration_sec=5.0)
-            self._reopen()
+        elif self.state in (ClockStatus.STATE_RUNNING, ClockStatus.STATE_PAUSED) and \
+                self.tick >= 0 and not self.complete:
+            if not self._check_progress(now) and \
+                    now - self._opened_wall > self.p["resend_timeout_s"]:
+                self._resend(now)
+        if self.realtime and self.state == ClockStatus.STATE_RUNNING:
+            self._watch_real_time(now)
         if now - self._last_status_wall >= STATUS_PERIOD_S:
             self._publish_status()
+        self.diagnostics.publish_if_late(now)
+
+    def _resend(self, now: float) -> None:
+        self.resends += 1
+        silent = self._not_answering(now)
+        waiting = self._waiting_for()
+        if silent:
+            others = [n for n in waiting if n not in silent]
+            who = f"{', '.join(silent)} not answering" + (
+                f" ({', '.join(others)} waiting for its outputs)" if others else "")
+        else:
+            who = f"waiting for {', '.join(waiting)}"
+        text = (f"tick {self.tick} not complete within {self.p['resend_timeout_s']:g} s: "
+                f"{who}: re-sending")
+        if self.completed < 0 and now - self._run_wall_start > START_FAULT_S:
+            self.get_logger().error(
+                f"{text}; nothing acknowledged {now - self._run_wall_start:.0f} s after the "
+                "start: are these nodes running, in this ROS_DOMAIN_ID and discovery range? "
+                "(ros2 node list)", throttle_duration_sec=10.0)
+        elif self.completed < 0:  # endpoints still being discovered: expected at start
+            self.get_logger().info(text, throttle_duration_sec=5.0)
+        else:
+            self.get_logger().warning(text, throttle_duration_sec=5.0)
+        self._reopen()
+
+    def _not_answering(self, now: float) -> list[str]:
+        """Participants that owe an acknowledgement and sent none for SILENT_RESENDS re-send
+        periods (a live participant answers each re-sent tick)."""
+        quiet_s = SILENT_RESENDS * self.p["resend_timeout_s"]
+        return [n for n in self._waiting_for() if now - self.heard[n] > quiet_s]
+
+    def _check_progress(self, now: float) -> bool:
+        """Fault the run when the open ticks made no progress for participant_timeout_s;
+        True if it did."""
+        timeout = self.p["participant_timeout_s"]
+        if timeout <= 0:
+            return False
+        timeout = max(timeout, (SILENT_RESENDS + 1) * self.p["resend_timeout_s"])
+        if self.completed < 0:
+            timeout = max(timeout, START_FAULT_S)
+        stalled_s = now - self._progress_wall
+        if stalled_s <= timeout:
+            return False
+        silent = self._not_answering(now)
+        if silent:
+            ages = ", ".join(f"{n} (last heard {now - self.heard[n]:.1f} s ago)"
+                             if self.heard[n] > self._run_wall_start else f"{n} (never heard)"
+                             for n in silent)
+            reason = f"participant not answering: {ages}"
+        else:
+            reason = (f"{', '.join(self._waiting_for())} answer but do not complete the tick "
+                      "(lost messages or a blocked input)")
+        self._fault(f"no tick completed for {stalled_s:.1f} s (participant_timeout_s "
+                    f"{self.p['participant_timeout_s']:g}) at tick {self.tick}: {reason}")
+        return True
+
+    # -- real time: overruns and rate over the last second --------------------------------
+    def _recent(self, now: float) -> tuple[float, float, float] | None:
+        """(overrun fraction, achieved rate factor, wall span) over the last OVERRUN_WINDOW_S
+        (None before a sample of at least half the window)."""
+        window = self._window
+        window.append((now, self._counted, self.overruns, self.tick))
+        while len(window) > 2 and now - window[1][0] >= OVERRUN_WINDOW_S:
+            window.popleft()
+        wall0, counted0, overruns0, tick0 = window[0]
+        span = now - wall0
+        if span < 0.5 * OVERRUN_WINDOW_S:
+            return None
+        counted = self._counted - counted0
+        fraction = (self.overruns - overruns0) / counted if counted > 0 else 1.0
+        return fraction, (self.tick - tick0) * self.p["dt_s"] / span, span
+
+    def _watch_real_time(self, now: float) -> None:
+        """Diagnostics level and overrun_policy from the last second of real time."""
+        recent = self._recent(now)
+        if recent is None or self._counted < 0:
+            return
+        fraction, rate, _ = recent
+        self._recent_figures = (fraction, rate)
+        limit, floor = self.p["overrun_error_fraction"], self.p["min_rate_fraction"]
+        problems = []
+        if fraction > limit:
+            problems.append(f"{fraction:.0%} of the ticks of the last second overran "
+                            f"(overrun_error_fraction {limit:g})")
+        if rate < floor * self.rate_factor:
+            problems.append(f"rate factor {rate:.3g} achieved, paced at {self.rate_factor:.4g} "
+                            f"(min_rate_fraction {floor:g})")
+        self._real_time_error = "; ".join(problems)
+        policy = self.p["overrun_policy"]
+        if problems:
+            self.get_logger().error(f"real time not held: {self._real_time_error}",
+                                    throttle_duration_sec=5.0)
+            if policy == "fault":
+                self._fault(f"real time not held: {self._real_time_error} (overrun_policy "
+                            "fault)")
+            elif policy == "slow_down":
+                self._set_rate_factor(max(1e-3, SLOW_DOWN_MARGIN * rate), "overrun_policy "
+                                      "slow_down")
+        elif policy == "slow_down" and fraction == 0.0 and \
+                self.rate_factor < self.p["rate_factor"]:
+            self._set_rate_factor(min(self.p["rate_factor"], SPEED_UP_FACTOR * self.rate_factor),
+                                  "on time again")
 
     def _reopen(self) -> None:
         self._open(self.tick)
@@ -314,15 +494,36 @@ class ClockNode(Node):
         return sorted(n for n, t in self.acked_tick.items() if t < self.tick)
 
     # -- state machine -------------------------------------------------------------------
-    def _set_state(self, state: int) -> None:
-        self.state = state
+    def _set_state(self, state: int, why: str = "") -> None:
+        """Change state, say so in the log (error for a fault) and publish the status."""
+        before, self.state = self.state, state
+        text = (f"{STATE_NAMES[before]} -> {STATE_NAMES[state]} at tick {self.tick} (t = "
+                f"{max(self.tick, 0) * self.dt_ns * 1e-9:.6f} s)" + (f": {why}" if why else ""))
+        if state == ClockStatus.STATE_FAULT:
+            self.get_logger().error(text)
+        else:
+            self.get_logger().info(text)
         self._publish_status()
+
+    def _fault(self, reason: str) -> None:
+        """Stop the run: no tick opens any more; the status says STATE_FAULT and why."""
+        if self.state in (ClockStatus.STATE_FINISHED, ClockStatus.STATE_FAULT):
+            return
+        self.fault = reason
+        self.step_target = None
+        if not self._pace_timer.is_canceled():
+            self._pace_timer.cancel()
+        self._set_state(ClockStatus.STATE_FAULT, reason)
+        self.diagnostics.publish()
 
     def _start(self) -> bool:
         if self.state != ClockStatus.STATE_IDLE:
             return False
         self._anchor(0)
-        self._set_state(ClockStatus.STATE_RUNNING)
+        now = time.monotonic()
+        self._progress_wall = now
+        self.heard = {name: now for name in self.participants}
+        self._set_state(ClockStatus.STATE_RUNNING, "started")
         self._open(0)  # tick 0 alone: the initial state, while endpoints are still discovered
         return True
 
@@ -334,13 +535,14 @@ class ClockNode(Node):
     def _srv_pause(self, request: Trigger.Request, response: Trigger.Response):
         response.success = self.state == ClockStatus.STATE_RUNNING
         if response.success:
-            self._set_state(ClockStatus.STATE_PAUSED)
+            self._set_state(ClockStatus.STATE_PAUSED, "pause requested")
         response.message = f"paused at tick {self.tick}" if response.success else "not running"
         return response
 
-    def _resume(self) -> None:
+    def _resume(self, why: str) -> None:
         self._anchor(self.tick + 1)
-        self._set_state(ClockStatus.STATE_RUNNING)
+        self._progress_wall = time.monotonic()
+        self._set_state(ClockStatus.STATE_RUNNING, why)
         if self.complete:
             self._complete()
 
@@ -348,7 +550,7 @@ class ClockNode(Node):
         response.success = self.state == ClockStatus.STATE_PAUSED
         if response.success:
             self.step_target = None
-            self._resume()
+            self._resume("resume requested")
         response.message = "resumed" if response.success else "not paused"
         return response
 
@@ -360,10 +562,11 @@ class ClockNode(Node):
             return response
         self.step_target = self.tick + int(request.ticks)
         response.tick = self.step_target
+        self.get_logger().info(f"step: {request.ticks} tick(s), to tick {self.step_target}")
         if self.state == ClockStatus.STATE_IDLE:
             self._start()
         else:
-            self._resume()
+            self._resume(f"stepping to tick {self.step_target}")
         response.success, response.message = True, f"running {request.ticks} tick(s)"
         return response
 
@@ -391,25 +594,54 @@ class ClockNode(Node):
             mode=ClockStatus.MODE_REALTIME if self.realtime else ClockStatus.MODE_LOCKSTEP,
             state=self.state, tick=max(self.tick, 0), dt_s=self.p["dt_s"],
             end_time_s=float("inf") if self.end_ns is None else self.end_ns * 1e-9,
-            rate_factor=self.p["rate_factor"], achieved_rate_factor=self.achieved_rate_factor(),
+            rate_factor=self.rate_factor, achieved_rate_factor=self.achieved_rate_factor(),
             overruns=self.overruns, participants=self.participants,
             latency_p50_s=latency[0], latency_p99_s=latency[1],
-            waiting_for=self._waiting_for() if self.tick >= 0 else [])
+            waiting_for=self._waiting_for() if self.tick >= 0 else [], fault=self.fault)
         msg.header.stamp = stamp_of(max(self.tick, 0) * self.dt_ns)
         self._status_pub.publish(msg)
 
     def _diagnostics(self) -> tuple[int, str, dict[str, str]]:
-        states = {0: "idle", 1: "running", 2: "paused", 3: "finished"}
-        values = {"mode": self.p["mode"], "state": states[self.state], "tick": str(self.tick),
+        """Level from the recent past: ERROR on a fault or real time not held over the last
+        second, WARN for re-sends, overruns or participants not answering since the previous
+        report; the values keep the totals."""
+        now = time.monotonic()
+        state = STATE_NAMES[self.state]
+        silent = self._not_answering(now) if self.state in (
+            ClockStatus.STATE_RUNNING, ClockStatus.STATE_PAUSED) and self.tick >= 0 else []
+        values = {"mode": self.p["mode"], "state": state, "tick": str(self.tick),
                   "sim_time_s": f"{max(self.tick, 0) * self.dt_ns * 1e-9:.6f}",
                   "overruns": str(self.overruns), "resends": str(self.resends),
-                  "achieved_rate_factor": f"{self.achieved_rate_factor():.4f}"}
+                  "achieved_rate_factor": f"{self.achieved_rate_factor():.4f}",
+                  "rate_factor": f"{self.p['rate_factor']:g}",
+                  "paced_rate_factor": f"{self.rate_factor:.4g}",
+                  "waiting_for": ", ".join(self._waiting_for()) if self.tick >= 0 else "",
+                  "not_answering": ", ".join(silent), "fault": self.fault}
+        if self.realtime and hasattr(self, "_recent_figures"):
+            fraction, rate = self._recent_figures
+            values.update({"recent_overrun_fraction": f"{fraction:.4f}",
+                           "recent_rate_factor": f"{rate:.4f}"})
         p50, p99 = self.latency_percentiles_s()
         if not math.isnan(p50):  # real time has completed ticks
             values.update({"latency_p50_ms": f"{1e3 * p50:.3f}",
                            "latency_p99_ms": f"{1e3 * p99:.3f}"})
-        level = 1 if self.overruns or self.resends else 0  # WARN
-        return level, f"{states[self.state]}, {self.overruns} overruns", values
+        resends = self._since("resends", self.resends)
+        overruns = self._since("overruns", self.overruns)
+        if self.state == ClockStatus.STATE_FAULT:
+            return 2, f"fault: {self.fault}", values
+        if self.realtime and self.state == ClockStatus.STATE_RUNNING and self._real_time_error:
+            return 2, f"real time not held: {self._real_time_error}", values
+        if silent:
+            return 1, f"not answering: {', '.join(silent)}", values
+        if resends or overruns:
+            return 1, f"{state}, {overruns} overruns and {resends} re-sends in the last " \
+                "period", values
+        return 0, f"{state}, {self.overruns} overruns", values
+
+    def _since(self, key: str, total: int) -> int:
+        new = total - self._reported[key]
+        self._reported[key] = total
+        return new
 
 
 def main(args: list[str] | None = None) -> None:

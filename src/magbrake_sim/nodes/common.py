@@ -42,7 +42,8 @@ __all__ = ["MAX_LOOKAHEAD_TICKS", "EXECUTOR_ENV", "make_executor",
            "spin_until_shutdown", "freeze_heap", "single_thread_blas", "spin_node",
            "ParamSpec", "declare", "farray", "nparray", "stamp_of", "set_stamp", "time_ns_of",
            "load_rig_config", "magnetic_from_msg", "MessageRing", "Participant",
-           "LifecycleParticipant", "DiagnosticsReporter", "STEADY", "RuntimeStats"]
+           "LifecycleParticipant", "DiagnosticsReporter", "STEADY", "RuntimeStats",
+           "ShutdownRequest", "SHUTDOWN", "init_without_signal_handlers", "SinceLast"]
 
 STEADY = ClockType.STEADY_TIME
 DIAGNOSTICS_PERIOD_S = 1.0  # wall-clock period of /diagnostics
@@ -131,15 +132,71 @@ def make_executor(kind: str | None = None) -> Any:
     return SingleThreadedExecutor()
 
 
+class ShutdownRequest:
+    """SIGINT and SIGTERM as a request to stop: a flag that the spin loops check.
+
+    rclpy's own handlers raise KeyboardInterrupt wherever the main thread happens to be; inside
+    a callback that the events executor runs from C++ (pybind11) that exception cannot
+    propagate and the process aborts (``terminate called after throwing an instance of
+    'pybind11::error_already_set'``). A handler that only sets a flag is safe anywhere: the
+    loop sees it within one bounded wait (SPIN_TIMEOUT_S) and the node is destroyed before the
+    context, so that nothing publishes after shutdown."""
+
+    SIGNALS = ("SIGINT", "SIGTERM")
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: dict[int, Any] = {}
+
+    def install(self) -> "ShutdownRequest":
+        """Handle SIGINT and SIGTERM from now on (main thread only; elsewhere a no-op)."""
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for name in self.SIGNALS:
+                number = getattr(signal, name)
+                self._previous.setdefault(number, signal.signal(number, self._on_signal))
+        return self
+
+    def restore(self) -> None:
+        """Put back the handlers that were there before :meth:`install`."""
+        import signal
+
+        for number, handler in self._previous.items():
+            signal.signal(number, handler)
+        self._previous.clear()
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        self.requested = True
+
+    def __bool__(self) -> bool:
+        return self.requested
+
+
+SHUTDOWN = ShutdownRequest()  # the process's request, shared by every spin loop in it
+
+
+def init_without_signal_handlers(args: list[str] | None = None) -> Any:
+    """``rclpy.init`` for a process that stops on :data:`SHUTDOWN` (installed here) instead of
+    rclpy's signal handlers; use as a context manager, as ``rclpy.init``."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    SHUTDOWN.install()
+    return rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+
+
 def spin_until_shutdown(executor: Any, done: Callable[[], bool] = lambda: False) -> None:
-    """Spin in bounded waits until the context shuts down (Ctrl-C) or ``done()``.
+    """Spin in bounded waits until a shutdown is requested (:data:`SHUTDOWN`: Ctrl-C,
+    SIGTERM), the context shuts down, or ``done()``.
 
     The events executor's own ``spin()`` (rclpy 9.1.2) neither delivered messages between
     processes nor returned on SIGINT in our tests; bounded ``spin_once`` calls do both, with
     either executor."""
     import rclpy
 
-    while rclpy.ok() and not done():
+    while not SHUTDOWN.requested and rclpy.ok() and not done():
         executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
 
 
@@ -190,20 +247,30 @@ def single_thread_blas() -> list[str]:
 
 
 def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> None:
-    """main() of a node executable: init, spin until Ctrl-C or external shutdown."""
+    """main() of a node executable: init, spin until Ctrl-C (SIGINT), SIGTERM or external
+    shutdown, then destroy the node before the context (exit code 0 in each case)."""
     from rclpy.executors import ExternalShutdownException
 
-    import rclpy
-
+    node: Node | None = None
+    executor: Any = None
     try:
-        with rclpy.init(args=args):
+        with init_without_signal_handlers(args):
             single_thread_blas()
             executor = make_executor()
-            executor.add_node(factory())
-            freeze_heap()
-            spin_until_shutdown(executor)
+            try:
+                if not SHUTDOWN.requested:  # a signal during start-up (imports, warm-up)
+                    node = factory()
+                    executor.add_node(node)
+                    freeze_heap()
+                    spin_until_shutdown(executor)
+            finally:
+                executor.shutdown()
+                if node is not None:
+                    node.destroy_node()
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        pass  # a signal before the handlers were installed, or rclpy shut down elsewhere
+    finally:
+        SHUTDOWN.restore()
 
 
 def use_sim_time(node: Node) -> None:
@@ -302,23 +369,60 @@ class RuntimeStats:
         return out
 
 
+class SinceLast:
+    """Counts since the previous report, for diagnostics whose level reflects the recent
+    window while the values keep the totals."""
+
+    def __init__(self) -> None:
+        self._reported: dict[str, int] = {}
+
+    def __call__(self, key: str, total: int) -> int:
+        """``total`` minus the total given for ``key`` at the previous call."""
+        new = total - self._reported.get(key, 0)
+        self._reported[key] = total
+        return new
+
+
 class DiagnosticsReporter:
-    """Publishes one DiagnosticStatus for a node on /diagnostics at a wall-clock period."""
+    """Publishes one DiagnosticStatus for a node on /diagnostics at a wall-clock period.
+
+    The header is stamped in simulation time (``sim_time_ns``, else the node's clock, which is
+    /clock for every node but the clock), the same time base as every other message of the
+    graph; the wall-clock time goes into the values as ``wall_time_s`` (seconds since the
+    epoch). The period is kept by a timer; a node whose timers may be starved (the clock, by
+    its pace timer) also calls :meth:`publish_if_late` from its own callbacks."""
+
+    LATE_PERIODS = 1.5  # publish_if_late: this many periods without a report
 
     def __init__(self, node: Node, hardware_id: str,
-                 collect: Callable[[], tuple[int, str, dict[str, str]]]) -> None:
+                 collect: Callable[[], tuple[int, str, dict[str, str]]],
+                 sim_time_ns: Callable[[], int] | None = None) -> None:
         self._node, self._hardware_id, self._collect = node, hardware_id, collect
+        self._sim_time_ns = sim_time_ns
+        self._last_wall = time.monotonic()
         self._pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS.name, qos_of(DIAGNOSTICS))
         self._timer = node.create_timer(DIAGNOSTICS_PERIOD_S, self.publish,
                                         clock=Clock(clock_type=STEADY))
 
+    def publish_if_late(self, now: float | None = None) -> bool:
+        """Publish if the timer has not for LATE_PERIODS periods (``now``: time.monotonic())."""
+        now = time.monotonic() if now is None else now
+        if now - self._last_wall < self.LATE_PERIODS * DIAGNOSTICS_PERIOD_S:
+            return False
+        self.publish()
+        return True
+
     def publish(self) -> None:
+        self._last_wall = time.monotonic()
         level, message, values = self._collect()
+        values = {**values, "wall_time_s": f"{time.time():.6f}"}
         status = DiagnosticStatus(level=bytes([level]), name=self._node.get_fully_qualified_name(),
                                   message=message, hardware_id=self._hardware_id,
                                   values=[KeyValue(key=k, value=v) for k, v in values.items()])
         msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self._node.get_clock().now().to_msg()
+        t_ns = (self._sim_time_ns() if self._sim_time_ns is not None
+                else self._node.get_clock().now().nanoseconds)
+        set_stamp(msg.header, t_ns)
         self._pub.publish(msg)
 
 

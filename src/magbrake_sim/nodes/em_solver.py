@@ -17,8 +17,8 @@ import numpy as np
 from magbrake_msgs.msg import CircuitState, MagneticState, PadState, SolverStats
 
 from ..em import MODEL_NAMES, MagneticState as CoreMagneticState, create_model
-from .common import (DiagnosticsReporter, MessageRing, ParamSpec, Participant, declare, farray,
-                     load_rig_config, nparray, set_stamp, spin_node)
+from .common import (DiagnosticsReporter, MessageRing, ParamSpec, Participant, SinceLast,
+                     declare, farray, load_rig_config, nparray, set_stamp, spin_node)
 from .qos import qos_of
 from .topics import CIRCUIT_STATE, MAGNETIC_STATE, PAD_STATE, RAIL_FRAME
 
@@ -73,6 +73,7 @@ class EmSolverNode(Participant):
         self.n = cfg.pads.count
         self.max_residual = 0.0
         self.unconverged = 0
+        self._since = SinceLast()
         self.add_input("circuit", CircuitState, CIRCUIT_STATE)
         self.add_input("pads", PadState, PAD_STATE)
         self.state_pub = self.create_publisher(MagneticState, MAGNETIC_STATE.name,
@@ -107,7 +108,10 @@ class EmSolverNode(Participant):
     def _diagnostics(self) -> tuple[int, str, dict[str, str]]:
         values = {**self.runtime.report(), "model": self.model.name,
                   "max_residual": f"{self.max_residual:.3e}", "unconverged": str(self.unconverged)}
-        return (1 if self.unconverged else 0), f"model {self.model.name}", values
+        recent = self._since("unconverged", self.unconverged)  # WARN for the last period only
+        if recent:
+            return 1, f"model {self.model.name}: {recent} unconverged solves", values
+        return 0, f"model {self.model.name}", values
 
 
 def main(args: list[str] | None = None) -> None:

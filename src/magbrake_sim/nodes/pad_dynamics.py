@@ -4,6 +4,10 @@ Tick n: ``PadMechanics.step`` from the state of tick n-1 with the magnetic state
 (force and moment at the currents and pose of tick n-1, /magbrake/em/state) and the actuator
 command of tick n-1, as ``Rig.step`` does. Publishes the pads' state, their poses on /tf
 (rail -> pad_k, at ``tf_rate_hz`` of simulation time) and their shapes as markers.
+
+Actuator commands are validated as the supply's (supply_circuit.CommandInput: limits in force
+when set, frame empty or ``rail``, stamps); the actuators are zeroed, and /diagnostics says
+ERROR, when the watchdog trips (real time, latest mode) or the clock faults.
 """
 from __future__ import annotations
 
@@ -69,7 +73,11 @@ class PadDynamicsNode(Participant):
         limit = self.p["max_actuator_force_n"]
         gate = CommandGate("actuator_force", -limit, limit, held=np.zeros(self.n),
                            length=self.n, frame=RAIL_FRAME)
-        self.command = CommandInput(self, gate, self.p, lambda m: m.force_n, "command")
+        self.safe = np.zeros(self.n)  # the actuators' safe state: no force
+        self.command = CommandInput(
+            self, gate, self.p, lambda m: m.force_n, "command",
+            limits=lambda p: (-p["max_actuator_force_n"], p["max_actuator_force_n"]),
+            safe=lambda: self.safe)
         self.subscribe_decoded(ActuatorCommand, ACTUATOR_COMMAND, self.command.offer)
         self.add_input("magnetic", MagneticState, MAGNETIC_STATE)
         self.pub = self.create_publisher(PadState, PAD_STATE.name, qos_of(PAD_STATE))
@@ -89,7 +97,7 @@ class PadDynamicsNode(Participant):
         return tick == 0 or (self.has("magnetic", tick - 1) and self.command.ready(tick))
 
     def compute(self, tick: int) -> list[tuple[Any, Any]]:
-        force = self.command.value(tick, np.zeros(self.n))
+        force = self.command.value(tick, self.safe)
         if tick > 0:
             loads = magnetic_from_msg(self.get("magnetic", tick - 1), self.n)
             self.state = self.mechanics.step(self.dt_ns * 1e-9, self.state, loads, force)
@@ -153,9 +161,8 @@ class PadDynamicsNode(Participant):
         self.markers_pub.publish(MarkerArray(markers=markers))
 
     def _diagnostics(self) -> tuple[int, str, dict[str, str]]:
-        values = {**self.runtime.report(), **self.command.diagnostics()}
-        rejected = self.command.gate.rejected_total
-        return (1 if rejected else 0), f"{rejected} commands rejected", values
+        level, message = self.command.status()
+        return level, message, {**self.runtime.report(), **self.command.diagnostics()}
 
 
 def main(args: list[str] | None = None) -> None:

@@ -62,4 +62,6 @@ def add_play_arguments(parser: argparse.ArgumentParser) -> None:
                         help="wait for ~/resume or ~/play_next before publishing")
     parser.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
                         help="before playing, wait up to S seconds until every topic matched")
+    parser.add_argument("--include-service-events", action="store_true",
+                        help="also play /<service>/_service_event topics (skipped by default)")
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress line")

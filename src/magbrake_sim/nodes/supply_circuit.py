@@ -19,8 +19,8 @@ controller. Commands are validated (limits, finiteness, frame, stamps); in real-
 watchdog switches the supply to ``safe_supply_voltage_v`` when valid commands stop arriving.
 The limits, the safe value, the stamp tolerances and the watchdog take effect when set
 (``ros2 param set``): a command in force that the new limits exclude is replaced by the safe
-value. Frames: ``header.frame_id`` empty or ``rail`` (:data:`COMMAND_FRAMES`); any other is
-rejected as ``wrong_frame``.
+value. Frames and stamps follow commands.py's rules: ``header.frame_id`` empty or ``rail``
+(any other is rejected as ``wrong_frame``), a zero stamp is "now, as received".
 """
 from __future__ import annotations
 
@@ -40,10 +40,7 @@ from .common import (DiagnosticsReporter, LifecycleParticipant, MessageRing, Par
 from .qos import qos_of
 from .topics import CIRCUIT_STATE, CLOCK_STATUS, MAGNETIC_STATE, RAIL_FRAME, SUPPLY_COMMAND
 
-__all__ = ["SupplyCircuitNode", "main", "COMMAND_PARAMS", "CommandInput", "COMMAND_FRAMES"]
-
-# header.frame_id a command may carry: none (the rail, implied) or the rail frame.
-COMMAND_FRAMES = ("", RAIL_FRAME)
+__all__ = ["SupplyCircuitNode", "main", "COMMAND_PARAMS", "CommandInput"]
 
 KELVIN_OFFSET = 273.15  # the core works in °C, the messages in K
 ERROR_LOG_THROTTLE_S = 2.0
@@ -152,13 +149,12 @@ class CommandInput:
     def offer(self, msg: Any) -> None:
         node, gate = self.node, self.gate
         stamp_ns = time_ns_of(msg.header.stamp)
-        # The rig's time: the newest tick the clock opened (what /clock says).
-        now_ns = node.t_ns(max(node.opened_tick, node.done_tick, 0))
         values = np.asarray(self.values_of(msg), dtype=float).ravel()
-        frame = msg.header.frame_id
-        # An empty frame is the rail's; any other frame than these is refused.
-        frame = gate.frame if frame in COMMAND_FRAMES and gate.frame is not None else frame
-        reason = gate.offer(values, frame, stamp_ns, now_ns)
+        # Stamps are judged against the tick computed last and, for the future, the newest
+        # tick the clock opened (what /clock announced): commands.py's stamp rule.
+        reason = gate.offer(values, msg.header.frame_id, stamp_ns,
+                            node.t_ns(max(node.done_tick, 0)),
+                            node.t_ns(max(node.opened_tick, node.done_tick, 0)))
         if reason is None:
             if self.watchdog.tripped:
                 node.get_logger().info(f"valid {gate.name} command again: leaving the safe state")
@@ -278,7 +274,9 @@ class SupplyCircuitNode(LifecycleParticipant):
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: State) -> TransitionCallbackReturn:
-        self._de_energise("cleaned up (unconfigured)")
+        # Unconfigured forgets the command in force: arming again starts from the safe value.
+        self.command.gate.held = self.safe.copy()
+        self._de_energise("cleaned up (unconfigured; the command in force is forgotten)")
         return super().on_cleanup(state)
 
     def on_shutdown(self, state: State) -> TransitionCallbackReturn:
@@ -308,7 +306,8 @@ class SupplyCircuitNode(LifecycleParticipant):
                 nparray(mag.incremental_inductance_h), nparray(mag.motional_emf_v))
         supply = self.circuit.supply_current(self.j)
         msg = self.messages.at(
-            tick, tick=tick, supply_voltage_v=self.circuit.effective_supply_voltage(voltage, supply),
+            tick, tick=tick,
+            supply_voltage_v=self.circuit.effective_supply_voltage(voltage, supply),
             ammeter_current_a=supply, pad_current_a=farray(self.circuit.pad_currents(self.j)),
             winding_temperature_k=farray(self.temperature_C + KELVIN_OFFSET),
             winding_resistance_ohm=farray(self.circuit.resistance_ohm(self.temperature_C)))

@@ -73,7 +73,8 @@ ACTUATOR_COMMAND: Final = TopicSpec(
     "/magbrake/command/actuator_force", "magbrake_msgs/msg/ActuatorCommand", RELIABLE_COMMAND)
 # What the real rig's acquisition publishes (emulated instruments).
 INSTRUMENT_READINGS: Final = TopicSpec(
-    "/magbrake/instruments/readings", "magbrake_msgs/msg/InstrumentReadings", SENSOR_DATA)
+    "/magbrake/instruments/readings", "magbrake_msgs/msg/InstrumentReadings",
+    QoSSpec("readings", "reliable", "volatile", 100))  # any reader; 0.1 s of samples at 1 kHz
 # Standard topics.
 DIAGNOSTICS: Final = TopicSpec(
     "/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", RELIABLE_COMMAND)

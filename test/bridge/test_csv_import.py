@@ -122,3 +122,139 @@ def test_command_line(tmp_path, capsys) -> None:
     assert "wrote 3 messages" in capsys.readouterr().out
     assert main(args) == 1  # second time: the bag exists
     assert "exists already, not overwriting" in capsys.readouterr().err
+
+
+# -- delimiters, decimal commas, encodings, comments ----------------------------------------
+
+GERMAN = "Zeit_ms;Strom_A;Kraft_kN\n0;50,25;0,5\n1;50,5;0,625\n2,5;51;1,0\n"
+
+
+def german(current_column: str = "Strom_A") -> CsvMapping:
+    return CsvMapping(time_column="Zeit_ms", time_unit="ms", pads=2, fields={
+        "ammeter_current_a": ColumnMap([current_column], "A"),
+        "load_cell_force_n": ColumnMap(["Kraft_kN"], "kN")})
+
+
+def read_readings(path: Path) -> list[tuple[int, object]]:
+    with open_bag(path) as bag:
+        return [(t, bag.deserialize(raw, c.msgtype)) for c, t, raw in bag.messages()]
+
+
+def assert_german_values(path: Path) -> None:
+    msgs = read_readings(path)
+    assert [t for t, _ in msgs] == [0, 1_000_000, 2_500_000]
+    assert [m.ammeter_current_a for _, m in msgs] == [50.25, 50.5, 51.0]
+    assert [m.load_cell_force_n[0] for _, m in msgs] == [500.0, 625.0, 1000.0]
+
+
+@pytest.mark.parametrize("delimiter", [None, ";"], ids=["sniffed", "given"])
+def test_semicolons_and_decimal_commas(tmp_path, delimiter) -> None:
+    csv = tmp_path / "pruefstand.csv"
+    csv.write_text(GERMAN, encoding="utf-8")
+    import_csv(csv, tmp_path / "bag", german(), delimiter=delimiter, decimal=",")
+    assert_german_values(tmp_path / "bag")
+
+
+def test_decimal_comma_without_the_option_is_named(tmp_path) -> None:
+    csv = tmp_path / "pruefstand.csv"
+    csv.write_text(GERMAN, encoding="utf-8")
+    with pytest.raises(CsvImportError, match=r"pruefstand\.csv: line 4, column 'Zeit_ms': not a "
+                                             r"number \('2,5'\); for decimal commas give "
+                                             r"--decimal ,"):
+        import_csv(csv, tmp_path / "bag", german())
+    csv.write_text(GERMAN.replace("50,5", "1.050,5"), encoding="utf-8")
+    with pytest.raises(CsvImportError, match=r"line 3, column 'Strom_A': not a number "
+                                             r"\('1\.050,5'\); with --decimal , a '\.'"):
+        import_csv(csv, tmp_path / "bag", german(), decimal=",")
+
+
+def test_delimiter_that_splits_header_and_rows_alike(tmp_path) -> None:
+    """A comma in a column name: ',' and ';' both split the header in two; only ';' the rows."""
+    csv = tmp_path / "acq.csv"
+    csv.write_text("t_ms;Strom, DC\n0;50.5\n1;51.5\n")
+    import_csv(csv, tmp_path / "bag", CsvMapping(time_column="t_ms", time_unit="ms", fields={
+        "ammeter_current_a": ColumnMap(["Strom, DC"], "A")}))
+    assert [m.ammeter_current_a for _, m in read_readings(tmp_path / "bag")] == [50.5, 51.5]
+
+
+def test_tab_delimited(tmp_path) -> None:
+    csv = tmp_path / "acq.tsv"
+    csv.write_text(GERMAN.replace(";", "\t").replace(",", "."), encoding="utf-8")
+    import_csv(csv, tmp_path / "sniffed", german())
+    assert_german_values(tmp_path / "sniffed")
+    import_csv(csv, tmp_path / "given", german(), delimiter="\t")
+    assert_german_values(tmp_path / "given")
+
+
+UMLAUT = GERMAN.replace("Strom_A", "Strom_Ä")  # a header only right if decoded right
+
+
+@pytest.mark.parametrize(("encoded", "forced"), [
+    ("\ufeff".encode("utf-8") + UMLAUT.encode("utf-8"), None),
+    (UMLAUT.encode("utf-16"), None),  # with BOM, native order
+    ("\ufeff".encode("utf-16-be") + UMLAUT.encode("utf-16-be"), None),
+    (UMLAUT.encode("utf-16-le"), None),  # no BOM: recognised by the zero bytes
+    (UMLAUT.encode("cp1252"), "cp1252"),
+    ("\ufeff".encode("utf-8") + UMLAUT.encode("utf-8"), "utf-8"),  # forced, BOM still dropped
+], ids=["utf8-bom", "utf16-bom", "utf16be-bom", "utf16le-no-bom", "cp1252-forced",
+        "utf8-forced-bom"])
+def test_encodings(tmp_path, encoded, forced) -> None:
+    csv = tmp_path / "acq.csv"
+    csv.write_bytes(encoded)
+    import_csv(csv, tmp_path / "bag", german("Strom_Ä"), decimal=",", encoding=forced)
+    assert_german_values(tmp_path / "bag")
+
+
+def test_undecodable_text_names_the_option(tmp_path) -> None:
+    csv = tmp_path / "acq.csv"
+    csv.write_bytes(UMLAUT.encode("cp1252"))
+    with pytest.raises(CsvImportError, match=r"acq\.csv: not utf-8 text \(byte 0xc4 at offset "
+                                             r"\d+\); give its encoding with --encoding"):
+        import_csv(csv, tmp_path / "bag", german(), decimal=",")
+    with pytest.raises(CsvImportError, match=r"acq\.csv: unknown encoding 'klingon'"):
+        import_csv(csv, tmp_path / "bag", german(), encoding="klingon")
+
+
+def test_comment_lines_before_the_header(tmp_path) -> None:
+    csv = tmp_path / "acq.csv"
+    csv.write_text("# Pruefstand 3, Magnetschienenbremse\n# operator: \"K. M.\", 2 pads\n\n"
+                   + GERMAN.replace("\n1;", "\n# pause\n1;"), encoding="utf-8")
+    import_csv(csv, tmp_path / "bag", german(), decimal=",")
+    assert_german_values(tmp_path / "bag")
+    csv.write_text(csv.read_text().replace("51;", "x;"), encoding="utf-8")
+    with pytest.raises(CsvImportError, match=r"acq\.csv: line 8, column 'Strom_A': not a number "
+                                             r"\('x'\)\.$"):  # numbered as in the file
+        import_csv(csv, tmp_path / "bag2", german(), decimal=",")
+
+
+def test_commented_out_header_and_unknown_delimiter(tmp_path) -> None:
+    csv = tmp_path / "acq.csv"
+    csv.write_text("# t_ms,I\n0,1\n1,2\n")
+    with pytest.raises(CsvImportError, match=r"acq\.csv: column 't_ms' \(mapped to time\) not "
+                                             r"found; the header has: 0, 1\. \(the first line "
+                                             r"holds numbers: is the header missing, or "
+                                             r"commented out by '#'\?\)"):
+        import_csv(csv, tmp_path / "bag", mapping())
+    csv.write_text("t_ms I\n0 1\n")
+    with pytest.raises(CsvImportError, match=r"acq\.csv: cannot tell the delimiter \(tried ',', "
+                                             r"';', tab: none splits the header\); give it with "
+                                             r"--delimiter"):
+        import_csv(csv, tmp_path / "bag", mapping())
+
+
+def test_command_line_options_and_missing_parent_folders(tmp_path, capsys) -> None:
+    csv = tmp_path / "pruefstand.csv"
+    csv.write_bytes(GERMAN.encode("utf-16"))
+    out = tmp_path / "a" / "b" / "c"
+    args = ["bag", "import-csv", str(csv), "--out", str(out), "--delimiter", ";", "--decimal",
+            ",", "--time-column", "Zeit_ms", "--time-unit", "ms", "--pads", "2",
+            "--column", "ammeter_current_a=Strom_A", "--column", "load_cell_force_n=Kraft_kN:kN"]
+    assert main(args) == 0
+    assert "wrote 3 messages" in capsys.readouterr().out
+    assert_german_values(out)
+    assert main(args) == 1  # never overwritten
+    assert "c exists already, not overwriting" in capsys.readouterr().err
+    assert main([*args[:4], str(tmp_path / "tab"), "--delimiter", "tab", *args[7:]]) == 1
+    err = capsys.readouterr().err  # a tab is not this file's delimiter: the header is one column
+    assert err.count("\n") == 1 and "column 'Zeit_ms' (mapped to time) not found" in err
+    assert not (tmp_path / "tab").exists() and not (tmp_path / "tab.partial").exists()

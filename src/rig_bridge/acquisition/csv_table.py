@@ -81,12 +81,10 @@ def _decode(path: Path, encoding: str | None) -> str:
             f"{path}: not {exc.encoding} text (byte 0x{data[exc.start]:02x} at offset "
             f"{exc.start}); give its encoding with --encoding (e.g. cp1252, latin-1, "
             "utf-16).") from None
-    return text.removeprefix("\ufeff")  # a BOM left by a forced encoding
+    return text.removeprefix("\ufeff")  # UTF-8's BOM, or one left by a forced encoding
 
 
 def _detect_encoding(data: bytes) -> str:
-    if data.startswith(codecs.BOM_UTF8):
-        return "utf-8-sig"
     if data.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
         return "utf-16"  # the BOM tells the byte order
     head = data[:2]

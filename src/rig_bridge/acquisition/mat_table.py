@@ -45,7 +45,7 @@ def read_mat_table(path: Path, wanted: dict[str, str]) -> Table:
         if col in candidates and col not in vectors:
             raise AcquisitionError(
                 f"{path}: {col!r} is {_describe(candidates[col])}, not a vector of samples.")
-    check_columns(path, wanted, sorted(vectors), what="variable")
+    check_columns(path, wanted, list(vectors), what="variable")
     return Table(path, {col: np.asarray(vectors[col], dtype=np.float64).ravel()
                         for col in wanted})
 

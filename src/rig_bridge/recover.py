@@ -21,6 +21,8 @@ from .writer import PARTIAL_SUFFIX, BagWriter
 
 __all__ = ["RecoveryReport", "find_mcap", "recover"]
 
+_MAGIC = b"\x89MCAP0\r\n"  # the first 8 bytes of every MCAP file
+
 
 class RecoveryReport(NamedTuple):
     source: Path
@@ -38,9 +40,11 @@ def find_mcap(path: Path) -> Path:
     if not path.is_dir():
         raise BagError(f"{path}: no such file or folder.")
     found = sorted(path.glob("*.mcap")) or sorted(path.glob("*/*.mcap"))
-    if len(found) != 1:
-        what = "no MCAP file" if not found else f"{len(found)} MCAP files"
-        raise BagError(f"{path}: expected one MCAP file to recover, found {what}.")
+    if not found:
+        raise BagError(f"{path}: no MCAP file to recover.")
+    if len(found) > 1:
+        raise BagError(f"{path}: {len(found)} MCAP files (a split bag); recover rebuilds one "
+                       f"file at a time: `magbrake bag recover {found[0]}`.")
     return found[0]
 
 
@@ -64,6 +68,10 @@ def recover(source: Path | str, destination: Path | str | None = None) -> Recove
     complete = False
     total = mcap_path.stat().st_size
     store = get_typestore(Stores.EMPTY)
+    with mcap_path.open("rb") as f:
+        if f.read(len(_MAGIC)) != _MAGIC:
+            raise BagError(f"{mcap_path}: not an MCAP file (it does not start with the MCAP "
+                           "magic); nothing to recover.")
     with mcap_path.open("rb") as f, BagWriter(dest, typestore=store, partial_suffix=".recovering") as out:
         reader = StreamReader(f, skip_magic=False, validate_crcs=False)
         good_offset = 8
@@ -76,7 +84,8 @@ def recover(source: Path | str, destination: Path | str | None = None) -> Recove
                 elif isinstance(record, Message):
                     channel = channels.get(record.channel_id)
                     if channel is None:
-                        raise BagError(f"{mcap_path}: message on undeclared channel {record.channel_id}.")
+                        raise BagError(f"{mcap_path}: message on undeclared channel "
+                                       f"{record.channel_id}.")
                     _ensure_topic(out, store, channel, schemas, mcap_path)
                     out.write(channel.topic, record.log_time, record.data)
                     count += 1

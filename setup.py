@@ -23,6 +23,7 @@ CONSOLE_SCRIPTS = [
     "rig_sensors = magbrake_sim.nodes.rig_sensors:main",
     "test_sequence = magbrake_sim.nodes.test_sequence:main",
     "current_controller = magbrake_sim.nodes.controller:main",
+    "realtime_rig = magbrake_sim.nodes.realtime_rig:main",
     "rig = magbrake_sim.nodes.rig:main",
 ]
 

@@ -45,6 +45,43 @@ pad_dynamics:
     pad_spacing_m: 0.2              # display only (/tf, markers)
     tf_rate_hz: 50.0
 
+# The single-node real-time layout (`rig --mode realtime`): the coupled rig stepped in one node;
+# command limits and instruments as in the graph's nodes above and below.
+realtime_rig:
+  ros__parameters:
+    dt_s: 0.001                     # tick [s]: 1 kHz
+    rate_factor: 1.0                # simulated s per wall-clock s
+    end_time_s: -1.0                # -1: until stopped; 0: the rig configuration's duration
+    sequence: false                 # true: the rig's own test sequence; false: external commands
+    overrun_policy: catch_up        # catch_up | slow_down | fault
+    overrun_error_fraction: 0.01    # ERROR on /diagnostics above this fraction of overrun ticks
+    realtime_priority: 50           # SCHED_FIFO priority (a warning if not permitted); 0: normal
+    min_supply_voltage_v: -60.0     # command limits [V]
+    max_supply_voltage_v: 60.0
+    safe_supply_voltage_v: 0.0      # safe state [V]
+    max_actuator_force_n: 50000.0   # command limit, either direction [N]
+    command_max_age_s: 0.5
+    command_future_tolerance_s: 0.001
+    watchdog_timeout_s: 0.5         # after a first valid command; 0 disables
+    sample_rate_hz: 1000.0
+    seed: 1
+    ammeter:
+      noise_std_a: 0.01
+      resolution_a: 0.001
+      bandwidth_hz: 1000.0
+    supply_voltage:
+      noise_std_v: 0.005
+      resolution_v: 0.001
+      bandwidth_hz: 1000.0
+    load_cell:
+      noise_std_n: 2.0
+      resolution_n: 0.5
+      bandwidth_hz: 500.0
+    displacement:
+      noise_std_m: 2.0e-6
+      resolution_m: 1.0e-6
+      bandwidth_hz: 200.0
+
 rig_sensors:
   ros__parameters:
     sample_rate_hz: 1000.0

@@ -25,7 +25,6 @@ from __future__ import annotations
 import ctypes
 import math
 import os
-import signal
 import sys
 import threading
 import time
@@ -287,7 +286,13 @@ class RealtimeRigNode(LifecycleNode):
         if self.p["autostart"]:
             self.trigger_configure()
             self.trigger_activate()
-            self.start()
+            # Start from the executor's first turn: the process's start-up work (gc.freeze's
+            # full collection among it) must not fall into the first ticks.
+            self._autostart_timer = self.create_timer(0.0, self._autostart, clock=steady)
+
+    def _autostart(self) -> None:
+        self.destroy_timer(self._autostart_timer)
+        self.start()
 
     # -- lifecycle: arm / disarm ---------------------------------------------------------
     def _disarm(self, why: str) -> None:
@@ -492,10 +497,10 @@ class RealtimeRigNode(LifecycleNode):
         finished = self.sequence_enabled and self.p["stop_when_finished"] and \
             self.rig.sequence.finished
         if (self.end_tick is not None and tick >= self.end_tick) or finished:
-            self._disarm("")
+            self._disarm("finished")
             self._set_state(ClockStatus.STATE_FINISHED, f"finished at t = "
-                            f"{tick * self.dt_ns * 1e-9:.6f} s (tick {tick}), "
-                            f"{self.schedule.overruns} overruns")
+                            f"{tick * self.dt_ns * 1e-9:.6f} s (tick {tick}): "
+                            f"{self.schedule.summary(tick, time.monotonic())}")
         elif self.step_target is not None and tick >= self.step_target:
             self.step_target = None
             self._set_state(ClockStatus.STATE_PAUSED, f"paused at tick {tick} (step done)")
@@ -618,10 +623,11 @@ class RealtimeRigNode(LifecycleNode):
         rejected = self.supply.window_rejected + self.actuator.window_rejected
         self.supply.window_rejected = self.actuator.window_rejected = 0
         state = STATE_NAMES.get(self.run_state, str(self.run_state))
-        values = {"state": state, "armed": str(self.armed), **self.runtime.report(),
+        values = {"state": state, "armed": str(self.armed), "tick": str(tick),
+                  **self.runtime.report(),
                   "sim_time_s": f"{tick * self.dt_ns * 1e-9:.6f}",
                   "wall_time_s": f"{time.time():.6f}",
-                  "rate_factor": f"{self.p['rate_factor']:g}",
+                  "dt_s": f"{self.p['dt_s']:g}", "rate_factor": f"{self.p['rate_factor']:g}",
                   "achieved_rate_factor": f"{rate:.4f}",
                   "overruns": str(self.schedule.overruns),
                   "recent_overruns": str(window.overruns), "recent_ticks": str(window.ticks),
@@ -664,30 +670,24 @@ class RealtimeRigNode(LifecycleNode):
 
 def main(args: list[str] | None = None) -> None:
     """Run the node until Ctrl-C / SIGTERM, then leave the supply de-energised and exit 0."""
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
+    from .common import (SHUTDOWN, freeze_heap, init_without_signal_handlers, make_executor,
+                         single_thread_blas, spin_until_shutdown)
 
-    from .common import freeze_heap, make_executor, single_thread_blas
-
-    stop = threading.Event()
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    node = None
-    try:
+    with init_without_signal_handlers(args):
         single_thread_blas()
         sys.setswitchinterval(5e-4)  # the tick thread waits at most this for the interpreter
-        node = RealtimeRigNode()
-        executor = make_executor()
-        executor.add_node(node)
-        freeze_heap()
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    finally:
+        node = None if SHUTDOWN.requested else RealtimeRigNode()
         if node is not None:
-            node.close("interrupted" if stop.is_set() else "stopped")
-            node.destroy_node()
-        rclpy.try_shutdown()
+            executor = make_executor()
+            executor.add_node(node)
+            freeze_heap()
+            try:
+                spin_until_shutdown(executor)
+            finally:
+                node.close("interrupted" if SHUTDOWN.requested else "stopped")
+                executor.shutdown()
+                node.destroy_node()
+    SHUTDOWN.restore()
 
 
 if __name__ == "__main__":

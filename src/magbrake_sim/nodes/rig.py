@@ -1,5 +1,14 @@
-"""``rig``: start the whole graph from one parameter file (config/rig.params.yaml, which names
-the rig configuration), each node in its own process (default) or all in one process.
+"""``rig``: start the emulated rig from one parameter file (config/rig.params.yaml, which names
+the rig configuration), in one of two layouts:
+
+- ``graph`` (lockstep's only layout): one node per sub-model (clock, supply circuit, EM solver,
+  pad dynamics, sensors, test sequence) exchanging each tick over DDS, each in its own process
+  (default) or all in one process (``--one-process``): deterministic, distributable,
+  inspectable topic by topic;
+- ``single`` (real time's default): the ``realtime_rig`` node steps the coupled rig itself on the
+  wall clock and only commands and readings cross DDS: 1 kHz with bounded latency for a
+  controller in another process (benchmarks/results_nodes.md). ``--layout graph`` runs the
+  graph in real time instead.
 
 With ``--out DIR`` a recorder takes part in the lockstep exchange and, when the clock finishes,
 writes timeseries.csv, summary.json and plot.png as ``magbrake simulate`` does. Ctrl-C (SIGINT
@@ -30,6 +39,8 @@ NODES = {  # executable name -> (module, node class)
     "rig_sensors": ("magbrake_sim.nodes.rig_sensors", "RigSensorsNode"),
     "test_sequence": ("magbrake_sim.nodes.test_sequence", "TestSequenceNode"),
 }
+REALTIME_RIG = ("realtime_rig", "magbrake_sim.nodes.realtime_rig", "RealtimeRigNode")
+LAYOUTS = ("single", "graph")
 STOP_TIMEOUT_S = 10.0  # a child that has not exited this long after SIGINT is killed
 _PR_SET_PDEATHSIG = 1
 
@@ -58,8 +69,19 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--config", default=None, help="rig configuration YAML (overrides "
                    "config_file of the parameter file)")
     p.add_argument("--one-process", action="store_true", help="all nodes in this process")
-    p.add_argument("--mode", choices=["lockstep", "realtime"], default=None)
-    p.add_argument("--rate-factor", type=float, default=None, help="real-time rate factor")
+    p.add_argument("--mode", choices=["lockstep", "realtime"], default=None,
+                   help="lockstep: every tick as fast as the graph computes it, deterministic "
+                   "(default); realtime: ticks paced to wall-clock time / rate factor, for "
+                   "hardware in the loop")
+    p.add_argument("--layout", choices=LAYOUTS, default=None,
+                   help="real time: single (default: one node steps the coupled rig; 1 kHz "
+                   "with bounded latency) or graph (one node per sub-model, as in lockstep); "
+                   "lockstep: graph only")
+    p.add_argument("--rate-factor", type=float, default=None,
+                   help="real time: simulated seconds per wall-clock second [1]")
+    p.add_argument("--realtime-priority", type=int, default=None,
+                   help="single layout: SCHED_FIFO priority of the rig process (1-99, 0 = "
+                   "normal scheduling; default from the parameter file)")
     p.add_argument("--dt", type=float, default=None, help="tick length [s]")
     p.add_argument("--duration", type=float, default=None, help="simulation end time [s]")
     p.add_argument("--lookahead", type=int, default=None, help="ticks the clock keeps open "
@@ -83,23 +105,44 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     return p
 
 
+def layout_of(args: argparse.Namespace) -> str:
+    """The layout a command line asks for (see the module docstring)."""
+    realtime = args.mode == "realtime"
+    layout = args.layout or ("single" if realtime else "graph")
+    if layout == "single" and not realtime:
+        raise SystemExit("rig: --layout single runs in real time only (add --mode realtime)")
+    return layout
+
+
 def _overrides(args: argparse.Namespace, participants: list[str]) -> dict[str, dict[str, Any]]:
     """Per-node parameter overrides from the command line. They go into a second parameter
     file: a node's own section of the first file would win over ``-p`` (a wildcard)."""
     nodes: dict[str, dict[str, Any]] = {"clock": {"participants": participants}}
     if args.config:
-        for name in [*NODES, "current_controller"]:
+        for name in [*NODES, REALTIME_RIG[0], "current_controller"]:
             nodes.setdefault(name, {})["config_file"] = str(Path(args.config).resolve())
+    realtime_rig = nodes.setdefault(REALTIME_RIG[0], {})
     for key, value in (("mode", args.mode), ("rate_factor", args.rate_factor),
                        ("dt_s", args.dt), ("end_time_s", args.duration)):
         if value is not None:
             nodes["clock"][key] = float(value) if key != "mode" else value
+            if key != "mode":
+                realtime_rig[key] = float(value)
+    # The single layout runs the test sequence in process unless an external controller
+    # commands the rig; without --duration it runs to the sequence's end, or for ever.
+    realtime_rig["sequence"] = not args.no_sequence
+    if args.duration is None:
+        realtime_rig["end_time_s"] = -1.0 if args.no_sequence else 0.0
+    if args.realtime_priority is not None:
+        realtime_rig["realtime_priority"] = int(args.realtime_priority)
     if args.lookahead is not None:
         nodes["clock"]["lookahead_ticks"] = int(args.lookahead)
     if args.keep_running:
         nodes["clock"]["stop_when_finished"] = False
+        realtime_rig["stop_when_finished"] = False
     if args.model:
         nodes.setdefault("em_solver", {})["model"] = args.model
+        realtime_rig["model"] = args.model
     if args.no_sequence:
         for name in ("supply_circuit", "pad_dynamics"):
             nodes.setdefault(name, {})["command_mode"] = "latest"
@@ -167,61 +210,91 @@ def _stop(children: list[subprocess.Popen]) -> None:
             child.wait()
 
 
+EXIT_INTERRUPTED = 130  # stopped by Ctrl-C / SIGTERM before the run finished
+EXIT_FAULT = 2  # the clock (or the real-time rig) faulted: the supply was left de-energised
+EXIT_NODE_DIED = 1  # a node process exited on its own
+
+
 def run(args: argparse.Namespace) -> int:
-    """Start the graph; returns when the clock finished or on Ctrl-C."""
+    """Start the rig; returns when it finished (0), faulted (2), a node died (1) or on
+    Ctrl-C / SIGTERM (130)."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
     from .clock import DEFAULT_PARTICIPANTS
-    from .common import EXECUTOR_ENV, freeze_heap, make_executor, single_thread_blas
+    from .common import (EXECUTOR_ENV, SHUTDOWN, freeze_heap, init_without_signal_handlers,
+                         make_executor, single_thread_blas)
 
-    names = [n for n in NODES if n not in args.without]
+    layout = layout_of(args)
+    if layout == "single":
+        if args.out:
+            raise SystemExit("rig: --out records the graph layout; in the single layout record "
+                             "with `magbrake bag record --use-sim-time --out DIR` beside it, or "
+                             "add --layout graph")
+        if args.without:
+            raise SystemExit("rig: --without applies to the graph layout (--layout graph)")
+        programs = {REALTIME_RIG[0]: REALTIME_RIG[1:]}
+    else:
+        programs = {n: NODES[n] for n in NODES if n not in args.without}
     participants = list(DEFAULT_PARTICIPANTS)  # a node run elsewhere (--without) still takes part
     if args.out:
         participants.append("recorder")
     tmpdir = tempfile.mkdtemp(prefix="magbrake_rig-")
     ros = _ros_args(args, participants, tmpdir)
-    children: list[subprocess.Popen] = []
-    # SIGTERM behaves as Ctrl-C, so that the children are stopped the same way.
-    previous = signal.signal(signal.SIGTERM, lambda *_: os.kill(os.getpid(), signal.SIGINT))
+    children: dict[str, subprocess.Popen] = {}
+    nodes: list[Any] = []
     try:
-        with rclpy.init(args=["magbrake_rig", *ros]):
-            single_thread_blas()  # the launcher (and every node with --one-process)
-            executor = make_executor(args.executor)
-            nodes: list[Any] = []
-            if args.one_process:
-                for name in names:
-                    module, cls = NODES[name]
-                    nodes.append(getattr(importlib.import_module(module), cls)())
-            else:
-                env = dict(os.environ)
-                if args.executor:
-                    env[EXECUTOR_ENV] = args.executor
-                for name in names:
-                    children.append(subprocess.Popen(
-                        [sys.executable, "-m", NODES[name][0], *ros], env=env,
-                        preexec_fn=_die_with_parent))
-            watcher = _Watcher(args, ros)
-            nodes.append(watcher.node)
-            if watcher.recorder is not None:
-                nodes.append(watcher.recorder)
-            for node in nodes:
-                executor.add_node(node)
-            freeze_heap()
-            while not watcher.finished and rclpy.ok():
-                executor.spin_once(timeout_sec=0.2)
-                dead = [c for c in children if c.poll() is not None]
-                if dead:
-                    print(f"rig: a node exited (code {dead[0].returncode}): stopping",
+        with init_without_signal_handlers(["magbrake_rig", *ros]):
+            try:
+                single_thread_blas()  # the launcher (and every node with --one-process)
+                executor = make_executor(args.executor)
+                if args.one_process:
+                    for module, cls in programs.values():
+                        nodes.append(getattr(importlib.import_module(module), cls)())
+                else:
+                    env = dict(os.environ)
+                    if args.executor:
+                        env[EXECUTOR_ENV] = args.executor
+                    for name, (module, _) in programs.items():
+                        children[name] = subprocess.Popen(
+                            [sys.executable, "-m", module, *ros], env=env,
+                            preexec_fn=_die_with_parent)
+                watcher = _Watcher(args, ros)
+                nodes.append(watcher.node)
+                if watcher.recorder is not None:
+                    nodes.append(watcher.recorder)
+                for node in nodes:
+                    executor.add_node(node)
+                freeze_heap()
+                while not watcher.finished and not watcher.fault and rclpy.ok() and \
+                        not SHUTDOWN.requested:
+                    executor.spin_once(timeout_sec=0.2)
+                    dead = [(name, c.returncode) for name, c in children.items()
+                            if c.poll() is not None]
+                    if dead:
+                        print("rig: " + ", ".join(f"node {name} exited (code {code})"
+                                                  for name, code in dead) + ": stopping",
+                              file=sys.stderr)
+                        return EXIT_NODE_DIED
+                if SHUTDOWN.requested or not rclpy.ok():
+                    print("rig: interrupted: stopping every node", file=sys.stderr)
+                    return EXIT_INTERRUPTED
+                if watcher.fault:
+                    print(f"rig: fault: {watcher.fault}; the supply is de-energised",
                           file=sys.stderr)
-                    return 1
-            watcher.write()
-            return 0
+                    return EXIT_FAULT
+                watcher.write()
+                return 0
+            finally:
+                for node in nodes:  # before the context goes: nothing publishes after it
+                    close = getattr(node, "close", None)
+                    if close is not None:
+                        close("stopped by the launcher")
+                    node.destroy_node()
     except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
+        return EXIT_INTERRUPTED
     finally:
-        _stop(children)
-        signal.signal(signal.SIGTERM, previous)
+        _stop(list(children.values()))
         shutil.rmtree(tmpdir, ignore_errors=True)
 
 
@@ -243,6 +316,8 @@ class _Watcher:
         self.clock_status: Any = None
         self.node = Node("rig_launcher")
         self._finished_state = ClockStatus.STATE_FINISHED
+        self._fault_state = getattr(ClockStatus, "STATE_FAULT", 4)
+        self.fault = ""
         self.node.create_subscription(ClockStatus, CLOCK_STATUS.name, self._on_status,
                                       qos_of(CLOCK_STATUS))
         self.recorder = None
@@ -268,6 +343,8 @@ class _Watcher:
         self.clock_status = msg
         if msg.state == self._finished_state:
             self.finished = True
+        elif msg.state == self._fault_state:
+            self.fault = getattr(msg, "fault", "") or "the clock reported a fault"
 
     def write(self) -> None:
         if self.recorder is not None and self.args.out:

@@ -133,3 +133,12 @@ class TickSchedule:
         wall = now_s - self.start_wall_s
         ticks = tick - self.start_tick + 1
         return ticks * self.dt_s / wall if wall > 0 and ticks > 0 else 0.0
+
+    def summary(self, tick: int, now_s: float) -> str:
+        """One line: achieved rate factor, overruns, latency percentiles."""
+        p50, p99 = self.latency.percentiles_s(0.5, 0.99)
+        ticks = tick - self.start_tick + 1
+        return (f"rate factor {self.achieved_rate_factor(tick, now_s):.4f} of "
+                f"{self.rate_factor:g}, {self.overruns} overruns in {ticks} ticks, latency "
+                f"p50 {1e3 * p50:.3f} ms, p99 {1e3 * p99:.3f} ms, max "
+                f"{1e3 * self.latency.max_s:.3f} ms")

@@ -1,0 +1,131 @@
+"""Hardware in the loop: an external controller process (benchmarks/hil_controller.py: plain
+rclpy, no magbrake code) closes a current loop at 1 kHz against the real-time rig, 10 pads,
+default model, and reports what it sees: readings per second, command-to-reading latency
+(publishing a command to receiving the first circuit state with that command in force) and
+reading latency (from the reading's due time on the rig's schedule to its arrival); the rig's
+overruns per 1000 ticks and achieved rate factor come from its /diagnostics.
+
+    .venv/bin/python benchmarks/bench_hil.py [--layouts single,graph,graph-one-process]
+        [--rounds 3] [--duration 20] [--hog 0] [--priority 50]
+
+Layouts, alternated within each round so that the shared machine's load affects them alike:
+``single`` (``rig --mode realtime --no-sequence``: the default real-time layout, one node steps
+the coupled rig), ``graph`` (``--layout graph``: one process per node) and
+``graph-one-process`` (``--layout graph --one-process``: the nodes composed in one process,
+one executor). ``--hog N`` runs N busy-loop processes beside (a CPU hog per core: 2).
+``--priority`` is the single layout's SCHED_FIFO priority (0: normal scheduling); the
+controller runs at normal priority unless ``--controller-priority`` is given (chrt).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+DOMAIN_ID = 88  # apart from the test suites' and bench_nodes' domains
+LAYOUTS = {
+    "single": ["--mode", "realtime", "--no-sequence"],
+    "graph": ["--mode", "realtime", "--no-sequence", "--layout", "graph"],
+    "graph-one-process": ["--mode", "realtime", "--no-sequence", "--layout", "graph",
+                          "--one-process"],
+}
+STOP_TIMEOUT_S = 20.0
+
+
+def _hog() -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-c", "while True: pass"],
+                            start_new_session=True)
+
+
+def _stop_group(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGINT)
+        except ProcessLookupError:
+            return
+    try:
+        proc.wait(timeout=STOP_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+def run_case(layout: str, duration_s: float, priority: int, controller_priority: int,
+             workdir: Path, model: str | None) -> dict:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    rig_args = [sys.executable, "-m", "magbrake_sim.nodes.rig", "--quiet", *LAYOUTS[layout],
+                "--realtime-priority", str(priority)]
+    if model:
+        rig_args += ["--model", model]
+    log = open(workdir / f"rig_{layout}.log", "w")
+    rig = subprocess.Popen(rig_args, env=env, cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
+                           start_new_session=True)
+    out = workdir / f"controller_{layout}.json"
+    controller = [sys.executable, str(REPO / "benchmarks" / "hil_controller.py"),
+                  "--duration", str(duration_s), "--out", str(out)]
+    if controller_priority > 0:
+        controller = ["chrt", "-f", str(controller_priority), *controller]
+    try:
+        subprocess.run(controller, env=env, cwd=REPO, timeout=duration_s + 180, check=True)
+    finally:
+        _stop_group(rig)
+        log.close()
+    return json.loads(out.read_text())
+
+
+def _row(layout: str, s: dict) -> str:
+    c, r = s["command_to_reading"], s["reading_latency"]
+    ticks = s.get("rig_ticks_measured") or 0
+    overruns = s.get("rig_overruns_measured")
+    per_1000 = f"{1000 * overruns / ticks:.1f}" if ticks and overruns is not None else "-"
+
+    def fmt(value: float | None) -> str:
+        return "-" if value is None else f"{value:.3f}"
+    return (f"| {layout} | {s['readings_per_s']:.1f} | "
+            f"{fmt(s.get('rig_achieved_rate_factor'))} | {per_1000} | {fmt(c['p50_ms'])} | "
+            f"{fmt(c['p99_ms'])} | {fmt(c['max_ms'])} | {fmt(r['p50_ms'])} | "
+            f"{fmt(r['p99_ms'])} |")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--layouts", default="single,graph,graph-one-process")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--duration", type=float, default=20.0, help="measured wall time per "
+                        "case [s]")
+    parser.add_argument("--hog", type=int, default=0, help="busy-loop processes beside")
+    parser.add_argument("--priority", type=int, default=50, help="single layout's SCHED_FIFO "
+                        "priority (0: normal)")
+    parser.add_argument("--controller-priority", type=int, default=0)
+    parser.add_argument("--model", default=None, help="EM model (default: the configuration's)")
+    args = parser.parse_args()
+    layouts = args.layouts.split(",")
+    hogs = [_hog() for _ in range(args.hog)]
+    print(f"10 pads, model {args.model or 'default'}, 1 ms tick, rate factor 1, {args.hog} "
+          f"CPU hogs, single-layout priority {args.priority}, controller priority "
+          f"{args.controller_priority}, {args.duration:g} s per case")
+    print("| layout | readings/s | rate factor | overruns /1000 ticks | cmd->reading p50 ms | "
+          "p99 ms | max ms | reading latency p50 ms | p99 ms |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    try:
+        with tempfile.TemporaryDirectory(prefix="bench_hil-") as tmp:
+            for _ in range(args.rounds):
+                for layout in layouts:
+                    stats = run_case(layout, args.duration, args.priority,
+                                     args.controller_priority, Path(tmp), args.model)
+                    print(_row(layout, stats), flush=True)
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+
+
+if __name__ == "__main__":
+    main()

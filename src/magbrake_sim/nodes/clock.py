@@ -64,9 +64,10 @@ HOUSEKEEPING_PERIOD_S = 0.05  # discovery wait, re-sends, timeouts, overrun poli
 # endpoints DDS failed to match): said as an error; the participant timeout is at least this
 # before the first tick completed.
 START_FAULT_S = 10.0
-# A participant is "not answering" when it owes an acknowledgement and sent none for this many
-# re-send periods (a live one answers each re-sent tick).
-SILENT_RESENDS = 2
+# A participant is "not answering" when it owes an acknowledgement and sent none since a
+# re-sent tick that is at least this old (a live one answers each re-sent tick at once).
+ANSWER_WAIT_S = 0.2
+SILENT_RESENDS = 2  # the participant timeout is at least this many re-send periods and one
 OVERRUN_WINDOW_S = 1.0  # real time: overrun fraction and rate factor over this wall time
 SLOW_DOWN_MARGIN = 0.9  # overrun_policy slow_down: pace at this fraction of the rate achieved
 SPEED_UP_FACTOR = 1.25  # ... and, a window without overruns later, this much faster again
@@ -145,6 +146,8 @@ class ClockNode(Node):
         self._window: deque[tuple[float, int, int, int]] = deque()  # wall, counted, overruns, tick
         self._real_time_error = ""  # real time: the thresholds are exceeded (diagnostics)
         self._last_housekeeping = 0.0
+        self._resent_wall = [0.0, 0.0]  # wall times of the two newest re-sends
+        self._named: list[str] = []  # participants last said to be not answering
         self._reported = {"resends": 0, "overruns": 0}
         self._opened_wall = 0.0
         self._handled = -1  # newest completed tick acted upon
@@ -380,16 +383,19 @@ class ClockNode(Node):
 
     def _resend(self, now: float) -> None:
         self.resends += 1
-        silent = self._not_answering(now)
+        # (before tick 0 completed, silence is discovery: see START_FAULT_S)
+        silent = self._not_answering(now) if self.completed >= 0 else []
         waiting = self._waiting_for()
-        if silent:
+        if silent and silent != self._named:
             others = [n for n in waiting if n not in silent]
-            who = f"{', '.join(silent)} not answering" + (
-                f" ({', '.join(others)} waiting for its outputs)" if others else "")
-        else:
-            who = f"waiting for {', '.join(waiting)}"
-        text = (f"tick {self.tick} not complete within {self.p['resend_timeout_s']:g} s: "
-                f"{who}: re-sending")
+            self.get_logger().warning(
+                f"tick {self.tick}: {', '.join(f'{n} not answering' for n in silent)} (no "
+                f"acknowledgement for {now - min(self.heard[n] for n in silent):.1f} s, not even "
+                "of the re-sent tick)" + (f"; {', '.join(others)} wait for its outputs"
+                                          if others else ""))
+        self._named = silent
+        text = (f"tick {self.tick} not complete within {self.p['resend_timeout_s']:g} s "
+                f"(owed by {', '.join(waiting)}): re-sending")
         if self.completed < 0 and now - self._run_wall_start > START_FAULT_S:
             self.get_logger().error(
                 f"{text}; nothing acknowledged {now - self._run_wall_start:.0f} s after the "
@@ -397,15 +403,17 @@ class ClockNode(Node):
                 "(ros2 node list)", throttle_duration_sec=10.0)
         elif self.completed < 0:  # endpoints still being discovered: expected at start
             self.get_logger().info(text, throttle_duration_sec=5.0)
-        else:
+        elif not silent:  # every participant answers: a lost message, re-sent
             self.get_logger().warning(text, throttle_duration_sec=5.0)
+        self._resent_wall = [self._resent_wall[1], now]
         self._reopen()
 
     def _not_answering(self, now: float) -> list[str]:
-        """Participants that owe an acknowledgement and sent none for SILENT_RESENDS re-send
-        periods (a live participant answers each re-sent tick)."""
-        quiet_s = SILENT_RESENDS * self.p["resend_timeout_s"]
-        return [n for n in self._waiting_for() if now - self.heard[n] > quiet_s]
+        """Participants that owe an acknowledgement and sent none since a re-sent tick (the
+        newest one at least ANSWER_WAIT_S old): a live participant answers each at once."""
+        previous, newest = self._resent_wall
+        reference = newest if now - newest >= ANSWER_WAIT_S else previous
+        return [n for n in self._waiting_for() if self.heard[n] < reference]
 
     def _check_progress(self, now: float) -> bool:
         """Fault the run when the open ticks made no progress for participant_timeout_s;
@@ -421,10 +429,8 @@ class ClockNode(Node):
             return False
         silent = self._not_answering(now)
         if silent:
-            ages = ", ".join(f"{n} (last heard {now - self.heard[n]:.1f} s ago)"
-                             if self.heard[n] > self._run_wall_start else f"{n} (never heard)"
-                             for n in silent)
-            reason = f"participant not answering: {ages}"
+            reason = ", ".join(f"{n} not answering (last heard {now - self.heard[n]:.1f} s ago)"
+                               for n in silent)
         else:
             reason = (f"{', '.join(self._waiting_for())} answer but do not complete the tick "
                       "(lost messages or a blocked input)")

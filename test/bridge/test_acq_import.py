@@ -136,6 +136,39 @@ def test_mat_v73_needs_h5py(tmp_path, monkeypatch) -> None:
         import_acquisition(path, tmp_path / "bag", m)
 
 
+def test_mat_v73_with_h5py(tmp_path) -> None:
+    """v7.3 is HDF5 behind a 512-byte MAT header, arrays stored transposed: read with h5py
+    where it is installed (it is not a dependency)."""
+    h5py = pytest.importorskip("h5py")
+    path = tmp_path / "acq.mat"
+    with h5py.File(path, "w", userblock_size=512) as f:
+        group = f.create_group("acq")
+        group.attrs["MATLAB_class"] = np.bytes_("struct")
+        for name, values in channels().items():
+            group.create_dataset(name, data=values.reshape(1, -1))  # MATLAB's N x 1 column
+            group[name].attrs["MATLAB_class"] = np.bytes_("double")
+        f.create_dataset("label", data=np.frombuffer(b"r\0u\0n\0", dtype=np.uint16))
+        f["label"].attrs["MATLAB_class"] = np.bytes_("char")
+        f.create_group("#refs#").create_dataset("a", data=np.zeros(2))  # MATLAB's own store
+    with path.open("r+b") as f:
+        f.write(b"MATLAB 7.3 MAT-file, Platform: GLNXA64".ljust(116, b" ") + b"\0" * 8
+                + b"\x00\x02IM")
+    dotted = mapping("acq.t")
+    for cmap in dotted.fields.values():
+        cmap.columns = [f"acq.{c}" for c in cmap.columns]
+    import_acquisition(path, tmp_path / "bag", dotted)
+    assert_written_values(tmp_path / "bag")
+    m = Mapping(time_column="acq.t", fields={"ammeter_current_a": ColumnMap(["label"], "A")})
+    with pytest.raises(AcquisitionError, match=r"acq\.mat: 'label' is text, not a vector"):
+        import_acquisition(path, tmp_path / "bag2", m)
+    m.fields["ammeter_current_a"] = ColumnMap(["I"], "A")
+    with pytest.raises(AcquisitionError, match=r"acq\.mat: variable 'I' \(mapped to "
+                                               r"ammeter_current_a\) not found; the file has: "
+                                               r"acq\.F1, acq\.F2, acq\.I, acq\.gap, "
+                                               r"acq\.pull, acq\.t\.$"):  # HDF5's name order
+        import_acquisition(path, tmp_path / "bag2", m)
+
+
 # -- TDMS -----------------------------------------------------------------------------------
 
 def write_tdms(path: Path, *, units: dict[str, str] | None = None, with_time: bool = True,

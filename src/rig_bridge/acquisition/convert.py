@@ -100,6 +100,8 @@ def import_table(
         nan_pads = np.full((len(stamps_ns), mapping.pads), np.nan)
         load_cell_n = si.get("load_cell_force_n", nan_pads)
         displacement_m = si.get("displacement_m", nan_pads)
+        # +y pulls off the rail; a pad without a column is not pulled
+        pull_n = np.nan_to_num(si["actuator_force_n"]) if "actuator_force_n" in si else None
         for j, t_ns in enumerate(stamps_ns.tolist()):
             header = T["std_msgs/msg/Header"](stamp=_stamp(T, t_ns), frame_id="rail")
             readings = T[INSTRUMENTS.type](
@@ -116,10 +118,8 @@ def import_table(
                     header=T["std_msgs/msg/Header"](stamp=_stamp(T, t_ns), frame_id=""),
                     supply_voltage_v=float(si["supply_command_v"][j]))
                 bag.write_message(SUPPLY_COMMAND.name, t_ns, cmd)
-            if "actuator_force_n" in si:
-                # +y pulls off the rail; a pad without a column is not pulled
-                force = np.nan_to_num(si["actuator_force_n"][j])
-                act = T[ACTUATOR_COMMAND.type](header=header, force_n=force)
+            if pull_n is not None:
+                act = T[ACTUATOR_COMMAND.type](header=header, force_n=pull_n[j])
                 bag.write_message(ACTUATOR_COMMAND.name, t_ns, act)
         return dict(bag.counts)
 

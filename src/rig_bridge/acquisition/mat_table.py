@@ -77,6 +77,8 @@ def _describe(value: Any) -> str:
         return f"a {shape} {value.dtype} array"
     if isinstance(value, (int, float)):
         return "a scalar"
+    if isinstance(value, str):
+        return "text"
     return f"a {type(value).__name__}"
 
 
@@ -104,6 +106,9 @@ def _load_v73(path: Path) -> dict[str, Any]:
 
 
 def _h5_array(dataset: Any) -> Any:
-    if dataset.attrs.get("MATLAB_class", b"") in (b"char", b"cell", b"logical"):
-        return f"MATLAB {dataset.attrs['MATLAB_class'].decode()}"
+    matlab_class = dataset.attrs.get("MATLAB_class", b"")
+    if matlab_class == b"char":
+        return ""  # text, as scipy gives it for v7
+    if matlab_class == b"cell":
+        return []  # references into '#refs#', as scipy gives a list
     return np.asarray(dataset[()]).T  # MATLAB writes column-major: shapes come transposed

@@ -30,7 +30,7 @@ from magbrake_msgs.msg import InstrumentReadings
 
 from .errors import ValidationError
 from .topics import INSTRUMENTS
-from .validation.recording import Recording
+from .validation.recording import TIME_BASE_STAMPS, Recording
 from .validation.run import base_metrics, compare, write_outputs
 
 __all__ = ["LiveComparison", "run", "MEASURED_TOPIC"]
@@ -79,7 +79,8 @@ class LiveComparison(Node):
         return Recording(path=Path(self.topics[0].strip("/").replace("/", "_")), t0_ns=0,
                          t_s=a["t_s"], ammeter_current_A=a["ammeter_current_A"],
                          supply_voltage_V=a["supply_voltage_V"], load_cell_N=a["load_cell_N"],
-                         gap_m=a["gap_m"], custom_data={"live": "true"})
+                         gap_m=a["gap_m"], custom_data={"live": "true"},
+                         time_base=TIME_BASE_STAMPS)
 
     def simulated_series(self) -> dict[str, np.ndarray]:
         if len(self.simulated) < 2:
@@ -98,13 +99,21 @@ class LiveComparison(Node):
         if len(self.measured) > 1 and len(self.simulated) > 1:
             rec, sim = self.recording(), self.simulated_series()
             ok = rec.t_s <= sim["t_s"][-1]
-            err = np.interp(rec.t_s[ok], sim["t_s"], sim["ammeter_current_A"]) - rec.ammeter_current_A[ok]
+            err = (np.interp(rec.t_s[ok], sim["t_s"], sim["ammeter_current_A"])
+                   - rec.ammeter_current_A[ok])
             text += f", ammeter RMSE so far {np.sqrt(np.mean(err**2)):.4g} A"
         print(f"[live] {text}", file=sys.stderr, flush=True)
 
-    def write(self, out: Path, label: str, *, plots: bool = True) -> dict:
+    def write(self, out: Path, label: str, *, plots: bool = True,
+              detachment_gap_m: float | None = None) -> dict:
+        """``detachment_gap_m`` [m]: default the default configuration's."""
+        if detachment_gap_m is None:
+            from magbrake_sim.config import load_config
+
+            detachment_gap_m = load_config(None).sequence.detachment_gap_m
         rec = self.recording()
-        metrics, detachments = base_metrics(rec, source=f"live: {self.topics[0]}", drive="live")
+        metrics, detachments = base_metrics(rec, source=f"live: {self.topics[0]}", drive="live",
+                                            detachment_gap_m=detachment_gap_m)
         sim = self.simulated_series()
         if rec.pads != len([c for c in sim if c.endswith("_gap_m")]):
             raise ValidationError(f"{self.topics[0]} has {rec.pads} pads, {self.topics[1]} has "
@@ -134,7 +143,10 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] | None = None) -> int:
     finally:
         rclpy.try_shutdown()
     assert node is not None
-    metrics = node.write(args.out, args.label, plots=not args.no_plots)
+    from magbrake_sim.config import load_config
+
+    gap_m = load_config(str(args.config) if args.config else None).sequence.detachment_gap_m
+    metrics = node.write(args.out, args.label, plots=not args.no_plots, detachment_gap_m=gap_m)
     cur = metrics["models"][args.label]["channels"]["ammeter_current"]
     print(f"{args.label} (live): ammeter current RMSE {cur['rmse']:.4g} A; wrote {args.out}")
     node.destroy_node()

@@ -11,10 +11,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "validate", help="compare the models with a recording (metrics.json, report, plots)")
     p.add_argument("--bag", type=Path, help="recording (rosbag2 folder)")
-    p.add_argument("--models", help="comma-separated electromagnetic models, e.g. literature,lumped")
+    p.add_argument("--models",
+                   help="comma-separated electromagnetic models, e.g. literature,lumped")
     p.add_argument("--out", type=Path, required=True, help="output folder (never overwritten)")
     p.add_argument("--drive", choices=["auto", "commands", "sequence"], default="auto",
-                   help="what drives the simulation (default: the bag's commands if any)")
+                   help="what drives the simulation: the configured test sequence, started "
+                        "when the recording's pull starts (default when the bag recorded the "
+                        "rig's test sequence or has no actuator commands), or the recorded "
+                        "commands, replayed open loop")
+    p.add_argument("--instruments", type=Path, default=None, metavar="PARAMS_YAML",
+                   help="ROS parameter file whose rig_sensors section describes the "
+                        "recording's instruments (e.g. config/rig.params.yaml): the simulated "
+                        "signals pass through their low-pass (default: the bag's own "
+                        "description in its metadata, else none)")
     p.add_argument("--config", type=Path, default=None, help="rig configuration YAML")
     p.add_argument("--preroll", type=float, default=0.0, metavar="S",
                    help="settle S seconds under the first commands before t = 0 (for "
@@ -46,7 +55,7 @@ def _validate(args: argparse.Namespace) -> int:
     models = [m.strip() for m in args.models.split(",") if m.strip()]
     metrics = validate(args.bag, models, args.out, drive=args.drive, config=args.config,
                        plots=not args.no_plots, progress=args.progress,
-                       preroll_s=args.preroll)
+                       preroll_s=args.preroll, instruments=args.instruments)
     failed = [m for m, r in metrics["models"].items() if r["status"] != "ok"]
     for model, result in metrics["models"].items():
         if result["status"] != "ok":

@@ -11,12 +11,13 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = ["ChannelMetrics", "Peak", "channel_metrics", "find_detachments", "peak_in",
-           "WINDOW_BEFORE_S", "WINDOW_AFTER_S", "DETACH_GAP_M"]
+           "pull_start_from_load_cell", "WINDOW_BEFORE_S", "WINDOW_AFTER_S"]
 
 WINDOW_BEFORE_S = 0.10  # [s] analysis window before a detachment ...
 WINDOW_AFTER_S = 0.25  # [s] ... and after it: 0.35 s in all, as the paper's
-DETACH_GAP_M = 5.0e-4  # [m] gap above which the pad counts as detached (the core's default)
 MIN_SPACING_S = 0.2  # [s] two detachments are at least this far apart
+RAMP_FIT_BAND = (0.2, 0.8)  # [1] part of the pull ramp (start to detachment force) fitted
+MIN_RAMP_SAMPLES = 5  # [1] fewer samples on the ramp: no pull start from the load cell
 
 
 class ChannelMetrics(NamedTuple):
@@ -47,13 +48,14 @@ def channel_metrics(measured: np.ndarray, simulated: np.ndarray) -> ChannelMetri
 
 
 def find_detachments(t_s: np.ndarray, gap_m: np.ndarray | None, current_A: np.ndarray,
-                     *, gap_threshold_m: float = DETACH_GAP_M) -> list[float]:
-    """Times [s] the pad left the rail: upward crossings of the gap threshold (re-armed below
-    half of it). Without a usable gap: the prominent peaks of the current."""
+                     *, gap_threshold_m: float) -> list[float]:
+    """Times [s] the pad left the rail: upward crossings of the gap threshold [m] (the rig
+    configuration's ``sequence.detachment_gap_m``; re-armed below half of it). Without a
+    usable gap: the prominent peaks of the current."""
     if gap_m is not None and np.isfinite(gap_m).sum() > 1:
         times: list[float] = []
         armed = True
-        for t, g in zip(t_s, gap_m):
+        for t, g in zip(t_s, gap_m, strict=True):
             if not np.isfinite(g):
                 continue
             if armed and g > gap_threshold_m:
@@ -81,3 +83,33 @@ def peak_in(t_s: np.ndarray, values: np.ndarray, start_s: float, stop_s: float) 
         return None
     k = int(np.argmax(np.where(sel, values, -np.inf)))
     return Peak(float(t_s[k]), float(values[k]))
+
+
+def pull_start_from_load_cell(t_s: np.ndarray, load_N: np.ndarray, first_detachment_s: float,
+                              *, pull_start_N: float, lag_s: float = 0.0) -> float | None:
+    """Start [s] of the first force-controlled pull, from the load cell's ramp before the first
+    detachment: a straight line fitted to the ramp between 20 % and 80 % of the way from the
+    pull's start force to the detachment force, extrapolated back to ``pull_start_N``, less
+    the load cell's lag ``lag_s`` [s] (a first-order low-pass delays a ramp by its time
+    constant). A fit over many samples is insensitive to the noise. None without a ramp."""
+    before = np.isfinite(load_N) & (t_s < first_detachment_s)
+    if before.sum() < MIN_RAMP_SAMPLES:
+        return None
+    peak = float(np.max(load_N[before]))
+    span = peak - pull_start_N
+    if span <= 0:
+        return None
+    lo, hi = (pull_start_N + f * span for f in RAMP_FIT_BAND)
+    k_peak = int(np.argmax(np.where(before, load_N, -np.inf)))
+    # the ramp: the run of samples ending at the peak that stays above the band's bottom
+    k_lo = k_peak
+    while k_lo > 0 and np.isfinite(load_N[k_lo - 1]) and load_N[k_lo - 1] > lo:
+        k_lo -= 1
+    sel = np.arange(k_lo, k_peak + 1)
+    sel = sel[load_N[sel] < hi]
+    if len(sel) < MIN_RAMP_SAMPLES:
+        return None
+    slope, intercept = np.polyfit(t_s[sel], load_N[sel], 1)
+    if slope <= 0:
+        return None
+    return float((pull_start_N - intercept) / slope - lag_s)

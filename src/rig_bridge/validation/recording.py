@@ -1,20 +1,31 @@
 """A bag's instrument readings and commands as arrays on one time base.
 
-Time ``t_s`` [s] is relative to ``t0_ns``, the receive time of the bag's first reading or
-command, which the simulation's t = 0 is aligned with.
+The time base is the messages' header stamps when every reading carries one (the rig's
+acquisition stamps each sample with its simulation or acquisition time), else the bag's log
+time (receive time, or /clock time for a bag recorded with ``--use-sim-time``): a graph
+recorded at wall time while it ran slower than real time lines up only by its stamps.
+Commands and the sequence status use the same base as the readings. ``t_s`` [s] is relative
+to ``t0_ns``, the first reading's or command's time, which the simulation's t = 0 is aligned
+with.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+
+from magbrake_sim.nodes.topics import SEQUENCE_STATUS
 
 from ..errors import ValidationError
 from ..reader import open_bag
 from ..topics import ACTUATOR_COMMAND, INSTRUMENTS, RIG_TOPIC_TYPES, SUPPLY_COMMAND
 
-__all__ = ["Recording", "load_recording"]
+__all__ = ["Recording", "load_recording", "TIME_BASE_STAMPS", "TIME_BASE_LOG"]
+
+TIME_BASE_STAMPS = "header stamps"
+TIME_BASE_LOG = "bag log time"
 
 
 @dataclass
@@ -30,7 +41,11 @@ class Recording:
     supply_command_V: np.ndarray | None = None  # (k,)
     actuator_t_s: np.ndarray | None = None  # (k,)
     actuator_force_N: np.ndarray | None = None  # (k, n), +y pulls the pad off the rail
+    # The test sequence's phases as its last status message lists them: [(t [s], phase)].
+    sequence_phases: list[tuple[float, str]] | None = None
     custom_data: dict[str, str] = field(default_factory=dict)
+    time_base: str = TIME_BASE_LOG  # which times t_s are (TIME_BASE_STAMPS or TIME_BASE_LOG)
+    log_time_base: str = "unknown"  # what the bag's log times are (custom_data time_base)
 
     @property
     def pads(self) -> int:
@@ -40,27 +55,60 @@ class Recording:
     def duration_s(self) -> float:
         return float(self.t_s[-1]) if len(self.t_s) else 0.0
 
+    def time_base_text(self) -> str:
+        if self.time_base == TIME_BASE_STAMPS:
+            return TIME_BASE_STAMPS
+        return f"{TIME_BASE_LOG} ({self.log_time_base})"
+
+
+def _stamp_ns(msg: Any) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+def _use_stamps(rows: dict[str, list[tuple[int, Any]]]) -> bool:
+    """Every reading stamped (the stamps strictly increasing; unstamped ones are all zero),
+    and every other topic stamped too (else its times would be on another base)."""
+    for topic, entries in rows.items():
+        stamps = np.array([_stamp_ns(m) for _, m in entries], dtype=np.int64)
+        if topic == INSTRUMENTS.name:
+            if not (len(stamps) > 1 and np.all(np.diff(stamps) > 0)):
+                return False
+        elif len(stamps) and not np.any(stamps > 0):
+            return False
+    return True
+
 
 def load_recording(path: Path | str) -> Recording:
     """Read the rig topics of a bag; ValidationError if the readings are missing or unusable."""
     path = Path(path)
     with open_bag(path, expected_types=RIG_TOPIC_TYPES) as bag:
-        names = {t.name for t in bag.topics()}
-        if INSTRUMENTS.name not in names:
+        listed = {t.name: t.count for t in bag.topics()}
+        if INSTRUMENTS.name not in listed:
             raise ValidationError(
                 f"{path}: no {INSTRUMENTS.name} topic: nothing to compare the models with "
-                f"(topics: {', '.join(sorted(names))}).")
-        wanted = [t for t in (INSTRUMENTS.name, SUPPLY_COMMAND.name, ACTUATOR_COMMAND.name)
-                  if t in names]
+                f"(topics: {', '.join(sorted(listed))}).")
+        wanted = [t for t in (INSTRUMENTS.name, SUPPLY_COMMAND.name, ACTUATOR_COMMAND.name,
+                              SEQUENCE_STATUS.name) if t in listed]
         rows: dict[str, list] = {t: [] for t in wanted}
         for conn, t_ns, raw in bag.messages(topics=wanted):
             rows[conn.topic].append((t_ns, bag.deserialize(raw, conn.msgtype)))
         custom = bag.custom_data
     readings = rows[INSTRUMENTS.name]
-    pads = {len(m.load_cell_force_n) for _, m in readings} | {len(m.displacement_m) for _, m in readings}
+    if not readings:
+        raise ValidationError(
+            f"{path}: {INSTRUMENTS.name}: no readable messages (the bag lists "
+            f"{listed[INSTRUMENTS.name]}; a topic without messages, or whose schema is "
+            "missing, cannot be compared).")
+    pads = ({len(m.load_cell_force_n) for _, m in readings}
+            | {len(m.displacement_m) for _, m in readings})
     if len(pads) != 1:
         raise ValidationError(f"{path}: readings disagree on the number of pads ({sorted(pads)}).")
-    starts = [r[0][0] for r in rows.values() if r]
+    stamped = _use_stamps(rows)
+
+    def times(entries: list[tuple[int, Any]]) -> list[int]:
+        return [_stamp_ns(m) if stamped else t for t, m in entries]
+
+    starts = [min(times(r)) for name, r in rows.items() if r and name != SEQUENCE_STATUS.name]
     t0 = min(starts)
 
     def rel(stamps: list[int]) -> np.ndarray:
@@ -69,17 +117,22 @@ def load_recording(path: Path | str) -> Recording:
     rec = Recording(
         path=path,
         t0_ns=t0,
-        t_s=rel([t for t, _ in readings]),
+        t_s=rel(times(readings)),
         ammeter_current_A=np.array([m.ammeter_current_a for _, m in readings], float),
         supply_voltage_V=np.array([m.supply_voltage_v for _, m in readings], float),
         load_cell_N=np.array([m.load_cell_force_n for _, m in readings], float),
         gap_m=np.array([m.displacement_m for _, m in readings], float),
         custom_data=custom,
+        time_base=TIME_BASE_STAMPS if stamped else TIME_BASE_LOG,
+        log_time_base=custom.get("time_base", "unknown"),
     )
     if supply := rows.get(SUPPLY_COMMAND.name):
+        supply = sorted(zip(times(supply), [m for _, m in supply], strict=True),
+                        key=lambda e: e[0])
         rec.supply_command_t_s = rel([t for t, _ in supply])
         rec.supply_command_V = np.array([m.supply_voltage_v for _, m in supply], float)
     if act := rows.get(ACTUATOR_COMMAND.name):
+        act = sorted(zip(times(act), [m for _, m in act], strict=True), key=lambda e: e[0])
         forces = [np.asarray(m.force_n, float) for _, m in act]
         if any(len(f) != rec.pads for f in forces):
             raise ValidationError(
@@ -87,6 +140,23 @@ def load_recording(path: Path | str) -> Recording:
                 f"({rec.pads}), found lengths {sorted({len(f) for f in forces})}.")
         rec.actuator_t_s = rel([t for t, _ in act])
         rec.actuator_force_N = np.array(forces)
+    if status := rows.get(SEQUENCE_STATUS.name):
+        rec.sequence_phases = _phases(times(status), [m for _, m in status], t0)
     if np.any(np.diff(rec.t_s) <= 0):
-        raise ValidationError(f"{path}: reading receive times do not increase strictly.")
+        raise ValidationError(f"{path}: reading times ({rec.time_base_text()}) do not increase "
+                              "strictly.")
     return rec
+
+
+def _phases(times_ns: list[int], status: list[Any], t0_ns: int) -> list[tuple[float, str]]:
+    """The last status's phase log on the recording's time base. Phase times count from the
+    sequence's start; a status is stamped when its phase or detachments changed, so the start
+    on the recording's base is the earliest (time - latest phase time) of the messages."""
+    logged = [(t, m) for t, m in zip(times_ns, status, strict=True) if len(m.phase_time_s)]
+    if not logged:
+        return []
+    origin_ns = min(t - int(round(float(m.phase_time_s[-1]) * 1e9)) for t, m in logged)
+    last = max(logged, key=lambda e: (len(e[1].phase_time_s), e[0]))[1]
+    shift_s = (origin_ns - t0_ns) * 1e-9
+    return [(float(t) + shift_s, str(p)) for t, p in zip(last.phase_time_s, last.phase_name,
+                                                             strict=True)]

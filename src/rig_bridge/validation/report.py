@@ -62,13 +62,14 @@ def write_plots(out: Path, rec: Recording, series: dict[str, dict[str, np.ndarra
     for j, window in enumerate(windows):
         fig, axes = plt.subplots(len(rows), 1, sharex=True, figsize=(8, 2.4 * len(rows)))
         axes = np.atleast_1d(axes)
-        for ax, (key, measured, label) in zip(axes, rows):
+        for ax, (key, measured, label) in zip(axes, rows, strict=True):
             scaled = {m: ({key: v[key] * 1e3} if key.startswith("gap") else v)
                       for m, v in series.items()}
             _panel(ax, rec.t_s, measured, scaled, key, label, window)
         axes[-1].set_xlabel("time [s]")
         axes[0].legend(loc="best", fontsize=8)
-        title = "whole recording" if window is None else f"detachment {j} (t = {detachments[j - 1]:.3f} s)"
+        title = ("whole recording" if window is None
+                 else f"detachment {j} (t = {detachments[j - 1]:.3f} s)")
         axes[0].set_title(f"{rec.path.name}: {title}")
         fig.tight_layout()
         name = "overview.png" if window is None else f"detachment_{j}.png"
@@ -92,16 +93,32 @@ def write_report(path: Path, metrics: dict[str, Any], images: Sequence[str]) -> 
         lines += ["> **Synthetic recording**: produced by the simulator itself (see the bag's "
                   "README), not a test-centre measurement.", ""]
     lines += [f"- drive: **{metrics['drive']}** (see `rig_bridge.validation.run`)",
+              f"- time base: **{metrics['time_base']}**",
               f"- duration {metrics['duration_s']:.3f} s, {metrics['readings']} readings, "
               f"{metrics['pads']} pads",
               "- detachments found in the recording at: "
               + (", ".join(f"{t:.4f} s" for t in metrics["measured_detachments_s"]) or "none"),
               f"- analysis window around a detachment: {metrics['window_s'][0]} s to "
-              f"+{metrics['window_s'][1]} s", ""]
+              f"+{metrics['window_s'][1]} s",
+              f"- detachment: gap above {metrics['detachment_gap_m']:g} m"]
+    if "instruments" in metrics:
+        bw = ", ".join(f"{k} {v:g} Hz" for k, v in metrics["instruments"]["bandwidth_hz"].items())
+        lines.append(f"- instruments' low-pass applied to the simulation: {bw or 'none'} "
+                     f"(from {metrics['instruments']['source']})")
+    if pull := metrics.get("pull_start"):
+        when = "-" if pull["t_s"] is None else f"{pull['t_s']:.4f} s"
+        lines.append(f"- the sequence's first pull starts at {when} (from {pull['source']})")
+    lines.append("")
     if metrics["drive"] == "commands":
         lines += ["In `commands` mode the simulated load cell reads the replayed actuator "
                   "command, so load-cell errors compare command and measurement; the models "
-                  "differ in current, gap and detachment timing.", ""]
+                  "differ in current, gap and detachment timing. The replay is open loop: "
+                  "after a detachment under position control a replayed force does not keep "
+                  "a model's pad on the recorded path.", ""]
+    elif metrics["drive"] == "sequence":
+        lines += ["In `sequence` mode each model runs the rig's test sequence (force ramp "
+                  "until its pad detaches, then position control), so load-cell errors show "
+                  "each model's own detachment force and timing.", ""]
     lines += ["## Per channel", "", "| model | channel | unit | RMSE | max error | correlation |",
               "|---|---|---|---|---|---|"]
     for model, m in metrics["models"].items():
@@ -128,7 +145,8 @@ def write_report(path: Path, metrics: dict[str, Any], images: Sequence[str]) -> 
                 lines.append(f"| {model} | {d['index']} | {q} | {_fmt(meas)} | {_fmt(sim)} | "
                              f"{_fmt(e.get('peak_error'))} | {_fmt(e.get('peak_time_error_s'), 3)} "
                              f"| {_fmt(e.get('window_rmse'))} |")
-    lines += ["", "## Run time", "", "| model | wall time [s] | wall / simulated time |", "|---|---|---|"]
+    lines += ["", "## Run time", "", "| model | wall time [s] | wall / simulated time |",
+              "|---|---|---|"]
     for model, m in metrics["models"].items():
         if m["status"] == "ok" and "wall_time_s" in m:
             lines.append(f"| {model} | {m['wall_time_s']:.2f} | {m['time_ratio']:.2f} |")

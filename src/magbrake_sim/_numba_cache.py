@@ -2,13 +2,15 @@
 
 numba invalidates a cached function when *its own* source file changes, not when a kernel it
 calls (and inlines) from another module does: after an edit of kernels.py or
-em/flux_map_kernel.py alone, compiled.py's cached integrator kept running the old mechanics or
-the old flux-map evaluation (seen in session 3: compiled and Python right-hand sides then
-disagree). Caching into a directory named by a digest of all kernel modules' sources makes any
-such edit start a fresh cache. A user's own ``NUMBA_CACHE_DIR`` is left alone.
+em/flux_map_kernel.py alone, compiled.py's cached integrator would keep running the old
+mechanics or the old flux-map evaluation. Caching into a directory named by a digest of all
+kernel modules' sources makes any such edit start a fresh cache. A user's own
+``NUMBA_CACHE_DIR`` is left alone.
 
-Imported first by the package's ``__init__``, before any kernel is decorated; the directory is
-also put in the environment, so node processes started by ``magbrake rig`` share it.
+Imported by every module that compiles kernels, before its first decorator (numba reads the
+cache directory when a function is decorated); importing the package does not import it. The
+directory is also put in the environment, so processes started from one that compiled share
+it.
 """
 from __future__ import annotations
 

@@ -21,6 +21,7 @@ from typing import Callable
 import numba
 import numpy as np
 
+from . import _numba_cache  # noqa: F401  (numba's cache directory, before any kernel)
 from .config import RigConfig
 from .errors import ConfigError
 from .tables import read_csv_table, search_right

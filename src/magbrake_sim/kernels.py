@@ -9,6 +9,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from . import _numba_cache  # noqa: F401  (numba's cache directory, before any kernel)
 from .tables import search_right
 
 _ACTIVE_SET_ITERATIONS = 6

@@ -15,6 +15,7 @@ import numba
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
+from . import _numba_cache  # noqa: F401  (numba's cache directory, before any kernel)
 from .errors import ConfigError
 from .tables import search_right
 

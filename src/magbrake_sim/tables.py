@@ -6,6 +6,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from . import _numba_cache  # noqa: F401  (numba's cache directory, before any kernel)
 from .errors import ConfigError
 
 __all__ = ["read_csv_table", "search_right"]

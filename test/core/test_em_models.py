@@ -5,8 +5,8 @@ import pytest
 
 from magbrake_sim.em import create_model
 from magbrake_sim.em.analytic import TableModel
-from magbrake_sim.materials import MU0, BHCurve
 from magbrake_sim.em.magnetic_circuit import MagneticCircuitModel
+from magbrake_sim.materials import MU0, BHCurve
 
 FD_STEP = {"current": 1e-5, "y": 1e-8, "angle": 1e-7}
 VIRTUAL_WORK_TOLERANCE = 1e-5  # relative, central differences
@@ -156,3 +156,25 @@ def test_magnetic_circuit_saturates_and_holds_at_contact(default_cfg):
     # gap faces: F <= 2 A B²/(2 μ0) with B at 2.3 T (the end of the M-19 table).
     assert forces[1] > 1000.0
     assert forces[-1] < 2 * 0.0037 * 2.3**2 / (2 * MU0) * 1.3
+
+
+def test_a_registered_model_is_listed_and_runs(default_cfg):
+    """register_model adds to model_names() and to the live MODEL_NAMES view that validation
+    and the nodes' help text read, and simulate builds it by name."""
+    from magbrake_sim import simulate
+    from magbrake_sim.em import MODEL_NAMES, model_names, register_model
+    from magbrake_sim.em.registry import _FACTORIES
+
+    before = model_names()
+    assert "lumped_again" not in MODEL_NAMES
+    register_model("lumped_again", lambda cfg: create_model("lumped", cfg))
+    try:
+        assert model_names() == (*before, "lumped_again")
+        assert "lumped_again" in MODEL_NAMES and tuple(MODEL_NAMES) == model_names()
+        assert len(MODEL_NAMES) == len(before) + 1 and MODEL_NAMES[-1] == "lumped_again"
+        cfg = default_cfg.with_changes(**{"pads.count": 1})
+        result = simulate(cfg, model="lumped_again", duration_s=0.01)
+        assert result.summary["model"] == "lumped"
+    finally:
+        del _FACTORIES["lumped_again"]
+    assert "lumped_again" not in MODEL_NAMES

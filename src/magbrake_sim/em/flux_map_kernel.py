@@ -18,6 +18,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from .. import _numba_cache  # noqa: F401  (numba's cache directory, before any kernel)
+
 _DEGREE = 3
 
 

@@ -26,6 +26,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from .. import _numba_cache  # noqa: F401  (numba's cache directory, before any kernel)
 from ..errors import SolverError
 from ..kernels import cos_sin
 from ..materials import MU0, BHCurve, _bh_scalar

@@ -1,19 +1,26 @@
-"""Model names -> constructors, built from a rig configuration (per-pad values as arrays)."""
+"""Model names -> constructors, built from a rig configuration (per-pad values as arrays).
+
+The registry is the one list of model names: :func:`model_names` (and its live view
+``MODEL_NAMES``) include every model :func:`register_model` added. Each constructor imports
+its model's module when it is called, so asking for the names loads no model.
+"""
 from __future__ import annotations
 
 import importlib
-from typing import Callable
+from collections.abc import Iterator, Sequence
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
-from ..config import RigConfig
 from ..errors import ModelError
-from ..materials import BHCurve
-from .analytic import LiteratureModel, LumpedModel, TableModel
-from .base import ElectromagneticModel
-from .magnetic_circuit import MagneticCircuitModel
 
-__all__ = ["MODEL_NAMES", "create_model", "register_model"]
+if TYPE_CHECKING:
+    from ..config import RigConfig
+    from .base import ElectromagneticModel
+
+__all__ = ["MODEL_NAMES", "model_names", "create_model", "register_model"]
+
+Factory = Callable[["RigConfig"], "ElectromagneticModel"]
 
 
 def _pad_array(cfg: RigConfig, key: str) -> np.ndarray:
@@ -21,6 +28,7 @@ def _pad_array(cfg: RigConfig, key: str) -> np.ndarray:
 
 
 def _literature(cfg: RigConfig) -> ElectromagneticModel:
+    from .analytic import LiteratureModel
     return LiteratureModel(
         cfg.pads.count, turns=_pad_array(cfg, "turns"),
         air_gap_area_m2=_pad_array(cfg, "air_gap_area_m2"),
@@ -29,6 +37,7 @@ def _literature(cfg: RigConfig) -> ElectromagneticModel:
 
 
 def _lumped(cfg: RigConfig) -> ElectromagneticModel:
+    from .analytic import LumpedModel
     c = cfg.electromagnetic.lumped
     return LumpedModel(
         cfg.pads.count, turns=_pad_array(cfg, "turns"),
@@ -39,6 +48,7 @@ def _lumped(cfg: RigConfig) -> ElectromagneticModel:
 
 
 def _table(cfg: RigConfig) -> ElectromagneticModel:
+    from .analytic import TableModel
     turns = _pad_array(cfg, "turns")
     # The table is for the default pad's turn count; L scales with N² for other pads.
     reference_turns = cfg.pads.defaults.turns
@@ -47,6 +57,8 @@ def _table(cfg: RigConfig) -> ElectromagneticModel:
 
 
 def _magnetic_circuit(cfg: RigConfig) -> ElectromagneticModel:
+    from ..materials import BHCurve
+    from .magnetic_circuit import MagneticCircuitModel
     c = cfg.electromagnetic.magnetic_circuit
     return MagneticCircuitModel(
         cfg.pads.count, turns=_pad_array(cfg, "turns"), residual_gap_m=c.residual_gap_m,
@@ -58,19 +70,20 @@ def _magnetic_circuit(cfg: RigConfig) -> ElectromagneticModel:
         rail_bh=BHCurve.from_csv(cfg.data_path(c.rail_bh_file)))
 
 
-def _lazy(module: str, attr: str) -> Callable[[RigConfig], ElectromagneticModel]:
+def _lazy(module: str, attr: str) -> Factory:
     def build(cfg: RigConfig) -> ElectromagneticModel:
         try:
             # Relative to this package: a copy imported under another name (a benchmark's
             # baseline tree) gets its own FEM package, not the installed one.
             factory = getattr(importlib.import_module(module, __package__), attr)
         except (ImportError, AttributeError) as exc:
-            raise ModelError(f"model needs {module}.{attr}, which is not available ({exc})") from None
+            raise ModelError(f"model needs {module}.{attr}, which is not available "
+                             f"({exc})") from None
         return factory(cfg)
     return build
 
 
-_FACTORIES: dict[str, Callable[[RigConfig], ElectromagneticModel]] = {
+_FACTORIES: dict[str, Factory] = {
     "literature": _literature,
     "lumped": _lumped,
     "table": _table,
@@ -79,10 +92,42 @@ _FACTORIES: dict[str, Callable[[RigConfig], ElectromagneticModel]] = {
     "flux_map": _lazy("..fem.models", "flux_map_from_config"),
     "fem": _lazy("..fem.models", "fem_from_config"),
 }
-MODEL_NAMES = tuple(_FACTORIES)
 
 
-def register_model(name: str, factory: Callable[[RigConfig], ElectromagneticModel]) -> None:
+def model_names() -> tuple[str, ...]:
+    """The names :func:`create_model` accepts: the built-in models, then the registered ones."""
+    return tuple(_FACTORIES)
+
+
+class _ModelNames(Sequence):
+    """``MODEL_NAMES``: a read-only, live view of :func:`model_names` (``in``, iteration,
+    ``len``, indexing and ``", ".join`` see the models registered since)."""
+
+    def __getitem__(self, index):  # type: ignore[override]
+        return model_names()[index]
+
+    def __len__(self) -> int:
+        return len(_FACTORIES)
+
+    def __contains__(self, name: object) -> bool:
+        return name in _FACTORIES
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(model_names())
+
+    def __repr__(self) -> str:
+        return repr(model_names())
+
+
+MODEL_NAMES: Sequence[str] = _ModelNames()
+
+
+def register_model(name: str, factory: Factory) -> None:
+    """Add (or replace) the model ``name``: ``factory(cfg)`` returns an
+    :class:`~magbrake_sim.em.base.ElectromagneticModel` for the pads of ``cfg``."""
+    if not isinstance(name, str) or not name or not callable(factory):
+        raise ModelError(f"register_model: expected a non-empty name and a callable factory, "
+                         f"found {name!r} and {factory!r}")
     _FACTORIES[name] = factory
 
 

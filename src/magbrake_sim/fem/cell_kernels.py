@@ -23,6 +23,7 @@ import math
 import numba
 import numpy as np
 
+from .. import _numba_cache  # noqa: F401  (numba's cache directory, before any kernel)
 from ..materials import _bh_scalar
 
 __all__ = ["cell_curls", "cell_fields", "scatter_tangent", "face_stress", "VECTOR_NONE", "VECTOR_ALL",

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
+import secrets
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
@@ -15,16 +15,24 @@ if TYPE_CHECKING:
 __all__ = ["write_outputs", "write_csv", "write_json", "plot_runs"]
 
 
-def _atomic_write(path: Path, write) -> None:
-    """Write through a temporary file in the same folder, then rename: never a torn file."""
+def _atomic_write(path: Path, write, binary: bool = False) -> None:
+    """Write through a temporary file in the same folder, then rename: never a torn file.
+    The file gets the user's usual permissions (0666 less the umask), like ``open``'s."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL
+    while True:
+        tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+        try:
+            fd = os.open(tmp, flags, 0o666)
+            break
+        except FileExistsError:
+            continue
     try:
-        with os.fdopen(fd, "w", newline="") as handle:
+        with (os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="")) as handle:
             write(handle)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
 
 
@@ -81,11 +89,11 @@ def plot_runs(path: Path, runs: Sequence["SimulationResult"], title: str = "") -
     first = runs[0].summary
     fig.suptitle(title or f"magbrake: {first['pads']} pads, detachment test")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        _atomic_write(path, lambda handle: fig.savefig(handle, format="png", dpi=110),
+                      binary=True)
+    finally:
+        plt.close(fig)
 
 
 def write_outputs(result: "SimulationResult", out_dir, *, plot: bool = True) -> dict[str, str]:

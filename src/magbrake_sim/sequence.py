@@ -6,7 +6,8 @@ Phases: ``contact`` (winding energised, no pull, until the ammeter current is st
 to ``lift_gap_m`` along a bumpless critically damped reference; ``release`` = its force is set to
 zero, as the paper says) → ``hold`` (until
 ``lift_time_s`` after the last detachment) → ``lower`` (position target back to the rail) →
-``dwell`` (no pull) → the next ``pull``, ``detachments`` times; then ``done``.
+``dwell`` (no pull) → the next ``pull``, ``detachments`` times; then ``done``
+(``detachments: 0``: ``done`` as the contact phase ends, no pull).
 
 A pad counts as detached when its gap exceeds ``detachment_gap_m``; the detachment is
 recorded at the instant its contact force vanished, with the actuator (load-cell) force of
@@ -79,8 +80,8 @@ class TestSequence:
         self.target_b_m_s = np.zeros(n)
         self.detached = np.zeros(n, dtype=bool)
         self.last_contact_s = np.zeros(n)
-        if not self.s.enabled or self.s.detachments == 0:
-            self.phase = "done" if not self.s.enabled else "contact"
+        if not self.s.enabled:
+            self.phase = "done"
         self.phase_log.append((0.0, self.phase))
 
     @property
@@ -186,8 +187,11 @@ class TestSequence:
         self.last_contact_s = np.where(obs.in_contact, t, self.last_contact_s)
         if self.phase == "contact":
             if self._contact_done(obs):
-                self._start_pull(t)
-                changed = True
+                if s.detachments == 0:
+                    self._enter("done", t)  # the contact phase only (steady current)
+                else:
+                    self._start_pull(t)
+                    changed = True
         elif self.phase == "pull":
             newly = self._newly_detached(obs).nonzero()[0]
             if newly.size:

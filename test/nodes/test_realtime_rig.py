@@ -243,3 +243,22 @@ def test_sigint_exits_zero_de_energised_without_traceback(graph, probe):
     for bad in ("Traceback", "Aborted", "terminate called", "context is invalid"):
         assert bad not in log, log
     graph.stop(proc)
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_the_example_controller_holds_its_set_point_in_real_time(graph, probe):
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[2] / "examples" / "brake_controller.py"
+    proc = _start(graph)
+    ctl = _Controller(probe)
+    ctl.wait_running()
+    controller = graph.start("brake_controller", str(example), "--ros-args", "-p",
+                             "setpoint_a:=30.0")
+    ctl.probe.spin_until(lambda: bool(ctl.circuit) and ctl.circuit[-1].supply_voltage_v > 0,
+                         60.0, "the controller's first command applied")
+    settled = ctl.applied_after(3.0)
+    assert settled.ammeter_current_a == pytest.approx(30.0, rel=0.01)
+    graph.stop(controller)
+    graph.stop(proc)

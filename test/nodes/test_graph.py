@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from graph_helpers import diagnostics as watch_diagnostics
+from graph_helpers import latest
 
 pytestmark = pytest.mark.ros
 
@@ -114,7 +116,8 @@ def test_graph_converges_to_the_stiff_in_process_simulator_as_the_tick_shrinks(g
 @pytest.mark.slow
 def test_real_time_mode_paces_at_the_rate_factor(graph, tmp_path):
     dt, duration = 0.02, 2.0  # 50 Hz: well within what a loaded 2-core machine sustains
-    proc = graph.rig("realtime", "--one-process", "--mode", "realtime", "--rate-factor", "1.0",
+    proc = graph.rig("realtime", "--one-process", "--layout", "graph", "--mode", "realtime",
+                     "--rate-factor", "1.0",
                      "--dt", str(dt), "--duration", str(duration), "--out", str(tmp_path / "rt"),
                      "--no-plot")
     graph.wait(proc, RUN_TIMEOUT_S)
@@ -128,35 +131,6 @@ def test_real_time_mode_paces_at_the_rate_factor(graph, tmp_path):
 
 def _t(msg) -> float:
     return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-
-
-def _latest(probe, msg_type, topic, qos_topic=None):
-    """Subscribe; returns a dict whose 'msg' is the newest message."""
-    from magbrake_sim.nodes.qos import qos_of
-
-    box: dict = {"msg": None, "all": []}
-
-    def keep(msg):
-        box["msg"] = msg
-        box["all"].append(msg)
-    probe.create_subscription(msg_type, topic.name, keep, qos_of(qos_topic or topic))
-    return box
-
-
-def _diagnostics(probe):
-    """Newest diagnostics values per node name."""
-    from diagnostic_msgs.msg import DiagnosticArray
-
-    from magbrake_sim.nodes.qos import qos_of
-    from magbrake_sim.nodes.topics import DIAGNOSTICS
-
-    seen: dict[str, dict[str, str]] = {}
-
-    def keep(msg):
-        for status in msg.status:
-            seen[status.name.lstrip("/")] = {kv.key: kv.value for kv in status.values}
-    probe.create_subscription(DiagnosticArray, DIAGNOSTICS.name, keep, qos_of(DIAGNOSTICS))
-    return seen
 
 
 @pytest.mark.slow
@@ -187,8 +161,8 @@ def test_bad_commands_are_rejected_counted_and_the_last_valid_one_held(graph, pr
     from magbrake_sim.nodes.qos import qos_of
     from magbrake_sim.nodes.topics import ACTUATOR_COMMAND, CIRCUIT_STATE, SUPPLY_COMMAND
 
-    circuit = _latest(probe, CircuitState, CIRCUIT_STATE)
-    diagnostics = _diagnostics(probe)
+    circuit = latest(probe, CircuitState, CIRCUIT_STATE)
+    diagnostics = watch_diagnostics(probe)
     supply_pub = probe.create_publisher(SupplyCommand, SUPPLY_COMMAND.name,
                                         qos_of(SUPPLY_COMMAND))
     actuator_pub = probe.create_publisher(ActuatorCommand, ACTUATOR_COMMAND.name,
@@ -203,8 +177,9 @@ def test_bad_commands_are_rejected_counted_and_the_last_valid_one_held(graph, pr
         s = circuit["msg"].header.stamp
         return s.sec * 1_000_000_000 + s.nanosec
 
-    def supply(value, stamp_ns):
+    def supply(value, stamp_ns, frame=""):
         msg = SupplyCommand(supply_voltage_v=value)
+        msg.header.frame_id = frame
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
         supply_pub.publish(msg)
 
@@ -214,18 +189,21 @@ def test_bad_commands_are_rejected_counted_and_the_last_valid_one_held(graph, pr
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
         actuator_pub.publish(msg)
 
+    supply(9.0, now_ns(), "rail")  # the frame empty or the rail's: both accepted
     supply(10.0, now_ns())
     probe.spin_until(lambda: diagnostics.get("supply_circuit", {}).get(
-        "supply_voltage_accepted", "0") != "0", DEADLINE_S, "a valid command accepted")
+        "supply_voltage_accepted", "0") == "2", DEADLINE_S, "two valid commands accepted")
     t = now_ns()
     for value, stamp in ((math.nan, t), (math.inf, t), (-math.inf, t), (1e6, t),
                          (5.0, t - 600_000_000), (5.0, t + 10_000_000_000)):
         supply(value, stamp)
+    supply(5.0, t, "base_link")
     actuator([0.0] * 10, "world", t)
     actuator([0.0] * 3, "rail", t)
     actuator([math.nan] + [0.0] * 9, "rail", t)
     actuator([1e9] + [0.0] * 9, "rail", t)
-    expected_supply = {"non_finite": 3, "out_of_range": 1, "stale": 1, "future": 1}
+    expected_supply = {"non_finite": 3, "out_of_range": 1, "stale": 1, "future": 1,
+                       "wrong_frame": 1}
     expected_actuator = {"wrong_frame": 1, "wrong_length": 1, "non_finite": 1,
                          "out_of_range": 1}
 
@@ -238,7 +216,7 @@ def test_bad_commands_are_rejected_counted_and_the_last_valid_one_held(graph, pr
                 for k, n in expected_actuator.items())
     probe.spin_until(counted, DEADLINE_S, f"rejections counted: {expected_supply}, "
                      f"{expected_actuator}")
-    assert int(diagnostics["supply_circuit"]["supply_voltage_rejected"]) == 6
+    assert int(diagnostics["supply_circuit"]["supply_voltage_rejected"]) == 7
     assert int(diagnostics["pad_dynamics"]["actuator_force_rejected"]) == 4
     tick = circuit["msg"].tick
     probe.spin_until(lambda: circuit["msg"].tick > tick + 5, DEADLINE_S, "more ticks")
@@ -252,10 +230,11 @@ def test_watchdog_puts_the_supply_into_the_safe_state_when_commands_stop(graph, 
     from magbrake_sim.nodes.qos import qos_of
     from magbrake_sim.nodes.topics import CIRCUIT_STATE, SUPPLY_COMMAND
 
-    circuit = _latest(probe, CircuitState, CIRCUIT_STATE)
-    diagnostics = _diagnostics(probe)
+    circuit = latest(probe, CircuitState, CIRCUIT_STATE)
+    diagnostics = watch_diagnostics(probe)
     pub = probe.create_publisher(SupplyCommand, SUPPLY_COMMAND.name, qos_of(SUPPLY_COMMAND))
-    graph.rig("rig", "--one-process", "--no-sequence", "--mode", "realtime", "--dt", "0.005",
+    graph.rig("rig", "--one-process", "--layout", "graph", "--no-sequence", "--mode", "realtime",
+              "--dt", "0.005",
               "--duration", "100")
     probe.spin_until(lambda: circuit["msg"] is not None and pub.get_subscription_count() > 0,
                      DEADLINE_S, "the real-time graph running")
@@ -269,7 +248,7 @@ def test_watchdog_puts_the_supply_into_the_safe_state_when_commands_stop(graph, 
     while time.monotonic() < end:
         send()
         t0 = time.monotonic()
-        probe.spin_until(lambda: time.monotonic() - t0 >= 0.02, 1.0, "20 ms")
+        probe.spin_until(lambda t0=t0: time.monotonic() - t0 >= 0.02, 1.0, "20 ms")
     assert circuit["msg"].supply_voltage_v == pytest.approx(12.0)  # not tripped while fed
     probe.spin_until(lambda: diagnostics.get("supply_circuit", {}).get("watchdog_tripped")
                      == "True", DEADLINE_S, "the watchdog to trip")
@@ -284,7 +263,7 @@ def test_ctrl_c_stops_every_node_process(graph, probe):
 
     from magbrake_sim.nodes.topics import CLOCK_STATUS
 
-    status = _latest(probe, ClockStatus, CLOCK_STATUS)
+    status = latest(probe, ClockStatus, CLOCK_STATUS)
     rig = graph.rig("rig", "--duration", "100")
     probe.spin_until(lambda: status["msg"] is not None and status["msg"].tick > 2, DEADLINE_S * 3,
                      "the multi-process graph ticking")
@@ -301,7 +280,7 @@ def test_lifecycle_disarms_and_re_arms_the_supply(graph, probe):
     from magbrake_sim.nodes.qos import qos_of
     from magbrake_sim.nodes.topics import CIRCUIT_STATE, SUPPLY_COMMAND
 
-    circuit = _latest(probe, CircuitState, CIRCUIT_STATE)
+    circuit = latest(probe, CircuitState, CIRCUIT_STATE)
     pub = probe.create_publisher(SupplyCommand, SUPPLY_COMMAND.name, qos_of(SUPPLY_COMMAND))
     change = probe.create_client(ChangeState, "/supply_circuit/change_state")
     get = probe.create_client(GetState, "/supply_circuit/get_state")
@@ -344,8 +323,8 @@ def test_pause_step_and_resume_with_a_window_of_open_ticks(graph, probe):
     from magbrake_sim.nodes.topics import CIRCUIT_STATE, CLOCK_STATUS, SRV_PAUSE, SRV_RESUME, \
         SRV_STEP
 
-    status = _latest(probe, ClockStatus, CLOCK_STATUS)
-    circuit = _latest(probe, CircuitState, CIRCUIT_STATE)
+    status = latest(probe, ClockStatus, CLOCK_STATUS)
+    circuit = latest(probe, CircuitState, CIRCUIT_STATE)
     pause = probe.create_client(Trigger, SRV_PAUSE[0])
     resume = probe.create_client(Trigger, SRV_RESUME[0])
     step = probe.create_client(Step, SRV_STEP[0])

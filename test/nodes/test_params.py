@@ -57,11 +57,6 @@ def test_values_agree_with_the_rig_configuration():
     assert supply["min_supply_voltage_v"] <= cfg.supply.voltage_V <= supply["max_supply_voltage_v"]
     assert supply["min_supply_voltage_v"] <= supply["safe_supply_voltage_v"] <= \
         supply["max_supply_voltage_v"]
-    # The test sequence's pull must stay within the actuator command limit.
-    s = cfg.sequence
-    assert s.pull_start_N + s.pull_rate_N_per_s * s.contact_max_s <= \
-        p["pad_dynamics"]["max_actuator_force_n"] or s.pull_rate_N_per_s * 1.0 <= \
-        p["pad_dynamics"]["max_actuator_force_n"]
     # The controller's feed-forward is the resistance the supply sees at 20 °C.
     pads = cfg.pad_parameters()
     parallel = 1.0 / sum(1.0 / q.resistance_ohm for q in pads)
@@ -81,3 +76,20 @@ def test_topics_module_imports_without_rclpy():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert int(out.stdout.strip()) >= 10
+
+
+def test_the_test_sequence_commands_stay_within_the_actuator_limit():
+    """Every actuator force the test sequence commands in the default run, on the graph's
+    tick (the in-process fixed-step scheme the graph reproduces), is within pad_dynamics'
+    max_actuator_force_n, which would otherwise reject it and hold the previous command."""
+    import numpy as np
+
+    from magbrake_sim.simulate import simulate
+
+    params = PARAMS["pad_dynamics"]["ros__parameters"]
+    tick_s = PARAMS["clock"]["ros__parameters"]["dt_s"]
+    cfg = load_config().with_changes(**{"simulation.fixed_step_s": tick_s})
+    ts = simulate(cfg, method="fixed").timeseries
+    forces = np.stack([ts[f"pad{k}_load_cell_N"] for k in range(1, cfg.pads.count + 1)])
+    assert forces.max() > 0.0, "no pull in the default run"
+    assert np.abs(forces).max() <= params["max_actuator_force_n"]

@@ -211,6 +211,25 @@ def test_tdms_waveform_time_track(tmp_path) -> None:
         import_acquisition(plain, tmp_path / "bag2", mapping())
 
 
+def test_tdms_timestamp_channel_gives_exact_unix_time(tmp_path) -> None:
+    start = np.datetime64("2026-12-16T10:00:00.123456", "us")
+    stamps = start + np.arange(ROWS) * np.timedelta64(1000, "us")
+    path = tmp_path / "acq.tdms"
+    with TdmsWriter(path) as writer:
+        writer.write_segment([ChannelObject("acq", "t", stamps),
+                              ChannelObject("acq", "I", CURRENT_MA)])
+    m = Mapping(time_column="t", time_base="absolute",
+                fields={"ammeter_current_a": ColumnMap(["I"], "mA")})
+    import_acquisition(path, tmp_path / "bag", m)
+    start_ns = int(start.astype("datetime64[ns]").astype(np.int64))
+    assert read_back(tmp_path / "bag")[0] == [start_ns + k * 1_000_000 for k in range(ROWS)]
+    m.time_unit = "ms"
+    with pytest.raises(AcquisitionError, match=r"acq\.tdms: column 't' is in s \(the file says "
+                                               r"so\), the mapping reads it as ms; give the unit "
+                                               r"with --time-unit"):
+        import_acquisition(path, tmp_path / "bag2", m)
+
+
 def test_tdms_unit_disagreeing_with_the_mapping(tmp_path) -> None:
     path = write_tdms(tmp_path / "acq.tdms", units={"I": "A"})
     with pytest.raises(AcquisitionError, match=r"acq\.tdms: column 'I' is in A \(the file says "
@@ -282,7 +301,7 @@ def test_command_line_bad_input_is_one_line(tmp_path, capsys) -> None:
     assert main(["bag", "import", str(path), "--out", str(tmp_path / "bag"), "--delimiter", ";",
                  *CLI_COLUMNS]) == 1
     err = capsys.readouterr().err
-    assert "--delimiter applies to CSV files only, this is read as tdms" in err
+    assert "--delimiter: options of CSV files, but this file is read as tdms" in err
     assert not (tmp_path / "bag").exists() and not (tmp_path / "bag.partial").exists()
 
 

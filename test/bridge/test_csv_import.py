@@ -258,3 +258,11 @@ def test_command_line_options_and_missing_parent_folders(tmp_path, capsys) -> No
     err = capsys.readouterr().err  # a tab is not this file's delimiter: the header is one column
     assert err.count("\n") == 1 and "column 'Zeit_ms' (mapped to time) not found" in err
     assert not (tmp_path / "tab").exists() and not (tmp_path / "tab.partial").exists()
+    for bad, message in ((["--column", "ammeter_current_a"], "--column 'ammeter_current_a': "
+                           "expected FIELD=COL[,COL...][:UNIT]"),
+                         (["--format", "mat"], "--delimiter, --decimal: options of CSV "
+                                                "files, but this file is read as mat")):
+        assert main([*args[:4], str(tmp_path / "bad"), *args[5:], *bad]) == 1
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith(f"magbrake: error: {csv}: {message}")
+    assert not (tmp_path / "bad").exists()

@@ -60,8 +60,8 @@ def read_table(
                                       ("--decimal", None if decimal == "." else decimal))
              if value is not None]
     if given:
-        raise AcquisitionError(f"{path}: {', '.join(given)} applies to CSV files only, "
-                               f"this is read as {fmt}.")
+        raise AcquisitionError(f"{path}: {', '.join(given)}: options of CSV files, but this "
+                               f"file is read as {fmt}.")
     if fmt == "mat":
         from .mat_table import read_mat_table
 

@@ -35,7 +35,7 @@ def times_ns(table: Table, mapping: Mapping) -> np.ndarray:
             f"increase (previous {t[j - 1]:g}); time must increase strictly.")
     scale_ns = round(UNITS["time"][mapping.time_unit] * 1e9)  # ns per time unit (exact)
     if mapping.time_base == "absolute":
-        return np.round(t * scale_ns).astype(np.int64)
+        return table.time_origin_ns + np.round(t * scale_ns).astype(np.int64)
     # relative: keep integer arithmetic exact at epoch offsets
     return mapping.start_ns + np.round((t - t[0]) * scale_ns).astype(np.int64)
 

@@ -23,13 +23,16 @@ class Table:
 
     ``lines`` holds, per row, its line number in the file (text formats); without it rows are
     named by their 1-based sample number. ``units`` holds the unit a file states for a column
-    (a TDMS channel's ``unit_string``), checked against the mapping's.
+    (a TDMS channel's ``unit_string``), checked against the mapping's. ``time_origin_ns`` is
+    the Unix time [ns] of time value 0 when the reader kept a timestamp column exact by
+    making it relative (a float cannot hold epoch nanoseconds).
     """
 
     source: Path
     columns: dict[str, np.ndarray]
     lines: np.ndarray | None = None
     units: dict[str, str] = field(default_factory=dict)
+    time_origin_ns: int = 0
 
     def row(self, j: int) -> str:
         """How an error names row ``j`` (0-based): ``line 12`` or ``sample 11``."""

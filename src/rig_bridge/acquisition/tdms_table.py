@@ -2,9 +2,9 @@
 
 Columns are channels, named ``group/channel`` or, where the channel name is unique in the file,
 bare ``channel``. A channel's ``unit_string`` property is checked against the mapping's unit.
-Time is a channel (seconds, or a timestamp channel, read as seconds since the Unix epoch); if
+Time is a channel (seconds, or a timestamp channel: bag time is then its Unix time); if
 the file has no channel of the mapped time column's name and the mapped channels are waveforms
-(``wf_increment``), their time track is used (seconds from the waveform's start offset).
+(``wf_increment``), the first one's time track is used (seconds from its start offset).
 """
 from __future__ import annotations
 
@@ -17,6 +17,8 @@ from .table import AcquisitionError, Table, check_columns
 
 __all__ = ["read_tdms_table"]
 
+_TDMS_EPOCH_S = 2_082_844_800  # TDMS time 0 (1904-01-01 UTC) before the Unix epoch [s]
+
 
 def read_tdms_table(path: Path, wanted: dict[str, str], time_column: str) -> Table:
     """The ``wanted`` channels (name -> what it is mapped to) of a TDMS file."""
@@ -26,7 +28,7 @@ def read_tdms_table(path: Path, wanted: dict[str, str], time_column: str) -> Tab
         raise AcquisitionError(
             f"{path}: reading TDMS needs npTDMS (pip install npTDMS).") from None
     try:
-        tdms = TdmsFile.read(path)
+        tdms = TdmsFile.read(path, raw_timestamps=True)  # exact, not truncated to 1 us
         channels = _channels(tdms)
     except OSError as exc:
         raise AcquisitionError(f"{path}: cannot read: {exc.strerror or exc}.") from None
@@ -36,23 +38,36 @@ def read_tdms_table(path: Path, wanted: dict[str, str], time_column: str) -> Tab
     check_columns(path, data_wanted, list(channels), what="channel")
     columns: dict[str, np.ndarray] = {}
     units: dict[str, str] = {}
+    origin_ns = 0
     if time_column not in channels:
-        first = channels[next(iter(data_wanted))] if data_wanted else None
-        if first is None or "wf_increment" not in first.properties:
+        waveform = next((channels[c] for c in data_wanted
+                         if "wf_increment" in channels[c].properties), None)
+        if waveform is None:
             check_columns(path, {time_column: "time"}, list(channels), what="channel",
                           hint=" (no waveform channel to take the time from either)")
-        columns[time_column] = np.asarray(first.time_track(), dtype=np.float64)
-        units[time_column] = "s"
+        else:
+            columns[time_column] = np.asarray(waveform.time_track(), dtype=np.float64)
+            units[time_column] = "s"
     for col in wanted:
         if col in columns:
             continue
-        columns[col] = _values(path, col, channels[col])
+        data = channels[col][:]
         unit = str(channels[col].properties.get("unit_string", "")).strip()
-        if channels[col].data.dtype.kind == "M":
+        if data.dtype.names == ("second_fractions", "seconds"):  # timestamps
+            ns = _unix_ns(data)  # as seconds after the first one, exact in a float
+            first_ns = int(ns[0]) if len(ns) else 0
+            if col == time_column:
+                origin_ns = first_ns
+            columns[col] = (ns - first_ns) * 1e-9
             unit = "s"
+        elif data.dtype.kind in "iuf":
+            columns[col] = np.asarray(data, dtype=np.float64)
+        else:
+            raise AcquisitionError(
+                f"{path}: channel {col!r} holds {data.dtype} values, not numbers.")
         if unit:
             units[col] = unit
-    return Table(path, columns, units=units)
+    return Table(path, columns, units=units, time_origin_ns=origin_ns)
 
 
 def _channels(tdms: Any) -> dict[str, Any]:
@@ -67,11 +82,9 @@ def _channels(tdms: Any) -> dict[str, Any]:
     return {**unique, **out}
 
 
-def _values(path: Path, col: str, channel: Any) -> np.ndarray:
-    data = channel[:]
-    if data.dtype.kind == "M":  # timestamps: seconds since the epoch
-        return (data - np.datetime64(0, "ns")).astype("timedelta64[ns]").astype(np.int64) * 1e-9
-    if data.dtype.kind not in "iuf":
-        raise AcquisitionError(
-            f"{path}: channel {col!r} holds {data.dtype} values, not numbers.")
-    return np.asarray(data, dtype=np.float64)
+def _unix_ns(data: Any) -> np.ndarray:
+    """Unix time [ns] of TDMS timestamps (seconds since 1904 and 2**-64 s fractions), rounded
+    to the nearest nanosecond."""
+    fraction_ns = np.round(data["second_fractions"].astype(np.float64) * (1e9 / 2.0**64))
+    seconds = data["seconds"].astype(np.int64) - _TDMS_EPOCH_S
+    return seconds * 1_000_000_000 + fraction_ns.astype(np.int64)

@@ -114,7 +114,8 @@ def _claim_stale_partial(partial: Path, bag_name: str, regenerable: bool) -> int
     try:
         fd = os.open(record_path, os.O_RDONLY)
     except OSError:
-        raise BagExistsError(f"{refuse} (not a partial of a magbrake writer).") from None
+        raise BagExistsError(f"{refuse} (it has no writer record: not a partial of this "
+                             "version's writers; remove it if it is not needed).") from None
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -311,24 +312,36 @@ class BagWriter:
             partial.mkdir()
         except FileExistsError:
             stale = _claim_stale_partial(partial, self.path.name, self.regenerable)
-            try:  # moved aside first: the partial's name is never a half-deleted folder
-                trash = partial.with_name(f"{partial.name}.stale-{os.getpid()}")
+            # moved aside first: the partial's name never shows a half-deleted folder
+            trash = partial.with_name(f"{partial.name}.stale-{os.getpid()}-{time.time_ns()}")
+            try:
                 partial.rename(trash)
                 shutil.rmtree(trash)
-            finally:
-                os.close(stale)
-            try:
                 partial.mkdir()
             except FileExistsError:
                 raise BagExistsError(f"{partial} exists already, not overwriting.") from None
-        fd = os.open(partial / WRITER_RECORD, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as exc:
+                raise BagError(f"{partial}: cannot remove this stale partial bag: "
+                               f"{exc.strerror or exc}.") from None
+            finally:
+                os.close(stale)
         record = {
             "pid": os.getpid(), "start": _process_start(os.getpid()),
             "host": socket.gethostname(), "regenerable": self.regenerable,
             "command": " ".join(sys.argv),
         }
-        os.write(fd, json.dumps(record).encode())
+        try:
+            fd = os.open(partial / WRITER_RECORD, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        except OSError as exc:
+            shutil.rmtree(partial, ignore_errors=True)
+            raise BagError(f"{partial}: cannot write: {exc.strerror or exc}.") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # released when this process ends
+            os.write(fd, json.dumps(record).encode())
+        except OSError as exc:
+            os.close(fd)
+            shutil.rmtree(partial, ignore_errors=True)
+            raise BagError(f"{partial}: cannot write: {exc.strerror or exc}.") from None
         self._lock_fd = fd
 
     def _release_lock(self) -> None:

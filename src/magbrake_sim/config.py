@@ -17,8 +17,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Optional
 
 import yaml
-from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
-                      model_validator)
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import ConfigError
 from .materials import MU0
@@ -191,6 +190,76 @@ class MagneticCircuitConfig(Strict):
     rail_bh_file: str = "shared:bh_1018_carbon_steel.csv"
 
 
+OptionalPositive = Optional[Positive]
+GrowthRate = Optional[Annotated[float, Field(gt=1.0)]]
+
+
+class FemPadConfig(Strict):
+    """``electromagnetic.fem.pad``: the complete model's pad, the keys of
+    :class:`magbrake_sim.fem.pad.PadGeometry` (which documents them). A key left out (or
+    null) keeps PadGeometry's default, except ``turns`` and the pole sizes, which come from
+    ``pads.defaults.turns`` and ``electromagnetic.magnetic_circuit`` unless given here."""
+
+    pad_length_m: OptionalPositive = None
+    pole_width_m: OptionalPositive = None
+    slot_width_m: OptionalPositive = None
+    pole_height_m: OptionalPositive = None
+    yoke_height_m: OptionalPositive = None
+    turns: OptionalPositive = None
+    coil_thickness_m: OptionalPositive = None
+    coil_clearance_m: Optional[NonNegative] = None
+    rail_head_width_m: OptionalPositive = None
+    rail_head_height_m: OptionalPositive = None
+    rail_web_thickness_m: OptionalPositive = None
+    rail_web_height_m: OptionalPositive = None
+    rail_length_m: OptionalPositive = None
+    air_margin_m: OptionalPositive = None
+    enclosure_margin_m: OptionalPositive = None
+    contact_gap_m: OptionalPositive = None
+    pad_bh_csv: Optional[str] = None
+    rail_bh_csv: Optional[str] = None
+    pad_mu_r: OptionalPositive = None  # linear pad iron instead of the B-H curve
+    rail_mu_r: OptionalPositive = None
+    symmetry: Optional[Literal["quarter", "half", "full"]] = None
+    min_size_m: OptionalPositive = None
+    max_size_m: OptionalPositive = None
+    growth_rate: GrowthRate = None
+
+
+class FemMeshConfig(Strict):
+    """``electromagnetic.fem.mesh``: the in-loop ``fem`` model's mesh (not the maps'); a key
+    left out keeps the pad's value."""
+
+    min_size_m: OptionalPositive = None
+    max_size_m: OptionalPositive = None
+    growth_rate: GrowthRate = None
+
+
+class FemConfig(Strict):
+    """``electromagnetic.fem``: the pad of the complete model (models ``flux_map`` and
+    ``fem``), the in-loop model's mesh, and the options of
+    :class:`magbrake_sim.fem.models.FemModel` (documented there; null keeps its default)."""
+
+    pad: FemPadConfig = FemPadConfig()
+    mesh: FemMeshConfig = FemMeshConfig()
+    remesh_fraction: OptionalPositive = None
+    reuse_rtol: Optional[NonNegative] = None
+    pose_derivatives: Optional[Literal[True, False, "difference"]] = None
+    fd_step_m: OptionalPositive = None
+    rtol: OptionalPositive = None
+    exact_inductance: Optional[bool] = None
+    warm_remesh: Optional[bool] = None
+    step_reuse_rtol: Optional[NonNegative] = None
+    predictor: Optional[bool] = None
+    compiled: Optional[bool] = None
+    tangent_cg_rtol: OptionalPositive = None
+
+
+class FluxMapConfig(Strict):
+    """``electromagnetic.flux_map``: no options; the maps follow from ``electromagnetic.fem.pad``
+    (their cache key)."""
+
+
 class ElectromagneticConfig(Strict):
     # As config/default.yaml: the FEM maps of the default pad (shipped; a YAML that leaves out
     # electromagnetic.fem gets that pad, so no map is computed).
@@ -199,8 +268,8 @@ class ElectromagneticConfig(Strict):
     lumped: LumpedConfig = LumpedConfig()
     table: TableConfig = TableConfig()
     magnetic_circuit: MagneticCircuitConfig = MagneticCircuitConfig()
-    fem: dict[str, Any] = {}  # complete model options (magbrake_sim.fem)
-    flux_map: dict[str, Any] = {}
+    fem: FemConfig = FemConfig()
+    flux_map: FluxMapConfig = FluxMapConfig()
 
 
 class ContactConfig(Strict):
@@ -259,7 +328,8 @@ class SequenceConfig(Strict):
 class SimulationConfig(Strict):
     duration_s: Optional[Positive] = None  # None: until the sequence ends
     max_duration_s: Positive = 20.0
-    method: Literal["stiff", "fixed", "compiled"] = "stiff"  # compiled: see compiled.py
+    # auto: compiled (see compiled.py) where it applies, else stiff (summary: method_fallback)
+    method: Literal["auto", "stiff", "fixed", "compiled"] = "auto"
     stiff_solver: Literal["Radau", "BDF", "LSODA"] = "Radau"
     rtol: Positive = 1e-5
     atol_current_A: Positive = 1e-6
@@ -327,15 +397,16 @@ def _deep_merge(base: dict, update: dict) -> dict:
     return out
 
 
-def _allowed_keys(model: type[BaseModel], loc: tuple) -> list[str]:
-    """Field names of the model at ``loc`` (for 'unknown key' messages)."""
+def _allowed_keys(model: type[BaseModel], loc: tuple) -> list[str] | None:
+    """Field names of the model at ``loc`` (for 'unknown key' messages); None if ``loc`` is
+    not a path of ``model``."""
     current: Any = model
     for part in loc[:-1]:
         if isinstance(part, int):
             continue
         field = getattr(current, "model_fields", {}).get(part)
         if field is None:
-            return []
+            return None
         annotation = field.annotation
         # Unwrap Optional[...] and list[...] to the model inside.
         for _ in range(3):
@@ -347,10 +418,12 @@ def _allowed_keys(model: type[BaseModel], loc: tuple) -> list[str]:
         current = annotation
     if isinstance(current, type) and issubclass(current, BaseModel):
         return list(current.model_fields)
-    return []
+    return None
 
 
-def _format_errors(exc: ValidationError, where: str) -> str:
+def _format_errors(exc: ValidationError, where: str,
+                   model: type[BaseModel] | None = None) -> str:
+    """The errors of ``exc`` (validating ``model``, default RigConfig), one line each."""
     lines = []
     for err in exc.errors():
         loc = tuple(err["loc"])
@@ -358,11 +431,12 @@ def _format_errors(exc: ValidationError, where: str) -> str:
         path = path.replace(".[", "[")
         found = err.get("input")
         if err["type"] == "extra_forbidden":
-            allowed = _allowed_keys(RigConfig, loc)
-            hint = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
+            allowed = _allowed_keys(model or RigConfig, loc)
+            hint = difflib.get_close_matches(str(loc[-1]), allowed or [], n=1)
             suggestion = f"; did you mean '{hint[0]}'?" if hint else ""
-            lines.append(f"{where}: {path}: unknown key{suggestion} (allowed: "
-                         f"{', '.join(allowed)})" if allowed else f"{where}: {path}: unknown key")
+            listed = ("" if allowed is None else
+                      f" (allowed: {', '.join(allowed)})" if allowed else " (takes no keys)")
+            lines.append(f"{where}: {path}: unknown key{suggestion}{listed}")
             continue
         message = err["msg"]
         if message.startswith("Value error, "):
@@ -409,7 +483,7 @@ def config_from_dict(data: dict[str, Any], source: str | Path | None = None) -> 
                 PadParameters.model_validate(_deep_merge(
                     cfg.pads.defaults.model_dump(), override.model_dump(exclude={"pad"})))
             except ValidationError as exc:
-                raise ConfigError(_format_errors(exc, where).replace(
+                raise ConfigError(_format_errors(exc, where, PadParameters).replace(
                     f"{where}: ", f"{where}: pads.overrides[{n}].")) from None
     except ValidationError as exc:
         raise ConfigError(_format_errors(exc, where)) from None

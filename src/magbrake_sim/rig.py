@@ -55,8 +55,8 @@ def _em_model(cfg: RigConfig) -> ElectromagneticModel:
         except OSError:
             return create_model(name, cfg)  # let the model report the missing file
     if name == "flux_map":
-        from .fem.models import _pad_of
-        key = (name, cfg.pads.count, json.dumps(_pad_of(cfg).to_dict(), sort_keys=True))
+        from .fem.io import pad_from_config
+        key = (name, cfg.pads.count, json.dumps(pad_from_config(cfg).to_dict(), sort_keys=True))
     else:
         key = (name, cfg.electromagnetic.model_dump_json(), cfg.pads.model_dump_json(),
                str(cfg.base_dir()), tuple(stamps))

@@ -134,3 +134,52 @@ def test_supply_csv_with_nan(tmp_path):
     from magbrake_sim import Rig
     with pytest.raises(ConfigError, match=r"v\.csv: line 3: expected finite t_s and voltage_V"):
         Rig.from_config(path)
+
+
+@pytest.mark.parametrize("section,typo,suggestion", [
+    ("fem: {remesh_fracton: 0.3}", "fem.remesh_fracton", "remesh_fraction"),
+    ("fem: {pad: {pole_heigth_m: 0.05}}", "fem.pad.pole_heigth_m", "pole_height_m"),
+    ("fem: {mesh: {min_sise_m: 0.01}}", "fem.mesh.min_sise_m", "min_size_m"),
+])
+def test_fem_section_is_typed(tmp_path, section, typo, suggestion):
+    path = _write(tmp_path, f"electromagnetic: {{{section}}}\n")
+    with pytest.raises(ConfigError, match=rf"{path}: electromagnetic\.{typo}: unknown key; did "
+                                          rf"you mean '{suggestion}'\?"):
+        load_config(path)
+
+
+def test_fem_values_are_validated(tmp_path):
+    path = _write(tmp_path, "electromagnetic: {fem: {mesh: {growth_rate: 0.5}, "
+                            "pose_derivatives: differences}}\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    assert f"{path}: electromagnetic.fem.mesh.growth_rate: expected greater than 1" in str(info.value)
+    assert "electromagnetic.fem.pose_derivatives: expected True, False or 'difference', found " \
+           "'differences'" in str(info.value)
+
+
+def test_flux_map_section_takes_no_keys(tmp_path):
+    path = _write(tmp_path, "electromagnetic: {flux_map: {grid: 3}}\n")
+    with pytest.raises(ConfigError, match=rf"{path}: electromagnetic\.flux_map\.grid: unknown "
+                                          r"key \(takes no keys\)"):
+        load_config(path)
+
+
+def test_override_typo_names_the_pad_keys(tmp_path):
+    path = _write(tmp_path, "pads: {overrides: [{pad: 1, resistence_ohm: 3.0}]}\n")
+    with pytest.raises(ConfigError, match=r"pads\.overrides\[0\]\.resistence_ohm: unknown key; "
+                                          r"did you mean 'resistance_ohm'\? \(allowed: "
+                                          r"resistance_ohm, turns,"):
+        load_config(path)
+
+
+def test_fem_typo_is_a_clear_cli_error(tmp_path, capsys):
+    """``magbrake simulate --model fem`` on a misspelt option: the message, no traceback."""
+    from magbrake_sim.cli import main
+
+    path = _write(tmp_path, "electromagnetic: {fem: {rtoll: 1.0e-6}}\n")
+    assert main(["simulate", "--config", str(path), "--model", "fem", "--quiet",
+                 "--out", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err
+    assert "electromagnetic.fem.rtoll: unknown key; did you mean 'rtol'?" in err
+    assert "Traceback" not in err and not (tmp_path / "out").exists()

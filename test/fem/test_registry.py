@@ -32,20 +32,53 @@ def test_fem_model_is_built_from_the_rig_configuration():
     assert np.all(state.force_N[:, 1] < 0)  # attracting
 
 
+def test_fem_schema_has_the_pad_and_model_options():
+    """``electromagnetic.fem`` (config.FemConfig) lists exactly PadGeometry's keys under
+    ``pad`` and FemModel's options beside it, so no option is unreachable or unchecked."""
+    import dataclasses
+    import inspect
+
+    from magbrake_sim.config import FemConfig, FemPadConfig
+    from magbrake_sim.fem import PadGeometry
+    from magbrake_sim.fem.models import FemModel
+
+    assert list(FemPadConfig.model_fields) == [f.name for f in dataclasses.fields(PadGeometry)]
+    options = [p for p in inspect.signature(FemModel).parameters if p not in ("pads", "pad")]
+    assert sorted(set(FemConfig.model_fields) - {"pad", "mesh"}) == sorted(options)
+
+
+def test_fem_options_reach_the_model():
+    from magbrake_sim.fem.models import FemModel
+
+    cfg = load_config(None).with_changes(**{
+        "pads.count": 1, "electromagnetic.fem.rtol": 1e-6,
+        "electromagnetic.fem.pose_derivatives": "difference",
+        "electromagnetic.fem.mesh.growth_rate": 2.5,
+        "electromagnetic.fem.pad.contact_gap_m": 2e-4})
+    model = create_model("fem", cfg)
+    assert model.rtol == 1e-6 and model.pose_derivatives == "difference"
+    assert model.pad.growth_rate == 2.5 and model.pad.contact_gap_m == 2e-4
+    assert model.pad.min_size_m == cfg.electromagnetic.fem.mesh.min_size_m  # in-loop mesh
+    default = create_model("fem", load_config(None))
+    reference = FemModel(1)
+    assert (default.rtol, default.remesh_fraction, default.pose_derivatives) == (
+        reference.rtol, reference.remesh_fraction, reference.pose_derivatives)
+
+
 def test_default_rig_uses_the_shipped_flux_maps():
     """The default configuration's model is ``flux_map`` and its pad's maps ship with the
     package (cache key of geometry, materials, mesh controls and grid), so the README demo
     computes nothing: a change of config/default.yaml's pad must come with new maps."""
-    from magbrake_sim.fem.models import _pad_of
+    from magbrake_sim.fem.io import pad_from_config
     from magbrake_sim.fem.tables import DEFAULT_GRID, FluxForceMap, shipped_path, table_key
 
     cfg = load_config(None)
     assert cfg.electromagnetic.model == "flux_map"
-    key = table_key(_pad_of(cfg), DEFAULT_GRID)
+    key = table_key(pad_from_config(cfg), DEFAULT_GRID)
     path = shipped_path(key)
     assert path.is_file(), f"no shipped maps for the default pad (key {key})"
     fmap = FluxForceMap.load(path)
-    assert fmap.meta["key"] == key and fmap.meta["pad"] == _pad_of(cfg).to_dict()
+    assert fmap.meta["key"] == key and fmap.meta["pad"] == pad_from_config(cfg).to_dict()
     model = create_model("flux_map", cfg.with_changes(**{"pads.count": 1}))
     assert model.describe()["key"] == key
 
@@ -64,10 +97,10 @@ def test_shipped_map_matches_the_complete_model_between_its_rows(gap_m):
     peak after detachment), FluxMapModel against a direct solve on the map's own mesh at the
     same air gap: spline interpolation error only."""
     from magbrake_sim.fem import MagnetostaticProblem, air_gap_m, maxwell_force, pad_geometry
-    from magbrake_sim.fem.models import _pad_of
+    from magbrake_sim.fem.io import pad_from_config
 
     cfg = load_config(None).with_changes(**{"pads.count": 2})
-    pad = _pad_of(cfg)
+    pad = pad_from_config(cfg)
     model = create_model("flux_map", cfg)
     pose = np.zeros((2, 6))
     pose[:, 1] = gap_m

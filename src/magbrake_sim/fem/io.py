@@ -29,7 +29,8 @@ from .geometry import Body, Box, Coil, Geometry, Material, SymmetryPlane, axis_i
 from .mesh import MeshControls
 from .pad import PadGeometry, data_path, pad_geometry
 
-__all__ = ["GeometryFile", "load_geometry_file", "pad_from_rig_file", "read_yaml"]
+__all__ = ["GeometryFile", "load_geometry_file", "pad_from_config", "pad_from_rig_file",
+           "read_yaml"]
 
 
 @dataclass
@@ -143,11 +144,20 @@ def load_geometry_file(path: str | Path) -> GeometryFile:
 
 
 def pad_from_rig_file(path: str | Path) -> PadGeometry:
-    """PadGeometry from a rig YAML, reading only what it needs, each key optional:
+    """PadGeometry from a rig YAML, validated as a rig configuration (every key optional):
     ``pads.defaults.turns``, ``electromagnetic.magnetic_circuit.{pole_length_m, pole_width_m,
     pole_offset_m}`` and ``electromagnetic.fem.pad`` (PadGeometry keys, which win).
     A file with a top-level ``pad`` mapping (a parametric geometry file) is accepted too."""
-    return pad_from_rig_dict(read_yaml(path), str(path))
+    data = read_yaml(path)
+    if isinstance(data.get("pad"), dict):
+        return pad_from_rig_dict(data, str(path))
+    from ..config import load_config
+    return pad_from_config(load_config(path))
+
+
+def pad_from_config(cfg: Any) -> PadGeometry:
+    """PadGeometry of a validated rig configuration (:class:`magbrake_sim.config.RigConfig`)."""
+    return pad_from_rig_dict(cfg.model_dump(), str(cfg.source or "<configuration>"))
 
 
 def pad_from_rig_dict(data: dict[str, Any], path: str = "<configuration>") -> PadGeometry:
@@ -172,5 +182,6 @@ def pad_from_rig_dict(data: dict[str, Any], path: str = "<configuration>") -> Pa
             # rounded so that equal geometries hash equal (cache keys)
             values["slot_width_m"] = round(
                 2 * (float(mc["pole_offset_m"]) - values["pole_width_m"] / 2), 9)
-    values.update(fem.get("pad", {}) or {})
+    # null (or absent) keeps the default, as in the schema (config.FemPadConfig)
+    values.update({k: v for k, v in (fem.get("pad") or {}).items() if v is not None})
     return PadGeometry.from_dict(values, where=f"{path}: electromagnetic.fem.pad")

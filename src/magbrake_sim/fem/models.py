@@ -40,6 +40,7 @@ from scipy.interpolate import RectBivariateSpline
 from ..em.base import ElectromagneticModel, MagneticState
 from ..em.flux_map_kernel import flux_map_packed, power_basis_tables
 from ..em.magnetic_circuit import OUT_COLUMNS, state_from_packed
+from .io import pad_from_config
 from .mesh import build_mesh
 from .pad import PadGeometry, air_gap_m, pad_geometry
 from .post import maxwell_force_and_derivative
@@ -369,33 +370,20 @@ class FemModel(ElectromagneticModel):
                               "newton_iterations": iterations})
 
 
-def _pad_of(cfg) -> PadGeometry:
-    from .io import pad_from_rig_dict
-    return pad_from_rig_dict(cfg.model_dump(), str(cfg.source or "<configuration>"))
-
-
 def flux_map_from_config(cfg) -> FluxMapModel:
     """The ``flux_map`` model for a rig configuration (the registry's factory): the pad built
     from the configuration, its maps from the cache or the shipped tables (computed, with
     progress on stderr, on first use for another pad)."""
     from .tables import _progress  # the maps are computed with progress on stderr
-    return FluxMapModel(cfg.pads.count, _pad_of(cfg), progress=_progress)
+    return FluxMapModel(cfg.pads.count, pad_from_config(cfg), progress=_progress)
 
 
 def fem_from_config(cfg) -> FemModel:
-    """The ``fem`` model for a rig configuration; ``electromagnetic.fem.mesh`` (min_size_m,
-    max_size_m, growth_rate) is the in-loop model's mesh, coarser than the maps' (it does not
-    enter their cache key); other keys except ``pad`` are FemModel options (remesh_fraction,
-    reuse_rtol, rtol, step_reuse_rtol, ...)."""
-    from ..errors import ConfigError
-    fem = dict(cfg.electromagnetic.fem or {})
-    fem.pop("pad", None)
-    mesh = fem.pop("mesh", None) or {}
-    known = {"min_size_m", "max_size_m", "growth_rate"}
-    if not isinstance(mesh, dict) or set(mesh) - known:
-        raise ConfigError(f"{cfg.source or '<configuration>'}: electromagnetic.fem.mesh: "
-                          f"expected a mapping with keys {sorted(known)}, found {mesh!r}")
-    pad = _pad_of(cfg)
-    if mesh:
-        pad = pad.replace(**{k: float(v) for k, v in mesh.items()})
-    return FemModel(cfg.pads.count, pad, **fem)
+    """The ``fem`` model for a rig configuration: the pad of ``electromagnetic.fem.pad`` on the
+    in-loop mesh ``electromagnetic.fem.mesh`` (coarser than the maps'; it does not enter their
+    cache key), with the FemModel options given in ``electromagnetic.fem`` (the schema:
+    :class:`magbrake_sim.config.FemConfig`)."""
+    fem = cfg.electromagnetic.fem
+    pad = pad_from_config(cfg).replace(**fem.mesh.model_dump(exclude_none=True))
+    return FemModel(cfg.pads.count, pad, **fem.model_dump(exclude={"pad", "mesh"},
+                                                          exclude_none=True))

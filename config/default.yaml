@@ -40,7 +40,7 @@ pads:
       enabled: true              # [derived] the paper attributes the current's slow fall to heating
       heat_capacity_J_per_K: 2000.0      # [assumed] ≈ 5 kg of copper
       thermal_resistance_K_per_W: 0.5    # [assumed]
-  overrides: []
+  overrides: []                  # per-pad changes, e.g. [{pad: 3, resistance_ohm: 5.0}]
 
 circuit:
   topology: parallel             # [paper]
@@ -49,7 +49,7 @@ circuit:
   mutual_inductance_H: 0.0       # [paper: future work]
 
 supply:
-  profile: constant
+  profile: constant              # constant, steps, ramp or csv (magbrake_sim/circuit.py)
   voltage_V: 24.0                # [paper]
 
 electromagnetic:
@@ -77,7 +77,7 @@ electromagnetic:
     leakage_permeance_H: 1.5e-6    # [assumed] gives L(0.35 m) ≈ 14 mH
     core_bh_file: shared:bh_m19_silicon_steel.csv   # 3 % Si steel, as the paper's Fig. 8
     rail_bh_file: shared:bh_1018_carbon_steel.csv   # stand-in for rail steel
-  flux_map: {}                     # no options: the maps follow from fem.pad (cache key)
+  flux_map: {}                     # takes no keys: the maps follow from fem.pad (cache key)
   # The complete model's pad (magbrake_sim.fem.pad.PadGeometry; models `flux_map` and `fem`).
   # Every value here enters the flux maps' cache key; the keys not listed keep their defaults
   # (pad.py). Other keys of `fem` are options of the in-loop model (remesh_fraction, rtol, ...).
@@ -107,33 +107,35 @@ electromagnetic:
       growth_rate: 3.0             # [derived]
 
 mechanics:
-  gravity_m_s2: [0.0, -9.81, 0.0]
+  gravity_m_s2: [0.0, -9.81, 0.0]  # [m/s²] standard gravity, −y: the pad sits above the rail
   contact:
     stiffness_N_per_m: 2.5e8       # [assumed] per corner: 1e9 N/m per pad, steel on steel
     damping_N_s_per_m: 8.0e4       # [assumed] ≈ critical for 30 kg on 1e9 N/m
   friction:                        # [assumed] the shape of the paper's Fig. 10
-    sliding_speed_m_s: [0.0, 0.002, 0.01, 0.1, 1.0, 10.0]
-    coefficient: [0.0, 0.15, 0.25, 0.2, 0.15, 0.1]
+    sliding_speed_m_s: [0.0, 0.002, 0.01, 0.1, 1.0, 10.0]  # [m/s] s
+    coefficient: [0.0, 0.15, 0.25, 0.2, 0.15, 0.1]        # [1] f(s)
 
+# Section 4's test: contact until the current is steady, force ramp until detachment, lift,
+# hold, lower, dwell, then the next pull (magbrake_sim/sequence.py).
 sequence:
-  detachments: 2                   # [paper] two consecutive detachments
-  contact_min_s: 0.05
-  contact_max_s: 2.0
-  steady_current_tolerance_per_s: 0.02
-  pull_rate_N_per_s: 40000.0       # [assumed]
-  detachment_gap_m: 5.0e-4
-  after_detachment: lift
-  lift_gap_m: 0.01
-  lift_time_s: 0.25
-  dwell_s: 0.3
-  servo_bandwidth_rad_s: 40.0     # lift and lower moves settle in ≈ 0.15 s
+  detachments: 2                   # [paper] two consecutive detachments (0: contact phase only)
+  contact_min_s: 0.05              # [s] [assumed] shortest contact phase before the pull
+  contact_max_s: 2.0               # [s] [assumed] the pull starts by then even if not steady
+  steady_current_tolerance_per_s: 0.02  # [1/s] [assumed] steady: |dI/dt| / I below this
+  pull_rate_N_per_s: 40000.0       # [N/s] [assumed] actuator force ramp of the pull
+  detachment_gap_m: 5.0e-4         # [m] [assumed] a pad is detached once its gap exceeds this
+  after_detachment: lift           # [paper] the pad is lifted off (release: force set to 0)
+  lift_gap_m: 0.01                 # [m] [assumed] gap the lifted pad is held at
+  lift_time_s: 0.25                # [s] [assumed] hold after the last detachment, then lower
+  dwell_s: 0.3                     # [s] [assumed] in contact between two pulls
+  servo_bandwidth_rad_s: 40.0      # [rad/s] [assumed] lift and lower moves settle in ≈ 0.15 s
 
 simulation:
-  method: stiff
-  stiff_solver: Radau
-  rtol: 1.0e-5
-  output_interval_s: 5.0e-4
-  fixed_step_s: 5.0e-5
+  method: auto                     # compiled where it applies, else stiff (summary says why)
+  stiff_solver: Radau              # scipy's implicit Runge-Kutta (stiff method)
+  rtol: 1.0e-5                     # [1] relative tolerance of the adaptive methods
+  output_interval_s: 5.0e-4        # [s] timeseries.csv row spacing
+  fixed_step_s: 5.0e-5             # [s] step of method fixed (the ROS graph's tick)
   # method compiled: pads with equal parameters and states (identical pads in parallel) are
   # integrated once with their multiplicity, exactly (false: every pad integrated)
-  group_identical_pads: true
+  group_identical_pads: true       # [derived] exact for identical pads in parallel

@@ -1,5 +1,6 @@
-"""Run the rig in process: the detachment test (or externally given commands) with the stiff
-integrator (scipy Radau/BDF/LSODA, default) or the fixed-step partitioned scheme.
+"""Run the rig in process: the detachment test (or externally given commands) with the
+compiled integrator (default where it applies, see ``_auto_method``), the stiff integrator
+(scipy Radau/BDF/LSODA) or the fixed-step partitioned scheme.
 
 >>> from magbrake_sim import simulate
 >>> result = simulate(model="lumped", pads=10)          # doctest: +SKIP
@@ -22,8 +23,8 @@ import numpy as np
 from scipy.integrate import BDF, LSODA, Radau
 
 from .config import RigConfig
-from .errors import SolverError
 from .em import MagneticState
+from .errors import MagbrakeError, SolverError
 from .rig import Rig, RigState, energy_balance
 
 __all__ = ["simulate", "SimulationResult", "Progress"]
@@ -148,11 +149,14 @@ def simulate(cfg: RigConfig | str | None = None, *, model: str | None = None,
     rig = Rig.from_config(cfg, model=model, pads=pads)
     cfg = rig.cfg
     sim = cfg.simulation
-    method = method or sim.method
     if actuator_force_N is not None:
         rig.sequence.phase = "done"
     voltage = supply_voltage_V or rig.circuit.profile
     external = actuator_force_N
+    method = method or sim.method
+    fallback = None
+    if method == "auto":
+        method, fallback = _auto_method(rig, voltage, external)
     t_end = duration_s or sim.duration_s or sim.max_duration_s
     stop_when_done = duration_s is None and sim.duration_s is None and external is None
     reporter = progress if callable(progress) else (
@@ -178,14 +182,29 @@ def simulate(cfg: RigConfig | str | None = None, *, model: str | None = None,
         state, stats = run_compiled(rig, state, t_end, voltage, external, recorder, tracker,
                                     stop_when_done, reporter)
     else:
-        raise SolverError(f"unknown integration method '{method}' (available: stiff, fixed, "
-                          f"compiled)")
+        raise SolverError(f"unknown integration method '{method}' (available: auto, stiff, "
+                          f"fixed, compiled)")
     magnetic = recorder.sample(state, voltage(state.t_s), None if external is None else
                                np.asarray(external(state.t_s), float))
     wall = time.perf_counter() - wall_start
     summary = _summary(rig, state, tracker, stats, wall, method, voltage, t_start,
                        magnetic_energy_start, energy_start, magnetic)
+    if fallback is not None:
+        summary["method_fallback"] = fallback
     return SimulationResult(recorder.table(), summary, rig, state)
+
+
+def _auto_method(rig: Rig, voltage, external) -> tuple[str, str | None]:
+    """Method ``auto``: ``compiled`` where it applies (an EM model with a compiled kernel, the
+    configured supply profile and test sequence, parallel pads without mutual inductance),
+    else ``stiff`` and the reason compiled does not apply."""
+    from .compiled import _check_supported, compiled_em
+    try:
+        _check_supported(rig, voltage, external)
+        compiled_em(rig.em)
+    except MagbrakeError as exc:
+        return "stiff", str(exc)
+    return "compiled", None
 
 
 class _Tracker:

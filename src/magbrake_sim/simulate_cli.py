@@ -5,6 +5,7 @@ import argparse
 from pathlib import Path
 
 from .config import load_config
+from .em.registry import model_names
 from .outputs import plot_runs, write_json
 from .simulate import simulate
 
@@ -17,18 +18,22 @@ def register(subparsers) -> None:
     p.add_argument("--config", type=Path, default=None,
                    help="rig configuration YAML (default: config/default.yaml)")
     p.add_argument("--model", default=None,
-                   help="electromagnetic model: literature, lumped, table, magnetic_circuit, "
-                        "flux_map, fem (default: the configuration's)")
+                   help=f"electromagnetic model: {', '.join(model_names())} (default: the "
+                        f"configuration's)")
     p.add_argument("--compare", default=None, metavar="M1,M2,...",
                    help="run several models and overlay them in one plot (compare.png); "
                         "each model's outputs go to OUT/<model>/")
     p.add_argument("--pads", type=int, default=None, help="number of pads (default: config's)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="simulated time [s] (default: until the test sequence ends)")
-    p.add_argument("--method", choices=["stiff", "compiled", "fixed"], default=None,
-                   help="stiff: scipy Radau (default); compiled: numba Rosenbrock-W, 14-100x "
-                        "faster (lumped, table, magnetic_circuit; parallel pads); fixed: the "
-                        "fixed-step scheme of the ROS graph (simulation.fixed_step_s)")
+    p.add_argument("--method", choices=["auto", "compiled", "stiff", "fixed"], default=None,
+                   help="auto: compiled where it applies, else stiff (summary.json's "
+                        "method_fallback says why); compiled: numba Rosenbrock-W for lumped, "
+                        "table, magnetic_circuit and flux_map with parallel pads (no mutual "
+                        "inductance), faster than stiff by the ratios of "
+                        "benchmarks/results_core.md; stiff: scipy Radau, any model and circuit; "
+                        "fixed: the ROS graph's fixed-step scheme, step simulation.fixed_step_s "
+                        "[s] (default: simulation.method, auto in config/default.yaml)")
     p.add_argument("--out", type=Path, default=Path("out/simulate"),
                    help="output folder (default: out/simulate)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -40,6 +45,8 @@ def _print_summary(summary: dict) -> None:
                     for d in summary["detachments"]) or "none"
     print(f"model {summary['model']}, {summary['pads']} pads ({summary['topology']}), "
           f"method {summary['method']}")
+    if summary.get("method_fallback"):
+        print(f"  (auto: {summary['method_fallback']})")
     print(f"  steady current   {summary['steady_current_A']:.4g} A "
           f"(V / (R_s + R_amm + R/n) = {summary['steady_current_expected_A']:.4g} A)"
           if summary["steady_current_A"] is not None else "  steady current   not reached")

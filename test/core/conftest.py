@@ -11,4 +11,4 @@ def default_cfg():
 @pytest.fixture(scope="session")
 def default_run(default_cfg):
     """The default configuration's full detachment test (stiff integrator)."""
-    return simulate(default_cfg)
+    return simulate(default_cfg, method="stiff")

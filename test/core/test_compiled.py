@@ -12,8 +12,7 @@ import functools
 import numpy as np
 import pytest
 
-from magbrake_sim import Rig, load_config, simulate
-from magbrake_sim import compiled
+from magbrake_sim import Rig, compiled, load_config, simulate
 from magbrake_sim.errors import ModelError, SolverError
 from magbrake_sim.sequence import MODE_FORCE, MODE_FREE, MODE_SERVO
 
@@ -41,7 +40,8 @@ def _case(model: str, pads: int):
 @functools.lru_cache(maxsize=None)
 def _runs(model: str, pads: int):
     cfg = _case(model, pads)
-    reference = simulate(cfg.with_changes(**{"simulation.rtol": 1e-8}), duration_s=DURATION_S)
+    reference = simulate(cfg.with_changes(**{"simulation.rtol": 1e-8}), method="stiff",
+                         duration_s=DURATION_S)
     return reference, simulate(cfg, method="compiled", duration_s=DURATION_S)
 
 
@@ -138,6 +138,23 @@ def test_compiled_refuses_what_it_cannot_run(default_cfg):
     with pytest.raises(SolverError, match="external commands"):
         simulate(cfg, method="compiled", duration_s=0.01,
                  actuator_force_N=lambda t: np.zeros(2))
+
+
+def test_default_method_is_compiled_where_it_applies_else_stiff(default_cfg):
+    """simulation.method auto (the default): compiled for the runs it can do, stiff with the
+    reason in the summary for the others (the same ones test_compiled_refuses_... lists)."""
+    cfg = default_cfg.with_changes(**{"pads.count": 2})
+    assert cfg.simulation.method == "auto"
+    summary = simulate(cfg, model="lumped", duration_s=0.01).summary
+    assert summary["method"] == "compiled" and "method_fallback" not in summary
+    cases = [({"model": "literature"}, "compiled kernel"),
+             ({"cfg": cfg.with_changes(**{"circuit.topology": "series"})}, "parallel"),
+             ({"supply_voltage_V": lambda t: 24.0}, "external commands")]
+    for kwargs, reason in cases:
+        run_cfg = kwargs.pop("cfg", cfg)
+        summary = simulate(run_cfg, duration_s=0.01, **kwargs).summary
+        assert summary["method"] == "stiff" and reason in summary["method_fallback"]
+        assert summary["integrator"]["integrator"] == "Radau"
 
 
 # Interpolated rows vs exact rows, per column, of the column's largest value. Measured (1 and

@@ -71,11 +71,23 @@ def test_energy_balance_fixed_step(default_cfg):
     assert abs(e["residual_J"]) < 20 * ENERGY_TOLERANCE * moved  # first-order scheme
 
 
-def test_contact_never_pulls_and_load_cell_is_actuator(default_run):
-    ts = default_run.timeseries
+def test_contact_never_pulls_and_load_cell_reads_the_actuator(default_cfg, default_run):
+    ts, s = default_run.timeseries, default_run.summary
     for k in range(1, 11):
         assert ts[f"pad{k}_contact_force_N"].min() >= 0.0
-    np.testing.assert_array_equal(ts["load_cell_N"], ts["pad1_load_cell_N"])
+    # The load cell reads the sequence's actuator force: nothing before the pull, then the
+    # force ramp until pad 1 detaches, whose value there is the reported detachment force.
+    seq, t = default_cfg.sequence, ts["t_s"]
+    t_pull = next(p["t_s"] for p in s["phases"] if p["phase"] == "pull")
+    t_detach, load_detach = s["detachments"][0]["t_s"], s["detachments"][0]["load_cell_N"]
+    assert t_pull > 0.0 and np.all(ts["load_cell_N"][t < t_pull] == 0.0)
+    ramp = (t >= t_pull) & (t <= t_detach)
+    assert ramp.sum() > 100
+    np.testing.assert_allclose(ts["pad1_load_cell_N"][ramp], seq.pull_start_N
+                               + seq.pull_rate_N_per_s * (t[ramp] - t_pull), rtol=1e-9)
+    assert load_detach == pytest.approx(seq.pull_start_N
+                                        + seq.pull_rate_N_per_s * (t_detach - t_pull), rel=1e-9)
+    np.testing.assert_array_equal(ts["load_cell_N"], ts["pad1_load_cell_N"])  # README: pad 1
     # In contact, the contact force carries magnet + weight + pull.
     contact = ts["pad1_contact_force_N"] > 0
     balance = (ts["pad1_contact_force_N"] + ts["pad1_em_force_N"] + ts["pad1_load_cell_N"]
@@ -126,7 +138,7 @@ def test_fixed_step_agrees_with_stiff(default_cfg, model):
                                       "sequence.dwell_s": 0.0, "sequence.lift_time_s": 0.05,
                                       "pads.defaults.thermal.enabled": False,
                                       "simulation.rtol": 1e-7, "electromagnetic.model": model})
-    reference = simulate(cfg).summary
+    reference = simulate(cfg, method="stiff").summary
     steps, (lag_steps, lag_s) = FIXED_STEP_CASES[model]
     for dt, tolerance in steps:
         s = simulate(cfg.with_changes(**{"simulation.fixed_step_s": dt}), method="fixed").summary
@@ -149,3 +161,28 @@ def test_friction_decelerates_sliding_pad_by_f_of_s(default_cfg):
     assert normal.sum() == pytest.approx(30.0 * 9.81, rel=1e-6)  # resting under its weight
     assert force[0, 0] == pytest.approx(-f_expected * normal.sum(), rel=1e-9)
     assert force[0, 2] == 0.0
+
+
+# Against Radau at the same rtol (1e-5): the multistep methods' own error, measured on this
+# case within 2e-4 in the peak and 4e-4 in the detachment force.
+STIFF_SOLVER_RTOL = 2e-3
+
+
+@pytest.mark.parametrize("solver", ["BDF", "LSODA"])
+def test_stiff_solvers_agree_with_radau(default_cfg, solver):
+    """simulation.stiff_solver: BDF and LSODA run the same detachment test as Radau."""
+    cfg = default_cfg.with_changes(**{"pads.count": 1, "sequence.detachments": 1,
+                                      "pads.defaults.thermal.enabled": False,
+                                      "electromagnetic.model": "magnetic_circuit"})
+    radau = simulate(cfg, method="stiff").summary
+    other = simulate(cfg.with_changes(**{"simulation.stiff_solver": solver}),
+                     method="stiff").summary
+    assert other["integrator"]["integrator"] == solver
+    assert other["peak_current_A"] == pytest.approx(radau["peak_current_A"],
+                                                    rel=STIFF_SOLVER_RTOL)
+    assert abs(other["t_peak_current_s"] - radau["t_peak_current_s"]) < 1e-3
+    assert other["detachments"][0]["load_cell_N"] == pytest.approx(
+        radau["detachments"][0]["load_cell_N"], rel=STIFF_SOLVER_RTOL)
+    e = other["energy_balance"]
+    assert abs(e["residual_J"]) < 5 * ENERGY_TOLERANCE * (abs(e["mechanical_work_J"])
+                                                         + abs(e["magnetic_energy_J"]))

@@ -22,8 +22,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     solve.add_argument("--current", type=float, default=None,
                        help="current of every coil [A] (default: each coil's current_A)")
     solve.add_argument("--json", action="store_true", help="print one JSON object")
-    solve.add_argument("--vtk", type=Path, default=None, help="write the fields (.vtu)")
-    solve.add_argument("--png", type=Path, default=None, help="write |B| and field lines")
+    solve.add_argument("--vtk", type=Path, default=None, metavar="FILE",
+                       help="write the mesh and cell fields (B [T], H [A/m], |B|, material) as "
+                            "a legacy ASCII VTK unstructured grid (.vtk, read by ParaView; "
+                            "another suffix is replaced by .vtk)")
+    solve.add_argument("--png", type=Path, default=None, metavar="FILE",
+                       help="write |B| and field lines on the section x = 0 (PNG)")
     solve.set_defaults(func=_solve)
 
     table = sub.add_parser("table", help="L(y) table, Eq 15 fit, flux and force maps")
@@ -69,9 +73,10 @@ def _solve(args: argparse.Namespace) -> int:
     if args.vtk or args.png:
         from .export import write_png, write_vtk
         if args.vtk:
-            write_vtk(sol, args.vtk)
+            print(f"fem solve: wrote {write_vtk(sol, args.vtk)}", file=sys.stderr)
         if args.png:
             write_png(sol, args.png)
+            print(f"fem solve: wrote {args.png}", file=sys.stderr)
     if args.json:
         print(json.dumps(out))
         return 0

@@ -242,6 +242,14 @@ def test_commented_out_header_and_unknown_delimiter(tmp_path) -> None:
         import_csv(csv, tmp_path / "bag", mapping())
 
 
+def test_unparsable_text(tmp_path) -> None:
+    csv = tmp_path / "acq.csv"
+    csv.write_text('t_ms,I\n0,"' + "x" * 200_000 + '"\n')
+    with pytest.raises(CsvImportError, match=r"acq\.csv: not a readable CSV file \(field larger "
+                                             r"than field limit"):
+        import_csv(csv, tmp_path / "bag", mapping())
+
+
 def test_command_line_options_and_missing_parent_folders(tmp_path, capsys) -> None:
     csv = tmp_path / "pruefstand.csv"
     csv.write_bytes(GERMAN.encode("utf-16"))

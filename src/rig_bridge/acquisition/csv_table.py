@@ -46,14 +46,13 @@ def read_csv_table(
     numbered = _lines(_decode(path, encoding))
     if not numbered:
         raise AcquisitionError(f"{path}: empty file (no header line).")
-    if delimiter is None:
-        delimiter = _sniff_delimiter(path, [text for _, text in numbered[: _SNIFF_ROWS + 1]],
-                                     decimal)
-    if delimiter == decimal:
-        raise AcquisitionError(
-            f"{path}: the delimiter and the decimal mark are both {decimal!r}; "
-            "give the delimiter with --delimiter.")
-    rows = list(csv.reader((text for _, text in numbered), delimiter=delimiter))
+    try:
+        if delimiter is None:
+            delimiter = _sniff_delimiter(path, [text for _, text in numbered[: _SNIFF_ROWS + 1]],
+                                         decimal)
+        rows = list(csv.reader((text for _, text in numbered), delimiter=delimiter))
+    except csv.Error as exc:
+        raise AcquisitionError(f"{path}: not a readable CSV file ({exc}).") from None
     header = [c.strip() for c in rows[0]]
     body = rows[1:]
     if not body:

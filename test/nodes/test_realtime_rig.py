@@ -262,3 +262,29 @@ def test_the_example_controller_holds_its_set_point_in_real_time(graph, probe):
     assert settled.ammeter_current_a == pytest.approx(30.0, rel=0.01)
     graph.stop(controller)
     graph.stop(proc)
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_a_raised_limit_takes_effect_after_the_watchdog_tripped_on_refused_commands(graph, probe):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    def set_limit(volts: float) -> None:
+        value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=volts)
+        answer = ctl.call(SetParameters, "/realtime_rig/set_parameters", SetParameters.Request(
+            parameters=[Parameter(name="max_supply_voltage_v", value=value)]))
+        assert answer.results[0].successful
+
+    proc = _start(graph, "watchdog_timeout_s:=0.3")
+    ctl = _Controller(probe)
+    ctl.wait_running()
+    set_limit(5.0)
+    for _ in range(10):  # refused as out of range: no valid command, the watchdog trips
+        ctl.send(10.0)
+        ctl.applied_after(0.05)
+    assert ctl.applied_after(0.1).supply_voltage_v == 0.0
+    set_limit(60.0)
+    ctl.send(10.0)
+    assert ctl.applied_after(0.1).supply_voltage_v == pytest.approx(10.0)
+    graph.stop(proc)

@@ -28,7 +28,7 @@ import os
 import sys
 import threading
 import time
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -161,10 +161,13 @@ def _tight_wakeups() -> None:
 
 
 class _Command:
-    """One command topic: its gate, the stamp of the command in force and its watchdog."""
+    """One command topic: its gate, the stamp of the command in force and its watchdog.
+    ``limits()`` gives the (lower, upper) bounds in force now (parameters set at run time)."""
 
-    def __init__(self, gate: CommandGate, watchdog_timeout_s: float) -> None:
+    def __init__(self, gate: CommandGate, watchdog_timeout_s: float,
+                 limits: Callable[[], tuple[float, float]]) -> None:
         self.gate = gate
+        self.limits = limits
         self.stamp_ns = 0  # of the command in force (0: none yet)
         self.watchdog = Watchdog(watchdog_timeout_s)
         self.window_rejected = 0
@@ -226,10 +229,12 @@ class RealtimeRigNode(LifecycleNode):
         self.supply = _Command(CommandGate(
             "supply_voltage", self.p["min_supply_voltage_v"], self.p["max_supply_voltage_v"],
             held=np.array([self.p["safe_supply_voltage_v"]]), length=1, frame=RAIL_FRAME),
-            self.p["watchdog_timeout_s"])
+            self.p["watchdog_timeout_s"],
+            lambda: (self.p["min_supply_voltage_v"], self.p["max_supply_voltage_v"]))
         self.actuator = _Command(CommandGate(
             "actuator_force", -limit, limit, held=np.zeros(self.n), length=self.n,
-            frame=RAIL_FRAME), self.p["watchdog_timeout_s"])
+            frame=RAIL_FRAME), self.p["watchdog_timeout_s"],
+            lambda: (-self.p["max_actuator_force_n"], self.p["max_actuator_force_n"]))
         channels = [Channel(name, self.p[f"{name}.noise_std_{unit}"],
                             self.p[f"{name}.resolution_{unit}"], self.p[f"{name}.bandwidth_hz"])
                     for name, unit, *_ in CHANNELS]
@@ -330,6 +335,8 @@ class RealtimeRigNode(LifecycleNode):
     # -- commands ------------------------------------------------------------------------
     def _offer(self, command: _Command, values: Any, msg: Any) -> None:
         gate, p = command.gate, self.p
+        gate.lower, gate.upper = command.limits()
+        command.watchdog.timeout_s = p["watchdog_timeout_s"]
         gate.max_age_ns = int(p["command_max_age_s"] * 1e9)
         gate.future_tolerance_ns = int(p["command_future_tolerance_s"] * 1e9)
         now_ns = self.tick * self.dt_ns
@@ -358,8 +365,7 @@ class RealtimeRigNode(LifecycleNode):
     def _on_actuator(self, msg: ActuatorCommand) -> None:
         self._offer(self.actuator, msg.force_n, msg)
 
-    def _command_in_force(self, command: _Command, safe: np.ndarray, lower: float,
-                          upper: float) -> tuple[np.ndarray, int]:
+    def _command_in_force(self, command: _Command, safe: np.ndarray) -> tuple[np.ndarray, int]:
         """(values, stamp) applied during the next tick: safe when disarmed or when the
         watchdog tripped; within the limits in force now (a limit lowered while a command is
         held bounds it from the next tick on)."""
@@ -369,8 +375,7 @@ class RealtimeRigNode(LifecycleNode):
                                     f"{watchdog.timeout_s:g} s: safe state")
         if not self.armed or watchdog.tripped:
             return safe, 0
-        command.gate.lower, command.gate.upper = lower, upper
-        return np.clip(command.gate.held, lower, upper), command.stamp_ns
+        return np.clip(command.gate.held, *command.limits()), command.stamp_ns
 
     # -- the ticks -----------------------------------------------------------------------
     def _run(self) -> None:
@@ -408,12 +413,9 @@ class RealtimeRigNode(LifecycleNode):
             force = None if self.armed else np.zeros(self.n)
             self._stamps = (0, 0)
         else:
-            v, v_stamp = self._command_in_force(
-                self.supply, np.array([p["safe_supply_voltage_v"]]), p["min_supply_voltage_v"],
-                p["max_supply_voltage_v"])
-            limit = p["max_actuator_force_n"]
-            force, f_stamp = self._command_in_force(self.actuator, np.zeros(self.n), -limit,
-                                                    limit)
+            v, v_stamp = self._command_in_force(self.supply,
+                                                np.array([p["safe_supply_voltage_v"]]))
+            force, f_stamp = self._command_in_force(self.actuator, np.zeros(self.n))
             voltage = float(v[0])
             self._stamps = (v_stamp, f_stamp)
         if force is None:

@@ -5,6 +5,12 @@ rosbag2 bag (MCAP, definitions embedded, QoS as offered) with :class:`~.writer.B
   ``/diagnostics`` with ``--all``), discovered as publishers appear.
 - Callbacks only queue the raw CDR bytes with their receive time; a writer thread does the file
   I/O, so a slow disk never blocks the executor.
+- Log time: the wall clock at receipt, or with ``--use-sim-time`` (or the node's
+  ``use_sim_time`` parameter, which the rig's parameter file sets for every node) the
+  simulation time, /clock, at receipt; 0 before the first /clock message. The bag's
+  ``custom_data: time_base`` says which (``sim_time`` or ``receive_wall_time``). A lockstep
+  graph runs slower or faster than real time, so only its simulation time lines up with the
+  readings' header stamps.
 - SIGINT/SIGTERM finalise the bag. An abrupt kill leaves ``<out>.partial`` readable by
   ``magbrake bag recover``; lost: the messages received in the last chunk period (0.1 s by
   default) plus the writer queue's backlog (drained every ``DRAIN_PERIOD_S``).
@@ -22,12 +28,14 @@ from typing import Sequence
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from .errors import BagTypeError, BridgeError
 from .msgclass import message_class
+from .node_args import node_main
 from .qos import subscription_qos, to_bag_qos
+from .record_cli import TIME_BASE_RECEIVE, TIME_BASE_SIM, add_arguments
 from .topics import MAGBRAKE_PREFIX
-from .node_args import add_record_arguments, node_main
 from .writer import DEFAULT_CHUNK_PERIOD_NS, BagWriter
 
 __all__ = ["Recorder", "main", "run"]
@@ -76,22 +84,29 @@ class Recorder(Node):
         record_all: bool = False,
         chunk_period_ns: int = DEFAULT_CHUNK_PERIOD_NS,
         node_name: str = "magbrake_recorder",
+        use_sim_time: bool = False,
     ) -> None:
         super().__init__(node_name)
+        if use_sim_time:
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        self.sim_time = bool(self.get_parameter("use_sim_time").value)
         self.wanted = set(topics)
         self.record_all = record_all
         self.received: collections.Counter[str] = collections.Counter()
         self._subs: dict[str, object] = {}
         self._skipped: set[str] = set()
         self.bag = BagWriter(out, chunk_period_ns=chunk_period_ns,
-                             custom_data={"recorder": "rig_bridge.recorder"})
+                             custom_data={"recorder": "rig_bridge.recorder",
+                                          "time_base": (TIME_BASE_SIM if self.sim_time
+                                                        else TIME_BASE_RECEIVE)})
         self.bag.open()
         self._thread = _BagThread(self.bag)
         self._thread.start()
         self._discover()
         self.create_timer(DISCOVERY_PERIOD_S, self._discover)
         what = ", ".join(sorted(self.wanted)) if self.wanted else f"every {MAGBRAKE_PREFIX}* topic"
-        self.get_logger().info(f"recording {what} into {out}")
+        base = "simulation time (/clock)" if self.sim_time else "wall-clock receive time"
+        self.get_logger().info(f"recording {what} into {out}, log time: {base}")
 
     def _selected(self, topic: str) -> bool:
         if self.wanted:
@@ -122,10 +137,16 @@ class Recorder(Node):
 
     def _callback(self, topic: str):
         queue, received = self._thread.queue, self.received
+        if self.sim_time:
+            clock = self.get_clock()
 
-        def on_message(data: bytes) -> None:
-            queue.append((topic, time.time_ns(), data))  # receive time [ns], like ros2 bag
-            received[topic] += 1
+            def on_message(data: bytes) -> None:
+                queue.append((topic, clock.now().nanoseconds, data))  # /clock at receipt [ns]
+                received[topic] += 1
+        else:
+            def on_message(data: bytes) -> None:
+                queue.append((topic, time.time_ns(), data))  # receive time [ns], like ros2 bag
+                received[topic] += 1
 
         return on_message
 
@@ -171,7 +192,8 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] | None = None) -> int:
     rclpy.init(args=ros_args)
     recorder = None
     try:
-        recorder = Recorder(args.out, topics=args.topics, record_all=args.record_all)
+        recorder = Recorder(args.out, topics=args.topics, record_all=args.record_all,
+                            use_sim_time=getattr(args, "use_sim_time", False))
         spin(recorder, executor_kind=args.executor, duration_s=args.duration)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -185,7 +207,7 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] | None = None) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Console script ``magbrake_recorder`` (``ros2 run magbrake_sim magbrake_recorder``)."""
-    return node_main("magbrake_recorder", __doc__, add_record_arguments, run, argv)
+    return node_main("magbrake_recorder", __doc__, add_arguments, run, argv)
 
 
 if __name__ == "__main__":

@@ -31,15 +31,15 @@ from magbrake_sim.nodes import instruments
 from magbrake_sim.nodes.topics import SEQUENCE_STATUS
 
 from .errors import BagExistsError, ValidationError
+from .record_cli import TIME_BASE_SIM
 from .topics import ACTUATOR_COMMAND, INSTRUMENTS, SUPPLY_COMMAND, bag_qos
 from .typestore import magbrake_typestore
 from .writer import BagWriter
 
-__all__ = ["synthesise", "noise_sigma", "INPUT_STEP_S", "TIME_BASE_SIM"]
+__all__ = ["synthesise", "noise_sigma", "INPUT_STEP_S"]
 
 SUPPLY_COMMAND_PERIOD_S = 0.01  # [s] the supply set-point is re-sent at 100 Hz
 INPUT_STEP_S = 1.0e-4  # [s] instruments' input update (the simulation's output interval)
-TIME_BASE_SIM = "sim_time"  # custom_data time_base: log times are simulation time
 
 
 def noise_sigma(specs: list[instruments.ChannelSpec]) -> dict[str, float]:

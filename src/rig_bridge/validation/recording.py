@@ -6,11 +6,12 @@ time (receive time, or /clock time for a bag recorded with ``--use-sim-time``): 
 recorded at wall time while it ran slower than real time lines up only by its stamps.
 Commands and the sequence status use the same base as the readings. ``t_s`` [s] is relative
 to ``t0_ns``, the first reading's or command's time, which the simulation's t = 0 is aligned
-with.
+with; :meth:`Recording.from_sequence_start` moves t = 0 to the start of the rig's test
+sequence when the bag has its status (latched, so a recorder that joined late still has it).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,7 @@ class Recording:
     actuator_force_N: np.ndarray | None = None  # (k, n), +y pulls the pad off the rail
     # The test sequence's phases as its last status message lists them: [(t [s], phase)].
     sequence_phases: list[tuple[float, str]] | None = None
+    sequence_start_s: float | None = None  # [s] the sequence's t = 0
     custom_data: dict[str, str] = field(default_factory=dict)
     time_base: str = TIME_BASE_LOG  # which times t_s are (TIME_BASE_STAMPS or TIME_BASE_LOG)
     log_time_base: str = "unknown"  # what the bag's log times are (custom_data time_base)
@@ -54,6 +56,21 @@ class Recording:
     @property
     def duration_s(self) -> float:
         return float(self.t_s[-1]) if len(self.t_s) else 0.0
+
+    def from_sequence_start(self) -> "Recording":
+        """The recording with t = 0 at the sequence's start, if that is earlier than its first
+        message (a recorder started late), else itself."""
+        shift = self.sequence_start_s
+        if shift is None or shift >= 0:
+            return self
+
+        def moved(t: np.ndarray | None) -> np.ndarray | None:
+            return None if t is None else t - shift
+
+        return replace(self, t0_ns=self.t0_ns + int(round(shift * 1e9)), t_s=moved(self.t_s),
+                       supply_command_t_s=moved(self.supply_command_t_s),
+                       actuator_t_s=moved(self.actuator_t_s), sequence_start_s=0.0,
+                       sequence_phases=[(t - shift, p) for t, p in self.sequence_phases or ()])
 
     def time_base_text(self) -> str:
         if self.time_base == TIME_BASE_STAMPS:
@@ -110,6 +127,8 @@ def load_recording(path: Path | str) -> Recording:
 
     starts = [min(times(r)) for name, r in rows.items() if r and name != SEQUENCE_STATUS.name]
     t0 = min(starts)
+    status = rows.get(SEQUENCE_STATUS.name)
+    origin = _sequence_origin_ns(times(status), [m for _, m in status]) if status else None
 
     def rel(stamps: list[int]) -> np.ndarray:
         return (np.asarray(stamps, dtype=np.int64) - t0) * 1e-9
@@ -140,23 +159,27 @@ def load_recording(path: Path | str) -> Recording:
                 f"({rec.pads}), found lengths {sorted({len(f) for f in forces})}.")
         rec.actuator_t_s = rel([t for t, _ in act])
         rec.actuator_force_N = np.array(forces)
-    if status := rows.get(SEQUENCE_STATUS.name):
-        rec.sequence_phases = _phases(times(status), [m for _, m in status], t0)
+    if status and origin is not None:
+        rec.sequence_phases = _phases(origin, [m for _, m in status], t0)
+        rec.sequence_start_s = (origin - t0) * 1e-9
     if np.any(np.diff(rec.t_s) <= 0):
         raise ValidationError(f"{path}: reading times ({rec.time_base_text()}) do not increase "
                               "strictly.")
     return rec
 
 
-def _phases(times_ns: list[int], status: list[Any], t0_ns: int) -> list[tuple[float, str]]:
-    """The last status's phase log on the recording's time base. Phase times count from the
-    sequence's start; a status is stamped when its phase or detachments changed, so the start
-    on the recording's base is the earliest (time - latest phase time) of the messages."""
-    logged = [(t, m) for t, m in zip(times_ns, status, strict=True) if len(m.phase_time_s)]
-    if not logged:
-        return []
-    origin_ns = min(t - int(round(float(m.phase_time_s[-1]) * 1e9)) for t, m in logged)
-    last = max(logged, key=lambda e: (len(e[1].phase_time_s), e[0]))[1]
+def _sequence_origin_ns(times_ns: list[int], status: list[Any]) -> int | None:
+    """Time [ns] of the sequence's t = 0 on the bag's base. Phase times count from it, and a
+    status is stamped when its phase or detachments change, so it is the earliest (time -
+    latest phase time) of the messages."""
+    origins = [t - int(round(float(m.phase_time_s[-1]) * 1e9))
+               for t, m in zip(times_ns, status, strict=True) if len(m.phase_time_s)]
+    return min(origins) if origins else None
+
+
+def _phases(origin_ns: int, status: list[Any], t0_ns: int) -> list[tuple[float, str]]:
+    """The most complete status's phase log, on the recording's time base."""
+    last = max(status, key=lambda m: len(m.phase_time_s))
     shift_s = (origin_ns - t0_ns) * 1e-9
     return [(float(t) + shift_s, str(p)) for t, p in zip(last.phase_time_s, last.phase_name,
-                                                             strict=True)]
+                                                         strict=True)]

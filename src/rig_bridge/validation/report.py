@@ -31,7 +31,8 @@ def _force_pad(rec: Recording) -> int | None:
 
 def _panel(ax, t, measured, series, key, label, window=None) -> None:
     sel = slice(None) if window is None else (t >= window[0]) & (t <= window[1])
-    ax.plot(t[sel], measured[sel], color="black", lw=1.2, label="measurement")
+    # drawn wide underneath, so that a model on top of it leaves it visible
+    ax.plot(t[sel], measured[sel], color="0.55", lw=3.0, label="measurement")
     for model, values in series.items():
         if key in values:
             ax.plot(t[sel], values[key][sel], lw=1.0, label=model)

@@ -322,6 +322,8 @@ def validate(
                               f"{', '.join(MODEL_NAMES)}.")
     rec = load_recording(bag)
     resolved = drive_functions(rec, drive)[0]
+    if resolved == "sequence":
+        rec = rec.from_sequence_start()
     if preroll_s > 0 and resolved != "commands":
         raise ValidationError("--preroll needs the commands drive (the test sequence would "
                               "start pulling during the settling run).")

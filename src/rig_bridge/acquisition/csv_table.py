@@ -50,7 +50,11 @@ def read_csv_table(
         if delimiter is None:
             delimiter = _sniff_delimiter(path, [text for _, text in numbered[: _SNIFF_ROWS + 1]],
                                          decimal)
-        rows = list(csv.reader((text for _, text in numbered), delimiter=delimiter))
+        reader = csv.reader((text for _, text in numbered), delimiter=delimiter)
+        rows, ends = [], []  # ends: the file's line number where each row ends
+        for row in reader:
+            rows.append(row)
+            ends.append(numbered[reader.line_num - 1][0])
     except csv.Error as exc:
         raise AcquisitionError(f"{path}: not a readable CSV file ({exc}).") from None
     header = [c.strip() for c in rows[0]]
@@ -59,7 +63,7 @@ def read_csv_table(
         raise AcquisitionError(f"{path}: no data rows after the header.")
     check_columns(path, wanted, header, where="the header",
                   hint=_numeric_header_hint(header, decimal))
-    lines = np.array([n for n, _ in numbered[1:]], dtype=np.int64)
+    lines = np.array(ends[1:], dtype=np.int64)
     columns = {col: _parse(path, body, header.index(col), col, lines, decimal) for col in wanted}
     return Table(path, columns, lines=lines)
 

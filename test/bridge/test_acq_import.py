@@ -348,8 +348,8 @@ def test_killed_import_does_not_block_the_next(tmp_path, big_csv) -> None:
     proc = _start_import(big_csv, out)
     try:
         _wait_for_written_chunk(proc, partial)
-        os.kill(proc.pid, signal.SIGKILL)
     finally:
+        os.killpg(proc.pid, signal.SIGKILL)
         proc.communicate(timeout=60)
     assert proc.returncode == -signal.SIGKILL
     assert (partial / WRITER_RECORD).is_file() and not out.exists()  # what the kill left

@@ -21,7 +21,7 @@ def _models(cfg):
     n = len(CASES)
     cfg = cfg.with_changes(**{"pads.count": n})
     return cfg, {name: create_model(name, cfg) for name in
-                 ("literature", "lumped", "table", "magnetic_circuit")}
+                 ("literature", "lumped", "table", "magnetic_circuit", "flux_map")}
 
 
 def _inputs():
@@ -33,8 +33,10 @@ def _inputs():
     return i, pose
 
 
-@pytest.mark.parametrize("name", ["lumped", "table", "magnetic_circuit"])
+@pytest.mark.parametrize("name", ["lumped", "table", "magnetic_circuit", "flux_map"])
 def test_force_is_virtual_work_of_coenergy(default_cfg, name):
+    """F = ∂W'/∂x (gap, roll, pitch) and ψ = ∂W'/∂i by central differences, reciprocity
+    ∂F/∂i = ∂ψ/∂x, W + W' = i ψ (flux_map: the normal problem, no moments)."""
     _, models = _models(default_cfg)
     model = models[name]
     i, pose = _inputs()

@@ -108,3 +108,100 @@ def test_current_limit_caps_supply_current(default_cfg):
     ts = simulate(cfg, duration_s=0.3).timeseries
     assert ts["ammeter_current_A"].max() < 30.0 * 1.01
     assert ts["supply_voltage_V"][-1] < 24.0
+
+
+PROFILE_TOLERANCE = 1e-3  # relative: current against V / R after > 30 L/R time constants
+
+
+def _profile_case(tmp_path, profile):
+    """(configuration changes, V(t)) of each supply profile; the CSV one writes its file."""
+    if profile == "steps":
+        changes = {"supply.profile": "steps", "supply.voltage_V": 24.0,
+                   "supply.steps": [{"t_s": 0.1, "voltage_V": 12.0},
+                                    {"t_s": 0.2, "voltage_V": 18.0}]}
+        return changes, lambda t: np.where(t < 0.1, 24.0, np.where(t < 0.2, 12.0, 18.0))
+    if profile == "ramp":
+        changes = {"supply.profile": "ramp", "supply.voltage_V": 6.0,
+                   "supply.ramp_start_s": 0.05, "supply.ramp_end_s": 0.25,
+                   "supply.ramp_end_voltage_V": 24.0}
+        return changes, lambda t: np.interp(t, [0.05, 0.25], [6.0, 24.0])
+    times, volts = [0.0, 0.08, 0.16, 0.3], [10.0, 24.0, 24.0, 16.0]
+    path = tmp_path / "supply.csv"
+    path.write_text("t_s,voltage_V\n" + "".join(f"{t},{v}\n" for t, v in zip(times, volts, strict=True)))
+    return ({"supply.profile": "csv", "supply.csv_file": str(path)},
+            lambda t: np.interp(t, times, volts))
+
+
+@pytest.mark.parametrize("method", ["stiff", "compiled"])
+@pytest.mark.parametrize("profile", ["steps", "ramp", "csv"])
+def test_supply_profiles_drive_the_run(default_cfg, tmp_path, profile, method):
+    """The recorded supply voltage is the profile's V(t), and the ammeter current follows it
+    as a first-order L/R circuit: V / R where V holds, the ramp's current lagging by L/R."""
+    changes, expected = _profile_case(tmp_path, profile)
+    cfg = _no_sequence(default_cfg, **{"pads.count": 1, "electromagnetic.model": "lumped",
+                                       **changes})
+    result = simulate(cfg, duration_s=0.3, method=method)
+    assert result.summary["method"] == method
+    ts = result.timeseries
+    t, v, i = ts["t_s"], ts["supply_voltage_V"], ts["ammeter_current_A"]
+    off_steps = np.min(np.abs(t[:, None] - np.array([0.1, 0.2])[None]), axis=1) > 1e-6
+    np.testing.assert_allclose(v[off_steps], expected(t[off_steps]), rtol=1e-9, atol=1e-9)
+    resistance = 4.5 + 0.125
+    inductance = create_model("lumped", cfg).evaluate(
+        [1.0], np.array([[0.0, ts["gap_m"][-1], 0, 0, 0, 0]])).incremental_inductance_H[0]
+    tau = inductance / resistance
+    if profile == "steps":  # each plateau's end: settled on its V / R
+        for t_end, volts in ((0.1, 24.0), (0.2, 12.0), (0.3, 18.0)):
+            assert np.interp(t_end - 1e-3, t, i) == pytest.approx(volts / resistance,
+                                                                  rel=PROFILE_TOLERANCE)
+    elif profile == "ramp":  # i = (V(t - τ)) / R on the ramp, V_end / R after it
+        for tt in (0.15, 0.2):
+            assert np.interp(tt, t, i) == pytest.approx(expected(tt - tau) / resistance,
+                                                        rel=PROFILE_TOLERANCE)
+        assert i[-1] == pytest.approx(24.0 / resistance, rel=PROFILE_TOLERANCE)
+    else:  # held at 24 V between 0.08 and 0.16 s, then falling with the interpolation
+        assert np.interp(0.16, t, i) == pytest.approx(24.0 / resistance, rel=PROFILE_TOLERANCE)
+        assert np.interp(0.28, t, i) == pytest.approx(expected(0.28 - tau) / resistance,
+                                                      rel=PROFILE_TOLERANCE)
+
+
+THERMAL_RTOL = 1e-4  # against an independent integration of the same two equations
+
+
+@pytest.mark.parametrize("method", ["stiff", "compiled"])
+def test_winding_heating_follows_r_of_t(default_cfg, method):
+    """One pad at rest (lumped model: constant L at contact), winding heating on: the run
+    solves L di/dt = V - (R_amm + R(T)) i and C dT/dt = R(T) i² - (T - T_a) / R_th with
+    R(T) = R_20 (1 + α (T - 20 °C)); scipy's solve_ivp of the same two equations is the
+    reference, and the end current gives R(T) back."""
+    from scipy.integrate import solve_ivp
+
+    thermal = {"enabled": True, "heat_capacity_J_per_K": 2.0, "thermal_resistance_K_per_W": 0.5,
+               "ambient_temperature_C": 25.0, "initial_temperature_C": 20.0,
+               "resistance_temperature_coefficient_per_K": 0.00393}
+    cfg = _no_sequence(default_cfg, **{"pads.count": 1, "electromagnetic.model": "lumped",
+                                       **{f"pads.defaults.thermal.{k}": v
+                                          for k, v in thermal.items()},
+                                       "simulation.rtol": 1e-7})
+    ts = simulate(cfg, duration_s=2.0, method=method).timeseries
+    r20, alpha, r_amm, volts = 4.5, thermal["resistance_temperature_coefficient_per_K"], 0.125, 24.0
+    inductance = create_model("lumped", cfg).evaluate(
+        [1.0], np.array([[0.0, ts["gap_m"][-1], 0, 0, 0, 0]])).incremental_inductance_H[0]
+
+    def resistance(temperature_C):
+        return r20 * (1.0 + alpha * (temperature_C - 20.0))
+
+    def rates(_t, y):
+        i, temperature = y
+        return [(volts - (r_amm + resistance(temperature)) * i) / inductance,
+                (resistance(temperature) * i ** 2 - (temperature - 25.0) / 0.5) / 2.0]
+
+    reference = solve_ivp(rates, (0.0, 2.0), [0.0, 20.0], t_eval=ts["t_s"], rtol=1e-10,
+                          atol=1e-10, method="Radau")
+    np.testing.assert_allclose(ts["ammeter_current_A"][10:], reference.y[0][10:],
+                               rtol=THERMAL_RTOL)
+    rise = ts["pad1_temperature_C"] - 20.0
+    np.testing.assert_allclose(rise, reference.y[1] - 20.0, rtol=THERMAL_RTOL, atol=1e-4)
+    assert rise[-1] > 30.0  # a real drift: R up by more than 10 %
+    end_resistance = volts / ts["ammeter_current_A"][-1] - r_amm
+    assert end_resistance == pytest.approx(resistance(ts["pad1_temperature_C"][-1]), rel=1e-4)

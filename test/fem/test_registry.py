@@ -84,11 +84,10 @@ def test_default_rig_uses_the_shipped_flux_maps():
 
 
 # The shipped map against the complete model between its rows, near contact where the force
-# falls fastest (the map before its rows at 0.1-0.3 mm missed the FEM force there by up to
-# 50 %, and by 94 % at contact and 11 A). Measured when set, over 0.05-1.25 mm at 4.17 and
-# 11 A: force ≤ 4.0 % (4.17 A at 0.05 and 0.15 mm, the steepest), ψ ≤ 0.8 %.
-MAP_FORCE_RTOL = 0.06
-MAP_FLUX_RTOL = 0.015
+# falls fastest: the largest errors at the points below are 4.0 % in force (4.17 A at 0.05 mm;
+# 3.5 % at 0.15 mm) and 0.5 % in ψ; the tolerances leave a margin over these.
+MAP_FORCE_RTOL = 0.045
+MAP_FLUX_RTOL = 0.01
 
 
 @pytest.mark.parametrize("gap_m", [5e-5, 1.5e-4, 2.5e-4, 4e-4])

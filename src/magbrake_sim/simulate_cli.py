@@ -4,10 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .config import load_config
 from .em.registry import model_names
-from .outputs import plot_runs, write_json
-from .simulate import simulate
 
 
 def register(subparsers) -> None:
@@ -58,6 +55,10 @@ def _print_summary(summary: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .config import load_config  # the physics only once a run starts (fast --help)
+    from .outputs import plot_runs, write_json
+    from .simulate import simulate
+
     cfg = load_config(args.config)
     models = [m.strip() for m in args.compare.split(",")] if args.compare else [args.model]
     results = []

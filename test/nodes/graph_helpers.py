@@ -63,7 +63,7 @@ def diagnostics(probe: Any) -> dict[str, dict[str, Any]]:
 def params_file(tmp_path: Path, name: str, **nodes: dict[str, Any]) -> Path:
     """A parameter file for ``nodes`` (node name -> parameters): give it after the rig's."""
     path = tmp_path / name
-    path.write_text(yaml.safe_dump({node: {"ros__parameters": values}
+    path.write_text(yaml.safe_dump({node: {"ros__parameters": dict(values)}
                                     for node, values in nodes.items()}))
     return path
 

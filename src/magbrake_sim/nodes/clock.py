@@ -248,11 +248,11 @@ class ClockNode(Node):
         self._window.clear()
 
     def _on_done(self, msg: StepDone) -> None:
+        now = time.monotonic()
+        self._housekeeping_if_due(now)
         if self.state in (ClockStatus.STATE_IDLE, ClockStatus.STATE_FINISHED,
                           ClockStatus.STATE_FAULT) or msg.node not in self.acked_tick:
             return
-        now = time.monotonic()
-        self._housekeeping_if_due(now)
         if msg.tick < self.acked_tick[msg.node]:
             self._fault(f"{msg.node} restarted (acknowledged tick {msg.tick} after tick "
                         f"{self.acked_tick[msg.node]}): a node cannot rejoin a running rig, "

@@ -2,6 +2,7 @@
 #   make run   - set everything up (venv in .venv, pinned requirements) and run the emulated rig
 #                on the default configuration
 #   make test  - set everything up the same way and run the whole test suite
+#   make lint  - set up the same way and run ruff and mypy (configured in pyproject.toml)
 # Both are idempotent: set-up steps are skipped when their inputs have not changed.
 
 PYTHON ?= python3
@@ -11,7 +12,7 @@ PIP := $(VENV)/bin/pip
 OUT ?= out/default
 PYTEST_ARGS ?=
 
-.PHONY: setup run simulate test bench clean
+.PHONY: setup run simulate test lint bench clean
 
 setup: $(VENV)/.stamp-install $(VENV)/.stamp-msgs
 
@@ -49,6 +50,11 @@ simulate: setup
 
 test: setup
 	$(PY) -m pytest $(PYTEST_ARGS)
+
+# ruff on the whole tree, mypy on the packages in src/ (rules and options in pyproject.toml).
+lint: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
 
 bench: setup
 	$(PY) benchmarks/run_all.py

@@ -57,7 +57,8 @@ RATE_CHECK_NS = 1_000_000_000  # [ns] how often the player compares its progress
 BEHIND_WARN_NS = 100_000_000  # [ns] behind schedule by more than this: warn with the rate
 RELIABLE_QUEUE_S = 1.0  # [s] of a reliable topic's messages (at the playback rate) queued
 RELIABLE_MAX_DEPTH = 10_000  # [messages] cap of that queue
-ACK_TIMEOUT_S = 5.0  # [s] wait for reliable subscribers' acknowledgements, then warn
+ACK_TIMEOUT_S = 5.0  # [s] waiting this long for reliable subscribers' acknowledgements: warn
+ACK_STEP_S = 0.5  # [s] the wait for acknowledgements looks at a stop request this often
 _LOOP = object()  # marker between two passes over the bag
 _WAIT, _AGAIN, _END = "wait", "again", "end"
 
@@ -95,11 +96,20 @@ class _Reliable:
         self.left -= 1
         if self.left <= 0:
             self.left = self.every
-            if not self.pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S)) \
-                    and not self.warned:
+            self.drain(lambda: False)
+
+    def drain(self, stopping: Callable[[], bool]) -> None:
+        """Wait until every subscriber acknowledged all sent, or ``stopping()``; warns once
+        when that takes longer than ACK_TIMEOUT_S (a slow or stuck subscriber)."""
+        waited_s = 0.0
+        while not self.pub.wait_for_all_acked(Duration(seconds=ACK_STEP_S)):
+            waited_s += ACK_STEP_S
+            if stopping():
+                return
+            if waited_s >= ACK_TIMEOUT_S and not self.warned:
                 self.warned = True
-                self.warn(f"{self.topic}: subscribers did not acknowledge within "
-                          f"{ACK_TIMEOUT_S:g} s; reliable delivery is not guaranteed")
+                self.warn(f"{self.topic}: waiting for its subscribers' acknowledgements for "
+                          f"{waited_s:g} s (reliable: the player waits for them)")
 
 
 class Player(Node):
@@ -267,6 +277,8 @@ class Player(Node):
     def _play(self) -> None:
         try:
             self._loop()
+            for flow in self._reliable.values():  # played: let reliable subscribers catch up
+                flow.drain(lambda: self._stopping)
         except Exception as exc:  # a publish or read failed: say how far it got
             if not self._stopping and self.context.ok():
                 where = f"{self.published} of {self.total} messages" + (
@@ -306,37 +318,39 @@ class Player(Node):
         limit = anchor_bag + int((wall - anchor_wall) * rate)  # bag time now [ns]
         self._publish_clock(wall, min(limit, pending[1]) if pending else limit)
         sent, t_ns, status, due = 0, self._position_ns, _AGAIN, 0
-        while sent < BATCH_MESSAGES:
-            item = self._pending or self._peek()
-            if item is None:
-                status = _END
-                break
-            if self._epoch != epoch:  # a loop re-anchored time
-                break
-            conn, t_ns_next, raw = item
-            if t_ns_next > limit:
-                wall = now_ns()
-                limit = anchor_bag + int((wall - anchor_wall) * rate)
-                if t_ns_next > limit:
-                    due = anchor_wall + int((t_ns_next - anchor_bag) / rate)
-                    if due - wall > SPIN_NS:
-                        status = _WAIT
-                        break
-                    while now_ns() < due:
-                        pass  # the last stretch: a timed wait wakes up ~0.1 ms late
-                    wall = now_ns()
-                self.lateness_ns.append(wall - anchor_wall
-                                        - int((t_ns_next - anchor_bag) / rate))
-                if self._paused or self._stopping:
+        try:
+            while sent < BATCH_MESSAGES:
+                item = self._pending or self._peek()
+                if item is None:
+                    status = _END
                     break
-            self._pending = None
-            publish[conn.id](raw)
-            if (flow := reliable.get(conn.id)) is not None:
-                flow.sent()
-            sent += 1
-            t_ns = t_ns_next
-        self.published += sent
-        self._position_ns = t_ns
+                if self._epoch != epoch:  # a loop re-anchored time
+                    break
+                conn, t_ns_next, raw = item
+                if t_ns_next > limit:
+                    wall = now_ns()
+                    limit = anchor_bag + int((wall - anchor_wall) * rate)
+                    if t_ns_next > limit:
+                        due = anchor_wall + int((t_ns_next - anchor_bag) / rate)
+                        if due - wall > SPIN_NS:
+                            status = _WAIT
+                            break
+                        while now_ns() < due:
+                            pass  # the last stretch: a timed wait wakes up ~0.1 ms late
+                        wall = now_ns()
+                    self.lateness_ns.append(wall - anchor_wall
+                                            - int((t_ns_next - anchor_bag) / rate))
+                    if self._paused or self._stopping:
+                        break
+                self._pending = None
+                publish[conn.id](raw)
+                if (flow := reliable.get(conn.id)) is not None:
+                    flow.sent()
+                sent += 1
+                t_ns = t_ns_next
+        finally:  # also when a publish or read fails: the count says how far it got
+            self.published += sent
+            self._position_ns = t_ns
         self._check_rate(wall, status)
         return status, due
 
@@ -347,9 +361,8 @@ class Player(Node):
                 self._check_wall_ns, self._check_bag_ns = wall_ns, self._position_ns
                 self._check_published = self.published
             return
-        pending = self._pending
         behind_ns = (wall_ns - self._anchor_wall_ns
-                     - int((pending[1] - self._anchor_bag_ns) / self.rate)) if pending else 0
+                     - int((self._position_ns - self._anchor_bag_ns) / self.rate))
         span_ns = wall_ns - self._check_wall_ns
         if behind_ns > BEHIND_WARN_NS and wall_ns - self._last_warning_ns > 5 * RATE_CHECK_NS:
             factor = (self._position_ns - self._check_bag_ns) / span_ns
@@ -432,8 +445,11 @@ class Player(Node):
     def progress_line(self) -> str:
         with self._cond:
             state = "PAUSED " if self._paused else "RUNNING"
-            pos = self._position_ns if self._paused or self.finished.is_set() else min(
-                self._bag_now(time.monotonic_ns()), self.bag.end_ns)
+            pos = self._position_ns
+            if self._thread.is_alive() and not self._paused:  # the schedule, up to the next
+                pending = self._pending  # message (when behind: where playback stands)
+                pos = max(pos, min(self._bag_now(time.monotonic_ns()), self.bag.end_ns,
+                                   pending[1] if pending else pos))
         elapsed_s = (max(pos, self.bag.start_ns) - self.bag.start_ns) * 1e-9
         total_s = self.bag.duration_ns * 1e-9
         pct = 100.0 * elapsed_s / total_s if total_s > 0 else 100.0

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import pytest
 import yaml
-from bridge_helpers import READINGS, READINGS_TYPE, readings
 from mcap.reader import make_reader
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
+from bridge_helpers import READINGS, READINGS_TYPE, readings
 from magbrake_sim.cli import main
 from rig_bridge.errors import BagError, BagTypeError
 from rig_bridge.info import bag_info

@@ -116,3 +116,28 @@ def test_shipped_map_matches_the_complete_model_between_its_rows(gap_m):
             f"{i} A, {gap_m * 1e3} mm: map {got.force_N[k, 1]:.1f} N, FEM {force:.1f} N"
         assert got.flux_linkage_Wb[k] == pytest.approx(psi, rel=MAP_FLUX_RTOL), \
             f"{i} A, {gap_m * 1e3} mm: map {got.flux_linkage_Wb[k]:.5f} Wb, FEM {psi:.5f} Wb"
+
+
+# The in-loop fem model (1600 bricks) against the flux map of the maps' mesh, coupled: the
+# meshes differ by 1-4 % in psi; the first samples, at currents below the maps' first row
+# (1 A), differ more.
+COUPLED_CURRENT_RTOL = 0.03
+COUPLED_FROM_S = 1.5e-3
+
+
+def test_coupled_fem_model_runs_like_its_flux_map():
+    """``simulate(model="fem")`` on a short window of the current's rise (fixed steps, the
+    complete model solved at every step) against the same run with the flux map."""
+    cfg = load_config(None).with_changes(**{"pads.count": 2,
+                                            "pads.defaults.thermal.enabled": False})
+    fem = simulate(cfg, model="fem", method="fixed", duration_s=0.003)
+    fmap = simulate(cfg, model="flux_map", method="fixed", duration_s=0.003)
+    assert fem.summary["model"] == "fem" and fem.summary["method"] == "fixed"
+    t = fem.timeseries["t_s"]
+    np.testing.assert_array_equal(t, fmap.timeseries["t_s"])
+    late = t >= COUPLED_FROM_S
+    assert late.sum() >= 3
+    np.testing.assert_allclose(fem.timeseries["ammeter_current_A"][late],
+                               fmap.timeseries["ammeter_current_A"][late],
+                               rtol=COUPLED_CURRENT_RTOL)
+    assert np.all(np.diff(fem.timeseries["ammeter_current_A"]) > 0)  # rising

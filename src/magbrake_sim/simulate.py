@@ -143,7 +143,9 @@ def simulate(cfg: RigConfig | str | None = None, *, model: str | None = None,
     profile and the test sequence (e.g. to replay a recording's commands). ``duration_s``
     defaults to the end of the test sequence (bounded by simulation.max_duration_s).
     ``initial_state`` (e.g. a previous result's ``final_state``) starts the run from it, with
-    time counted from its ``t_s``.
+    time counted from its ``t_s``. ``method`` (default ``simulation.method``): ``auto``
+    (compiled where it applies, else stiff; the summary's ``method`` says which ran and
+    ``method_fallback`` why compiled did not), ``compiled``, ``stiff`` or ``fixed``.
     """
     wall_start = time.perf_counter()
     rig = Rig.from_config(cfg, model=model, pads=pads)

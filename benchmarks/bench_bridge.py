@@ -143,10 +143,10 @@ def player_timing(domain: int, work: Path, rate_hz: float = 1000.0, duration_s: 
     from rclpy.signals import SignalHandlerOptions
     from std_msgs.msg import Float64
 
+    from magbrake_sim.nodes.topics import SENSOR_DATA
     from rig_bridge.topics import bag_qos
     from rig_bridge.typestore import magbrake_typestore
     from rig_bridge.writer import BagWriter
-    from magbrake_sim.nodes.topics import SENSOR_DATA
 
     bag_path = work / f"play_{int(rate_hz)}"
     store = magbrake_typestore()

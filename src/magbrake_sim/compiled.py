@@ -43,8 +43,7 @@ import numpy as np
 from .circuit import foldback, parallel_rates, profile_rate, profile_value
 from .em.analytic import LumpedModel, TableModel, lumped_packed, table_packed
 from .em.flux_map_kernel import flux_map_packed
-from .em.magnetic_circuit import (GUESS_COLUMNS, OUT_COLUMNS, MagneticCircuitModel,
-                                   circuit_packed)
+from .em.magnetic_circuit import GUESS_COLUMNS, OUT_COLUMNS, MagneticCircuitModel, circuit_packed
 from .errors import ModelError, SolverError
 from .kernels import actuator_law, actuator_law_rate, applied_loads, contact_loads, kinematics
 from .sequence import MODE_FORCE, Observation

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import RigConfig
 from . import kernels
+from .config import RigConfig
 from .em.base import MagneticState
 
 __all__ = ["PadMechanics", "MechanicalState", "rotation_matrices"]

@@ -6,7 +6,14 @@ rclpy is needed only by the recorder and player nodes.
 """
 from __future__ import annotations
 
-from .errors import BagError, BagExistsError, BagTypeError, BridgeError, CsvImportError, ValidationError
+from .errors import (
+    BagError,
+    BagExistsError,
+    BagTypeError,
+    BridgeError,
+    CsvImportError,
+    ValidationError,
+)
 from .reader import BagReader, open_bag
 from .writer import BagWriter
 

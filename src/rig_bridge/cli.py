@@ -66,7 +66,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--config", type=Path, default=None, help="rig configuration YAML")
     p.set_defaults(func=_synth)
 
-    from . import record_cli, play_cli  # argument definitions only; no rclpy at import
+    from . import play_cli, record_cli  # argument definitions only; no rclpy at import
 
     record_cli.register(bag_sub)
     play_cli.register(bag_sub)

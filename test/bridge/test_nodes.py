@@ -112,9 +112,9 @@ class _Listener:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from rclpy.signals import SignalHandlerOptions
+        from rosgraph_msgs.msg import Clock
 
         from magbrake_msgs.msg import InstrumentReadings
-        from rosgraph_msgs.msg import Clock
 
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=domain_id,

@@ -2,9 +2,9 @@
 from __future__ import annotations
 
 import pytest
-from bridge_helpers import READINGS, write_other_tool_bag, write_readings_bag
 from rosbags.rosbag2 import StoragePlugin
 
+from bridge_helpers import READINGS, write_other_tool_bag, write_readings_bag
 from magbrake_sim.cli import main
 from rig_bridge.errors import BagError, BagTypeError
 from rig_bridge.info import bag_info

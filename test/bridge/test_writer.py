@@ -12,8 +12,8 @@ from pathlib import Path
 from typing import Iterator
 
 import pytest
-from bridge_helpers import READINGS, READINGS_TYPE, readings, write_readings_bag
 
+from bridge_helpers import READINGS, READINGS_TYPE, readings, write_readings_bag
 from rig_bridge.errors import BagError, BagExistsError, BagTypeError
 from rig_bridge.reader import open_bag
 from rig_bridge.recover import recover

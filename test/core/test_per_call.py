@@ -10,12 +10,22 @@ import os
 import numpy as np
 import pytest
 
-from magbrake_sim import Rig, load_config
-from magbrake_sim import compiled
-from magbrake_sim.circuit import PROFILE_HOLD, PROFILE_LINEAR, PROFILE_STEPS, profile_rate, \
-    profile_value
-from magbrake_sim.kernels import MODE_FORCE, MODE_FREE, MODE_SERVO, actuator_law, \
-    actuator_law_rate, cos_sin
+from magbrake_sim import Rig, compiled, load_config
+from magbrake_sim.circuit import (
+    PROFILE_HOLD,
+    PROFILE_LINEAR,
+    PROFILE_STEPS,
+    profile_rate,
+    profile_value,
+)
+from magbrake_sim.kernels import (
+    MODE_FORCE,
+    MODE_FREE,
+    MODE_SERVO,
+    actuator_law,
+    actuator_law_rate,
+    cos_sin,
+)
 from magbrake_sim.sequence import Observation
 from magbrake_sim.simulate import _Recorder
 

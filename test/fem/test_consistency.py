@@ -7,8 +7,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from magbrake_sim.fem import (MagnetostaticProblem, PadGeometry, maxwell_force, pad_geometry,
-                              virtual_work_force)
+from magbrake_sim.fem import (
+    MagnetostaticProblem,
+    PadGeometry,
+    maxwell_force,
+    pad_geometry,
+    virtual_work_force,
+)
 
 FORCE_METHODS_RTOL = 0.02  # MST on a surface vs virtual work of the co-energy
 ACTION_REACTION_RTOL = 2e-3  # pad vs rail enclosures are different surfaces

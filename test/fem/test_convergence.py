@@ -10,8 +10,13 @@ from __future__ import annotations
 import pytest
 from scipy.optimize import brentq
 
-from magbrake_sim.fem import (MagnetostaticProblem, PadGeometry, build_mesh, maxwell_force,
-                              pad_geometry)
+from magbrake_sim.fem import (
+    MagnetostaticProblem,
+    PadGeometry,
+    build_mesh,
+    maxwell_force,
+    pad_geometry,
+)
 
 MIN_ORDER_FLUX = 0.9  # observed 1.22
 MIN_ORDER_FORCE = 0.35  # observed 0.54 (Maxwell stress on a surface of averaged B)

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fem_helpers import assert_models_agree_along
 
+from fem_helpers import assert_models_agree_along
 from magbrake_sim.fem import MagnetostaticProblem, PadGeometry, maxwell_force, pad_geometry
 from magbrake_sim.fem.element import gauss_points, physical_curls, physical_curls_reference
 from magbrake_sim.fem.models import FemModel

@@ -17,10 +17,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fem_helpers import assert_models_agree_along
 
-from magbrake_sim.fem import (MagnetostaticProblem, PadGeometry, air_gap_m, maxwell_force,
-                              pad_geometry)
+from fem_helpers import assert_models_agree_along
+from magbrake_sim.fem import (
+    MagnetostaticProblem,
+    PadGeometry,
+    air_gap_m,
+    maxwell_force,
+    pad_geometry,
+)
 from magbrake_sim.fem.models import FemModel
 from magbrake_sim.fem.post import maxwell_force_and_derivative
 

@@ -5,11 +5,17 @@ from typing import Any
 
 import numpy as np
 import pytest
-
 from rclpy.serialization import deserialize_message, serialize_message
 
-from magbrake_msgs.msg import (ActuatorCommand, CircuitState, MagneticState, PadState,
-                               SolverStats, SupplyCommand, Tick)
+from magbrake_msgs.msg import (
+    ActuatorCommand,
+    CircuitState,
+    MagneticState,
+    PadState,
+    SolverStats,
+    SupplyCommand,
+    Tick,
+)
 from magbrake_sim.nodes.cdr import CDR_LE, CdrReader
 from magbrake_sim.nodes.common import farray
 

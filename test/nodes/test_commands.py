@@ -90,9 +90,15 @@ def test_quaternion_matches_the_core_rotation():
 
 def test_message_ring_refills_a_message_only_after_the_ticks_kept_for_resending():
     from magbrake_msgs.msg import CircuitState
-
-    from magbrake_sim.nodes.common import (MAX_LOOKAHEAD_TICKS, RESEND_MARGIN_TICKS, RING_TICKS,
-                                           MessageRing, farray, set_stamp, time_ns_of)
+    from magbrake_sim.nodes.common import (
+        MAX_LOOKAHEAD_TICKS,
+        RESEND_MARGIN_TICKS,
+        RING_TICKS,
+        MessageRing,
+        farray,
+        set_stamp,
+        time_ns_of,
+    )
 
     assert RING_TICKS > MAX_LOOKAHEAD_TICKS + RESEND_MARGIN_TICKS
     ring = MessageRing(CircuitState)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from graph_helpers import diagnostics as watch_diagnostics
 from graph_helpers import latest
 
@@ -157,7 +158,6 @@ def test_example_controller_holds_its_current_set_point(graph, tmp_path):
 @pytest.mark.slow
 def test_bad_commands_are_rejected_counted_and_the_last_valid_one_held(graph, probe):
     from magbrake_msgs.msg import ActuatorCommand, CircuitState, SupplyCommand
-
     from magbrake_sim.nodes.qos import qos_of
     from magbrake_sim.nodes.topics import ACTUATOR_COMMAND, CIRCUIT_STATE, SUPPLY_COMMAND
 
@@ -226,7 +226,6 @@ def test_bad_commands_are_rejected_counted_and_the_last_valid_one_held(graph, pr
 @pytest.mark.slow
 def test_watchdog_puts_the_supply_into_the_safe_state_when_commands_stop(graph, probe):
     from magbrake_msgs.msg import CircuitState, SupplyCommand
-
     from magbrake_sim.nodes.qos import qos_of
     from magbrake_sim.nodes.topics import CIRCUIT_STATE, SUPPLY_COMMAND
 
@@ -260,7 +259,6 @@ def test_watchdog_puts_the_supply_into_the_safe_state_when_commands_stop(graph, 
 
 def test_ctrl_c_stops_every_node_process(graph, probe):
     from magbrake_msgs.msg import ClockStatus
-
     from magbrake_sim.nodes.topics import CLOCK_STATUS
 
     status = latest(probe, ClockStatus, CLOCK_STATUS)
@@ -276,7 +274,6 @@ def test_lifecycle_disarms_and_re_arms_the_supply(graph, probe):
     from lifecycle_msgs.srv import ChangeState, GetState
 
     from magbrake_msgs.msg import CircuitState, SupplyCommand
-
     from magbrake_sim.nodes.qos import qos_of
     from magbrake_sim.nodes.topics import CIRCUIT_STATE, SUPPLY_COMMAND
 
@@ -319,9 +316,13 @@ def test_pause_step_and_resume_with_a_window_of_open_ticks(graph, probe):
 
     from magbrake_msgs.msg import CircuitState, ClockStatus
     from magbrake_msgs.srv import Step
-
-    from magbrake_sim.nodes.topics import CIRCUIT_STATE, CLOCK_STATUS, SRV_PAUSE, SRV_RESUME, \
-        SRV_STEP
+    from magbrake_sim.nodes.topics import (
+        CIRCUIT_STATE,
+        CLOCK_STATUS,
+        SRV_PAUSE,
+        SRV_RESUME,
+        SRV_STEP,
+    )
 
     status = latest(probe, ClockStatus, CLOCK_STATUS)
     circuit = latest(probe, CircuitState, CIRCUIT_STATE)

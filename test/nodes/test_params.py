@@ -3,6 +3,7 @@ a range for numbers), and the values agree with the rig configuration (config/de
 from __future__ import annotations
 
 import importlib
+from pathlib import Path
 
 import pytest
 import yaml
@@ -10,8 +11,6 @@ import yaml
 from magbrake_sim.config import load_config
 from magbrake_sim.em import MODEL_NAMES
 from magbrake_sim.nodes.rig import NODES
-
-from pathlib import Path
 
 PARAMS_FILE = Path(__file__).resolve().parents[2] / "config" / "rig.params.yaml"
 

@@ -9,6 +9,7 @@ import os
 import time
 
 import pytest
+
 from graph_helpers import DEADLINE_S, diagnostics, latest, params_file, start_nodes
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -28,7 +29,6 @@ def _gaps(stamps: list[float]) -> float:
 def test_real_time_under_a_cpu_hog_keeps_ticking_and_reports_overruns(graph, probe, tmp_path,
                                                                        policy):
     from magbrake_msgs.msg import ClockStatus
-
     from magbrake_sim.nodes.topics import CLOCK_STATUS
 
     status = latest(probe, ClockStatus, CLOCK_STATUS)
@@ -99,7 +99,6 @@ def test_housekeeping_runs_from_the_pace_and_acknowledgement_callbacks(ros_env):
     from rclpy.parameter import Parameter
 
     from magbrake_msgs.msg import StepDone
-
     from magbrake_sim.nodes.clock import HOUSEKEEPING_PERIOD_S, ClockNode
 
     context = rclpy.Context()

@@ -14,8 +14,17 @@ import signal
 import time
 
 import pytest
-from graph_helpers import (DEADLINE_S, change_state, diagnostics, latest, lifecycle_state,
-                           params_file, set_parameter, start_nodes)
+
+from graph_helpers import (
+    DEADLINE_S,
+    change_state,
+    diagnostics,
+    latest,
+    lifecycle_state,
+    params_file,
+    set_parameter,
+    start_nodes,
+)
 
 pytestmark = pytest.mark.ros
 
@@ -27,7 +36,6 @@ class _Rig:
 
     def __init__(self, graph, probe) -> None:
         from magbrake_msgs.msg import ActuatorCommand, CircuitState, SupplyCommand
-
         from magbrake_sim.nodes.qos import qos_of
         from magbrake_sim.nodes.topics import ACTUATOR_COMMAND, CIRCUIT_STATE, SUPPLY_COMMAND
 
@@ -169,7 +177,6 @@ def test_limits_set_at_run_time_bound_the_next_command(graph, probe):
 def test_a_killed_participant_is_named_and_the_run_faults_in_its_safe_state(graph, probe,
                                                                               tmp_path):
     from magbrake_msgs.msg import ClockStatus
-
     from magbrake_sim.nodes.topics import CLOCK_STATUS
 
     timeout_s = 4.0

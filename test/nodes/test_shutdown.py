@@ -7,6 +7,7 @@ import os
 import signal
 
 import pytest
+
 from graph_helpers import DEADLINE_S, EXIT_PROBLEMS, latest, params_file, start_nodes
 
 pytestmark = pytest.mark.ros
@@ -18,7 +19,6 @@ ROUNDS = 2  # SIGINT lands at a random point of the nodes' callbacks: more than 
 @pytest.mark.parametrize("round_", range(ROUNDS))
 def test_sigint_stops_every_node_process_cleanly(graph, probe, tmp_path, round_):
     from magbrake_msgs.msg import ClockStatus
-
     from magbrake_sim.nodes.topics import CLOCK_STATUS
 
     status = latest(probe, ClockStatus, CLOCK_STATUS)

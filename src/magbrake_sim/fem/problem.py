@@ -23,8 +23,7 @@ from typing import Any, Callable
 import numpy as np
 import scipy.sparse as sp
 
-from .assembly import (MaterialLaw, Pattern, assemble_tangent, assemble_vector,
-                       scatter_tangent_data)
+from .assembly import MaterialLaw, Pattern, assemble_tangent, assemble_vector, scatter_tangent_data
 from .cell_kernels import VECTOR_NONLINEAR
 from .element import CellBasis
 from .gauge import free_dofs
@@ -32,8 +31,16 @@ from .geometry import Body, Geometry
 from .mesh import HexMesh, MeshControls, build_mesh
 from .motion import body_weights, moved_nodes
 from .ordering import nested_dissection
-from .solver import (DEFAULT_RTOL, TANGENT_CG_MAX_ITERATIONS, TANGENT_CG_RTOL, Factor,
-                     NewtonResult, factorize, newton, pcg)
+from .solver import (
+    DEFAULT_RTOL,
+    TANGENT_CG_MAX_ITERATIONS,
+    TANGENT_CG_RTOL,
+    Factor,
+    NewtonResult,
+    factorize,
+    newton,
+    pcg,
+)
 
 __all__ = ["MagnetostaticProblem", "Solution"]
 

@@ -36,7 +36,6 @@ from collections import deque
 from typing import Any
 
 import numpy as np
-
 from rclpy.clock import Clock
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -46,11 +45,18 @@ from std_srvs.srv import Trigger
 from magbrake_msgs.msg import ClockStatus, StepDone, Tick
 from magbrake_msgs.srv import Step
 
-from .common import (MAX_LOOKAHEAD_TICKS, STEADY, DiagnosticsReporter, ParamSpec, declare,
-                     load_rig_config, spin_node, stamp_of)
+from .common import (
+    MAX_LOOKAHEAD_TICKS,
+    STEADY,
+    DiagnosticsReporter,
+    ParamSpec,
+    declare,
+    load_rig_config,
+    spin_node,
+    stamp_of,
+)
 from .qos import qos_of
-from .topics import (CLOCK, CLOCK_STATUS, SRV_PAUSE, SRV_RESUME, SRV_START, SRV_STEP, STEP_DONE,
-                     TICK)
+from .topics import CLOCK, CLOCK_STATUS, SRV_PAUSE, SRV_RESUME, SRV_START, SRV_STEP, STEP_DONE, TICK
 
 __all__ = ["ClockNode", "main", "DEFAULT_PARTICIPANTS"]
 

@@ -16,9 +16,21 @@ import numpy as np
 
 from magbrake_msgs.msg import CircuitState, MagneticState, PadState, SolverStats
 
-from ..em import MODEL_NAMES, MagneticState as CoreMagneticState, create_model
-from .common import (DiagnosticsReporter, MessageRing, ParamSpec, Participant, SinceLast,
-                     declare, farray, load_rig_config, nparray, set_stamp, spin_node)
+from ..em import MODEL_NAMES, create_model
+from ..em import MagneticState as CoreMagneticState
+from .common import (
+    DiagnosticsReporter,
+    MessageRing,
+    ParamSpec,
+    Participant,
+    SinceLast,
+    declare,
+    farray,
+    load_rig_config,
+    nparray,
+    set_stamp,
+    spin_node,
+)
 from .qos import qos_of
 from .topics import CIRCUIT_STATE, MAGNETIC_STATE, PAD_STATE, RAIL_FRAME
 

@@ -22,8 +22,19 @@ from magbrake_msgs.msg import ActuatorCommand, MagneticState, PadState
 
 from ..mechanics import PadMechanics
 from .commands import CommandGate
-from .common import (DiagnosticsReporter, MessageRing, ParamSpec, Participant, declare, farray,
-                     load_rig_config, magnetic_from_msg, set_stamp, spin_node, stamp_of)
+from .common import (
+    DiagnosticsReporter,
+    MessageRing,
+    ParamSpec,
+    Participant,
+    declare,
+    farray,
+    load_rig_config,
+    magnetic_from_msg,
+    set_stamp,
+    spin_node,
+    stamp_of,
+)
 from .qos import qos_of
 from .supply_circuit import COMMAND_PARAMS, CommandInput, validate_command_params
 from .topics import ACTUATOR_COMMAND, MAGNETIC_STATE, MARKERS, PAD_STATE, RAIL_FRAME, TF, pad_frame

@@ -14,8 +14,14 @@ from typing import Any
 
 import numpy as np
 
-from magbrake_msgs.msg import (ActuatorCommand, CircuitState, MagneticState, PadState,
-                               SequenceStatus, SupplyCommand)
+from magbrake_msgs.msg import (
+    ActuatorCommand,
+    CircuitState,
+    MagneticState,
+    PadState,
+    SequenceStatus,
+    SupplyCommand,
+)
 
 from ..circuit import SupplyCircuit
 from ..config import RigConfig
@@ -24,8 +30,14 @@ from ..rig import energy_balance, field_work_J, supply_power_and_loss_W
 from ..simulate import run_parameters
 from .common import Participant, nparray, time_ns_of
 from .qos import qos_of
-from .topics import (ACTUATOR_COMMAND, CIRCUIT_STATE, MAGNETIC_STATE, PAD_STATE, SEQUENCE_STATUS,
-                     SUPPLY_COMMAND)
+from .topics import (
+    ACTUATOR_COMMAND,
+    CIRCUIT_STATE,
+    MAGNETIC_STATE,
+    PAD_STATE,
+    SEQUENCE_STATUS,
+    SUPPLY_COMMAND,
+)
 
 __all__ = ["RecorderNode"]
 

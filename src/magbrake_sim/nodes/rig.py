@@ -222,8 +222,14 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.executors import ExternalShutdownException
 
     from .clock import DEFAULT_PARTICIPANTS
-    from .common import (EXECUTOR_ENV, SHUTDOWN, freeze_heap, init_without_signal_handlers,
-                         make_executor, single_thread_blas)
+    from .common import (
+        EXECUTOR_ENV,
+        SHUTDOWN,
+        freeze_heap,
+        init_without_signal_handlers,
+        make_executor,
+        single_thread_blas,
+    )
 
     layout = layout_of(args)
     if layout == "single":

@@ -8,8 +8,17 @@ from typing import Any
 
 from magbrake_msgs.msg import CircuitState, InstrumentReadings, PadState
 
-from .common import (DiagnosticsReporter, MessageRing, ParamSpec, Participant, declare, farray,
-                     nparray, set_stamp, spin_node)
+from .common import (
+    DiagnosticsReporter,
+    MessageRing,
+    ParamSpec,
+    Participant,
+    declare,
+    farray,
+    nparray,
+    set_stamp,
+    spin_node,
+)
 from .instruments import Acquisition, Channel
 from .qos import qos_of
 from .topics import CIRCUIT_STATE, INSTRUMENT_READINGS, PAD_STATE, RAIL_FRAME

@@ -34,9 +34,21 @@ from magbrake_msgs.msg import CircuitState, ClockStatus, MagneticState, SupplyCo
 
 from ..circuit import SupplyCircuit
 from .commands import CommandGate, Watchdog
-from .common import (DiagnosticsReporter, LifecycleParticipant, MessageRing, ParamSpec,
-                     Participant, SinceLast, declare, farray, load_rig_config, nparray, set_stamp,
-                     spin_node, time_ns_of)
+from .common import (
+    DiagnosticsReporter,
+    LifecycleParticipant,
+    MessageRing,
+    ParamSpec,
+    Participant,
+    SinceLast,
+    declare,
+    farray,
+    load_rig_config,
+    nparray,
+    set_stamp,
+    spin_node,
+    time_ns_of,
+)
 from .qos import qos_of
 from .topics import CIRCUIT_STATE, CLOCK_STATUS, MAGNETIC_STATE, RAIL_FRAME, SUPPLY_COMMAND
 

@@ -13,16 +13,32 @@ from typing import Any
 
 import numpy as np
 
-from magbrake_msgs.msg import (ActuatorCommand, CircuitState, PadState, SequenceStatus,
-                               SupplyCommand)
+from magbrake_msgs.msg import ActuatorCommand, CircuitState, PadState, SequenceStatus, SupplyCommand
 
 from ..circuit import SupplyProfile
 from ..sequence import Observation, TestSequence
-from .common import (DiagnosticsReporter, MessageRing, ParamSpec, Participant, declare, farray,
-                     load_rig_config, nparray, set_stamp, spin_node, stamp_of)
+from .common import (
+    DiagnosticsReporter,
+    MessageRing,
+    ParamSpec,
+    Participant,
+    declare,
+    farray,
+    load_rig_config,
+    nparray,
+    set_stamp,
+    spin_node,
+    stamp_of,
+)
 from .qos import qos_of
-from .topics import (ACTUATOR_COMMAND, CIRCUIT_STATE, PAD_STATE, RAIL_FRAME, SEQUENCE_STATUS,
-                     SUPPLY_COMMAND)
+from .topics import (
+    ACTUATOR_COMMAND,
+    CIRCUIT_STATE,
+    PAD_STATE,
+    RAIL_FRAME,
+    SEQUENCE_STATUS,
+    SUPPLY_COMMAND,
+)
 
 __all__ = ["TestSequenceNode", "main"]
 

@@ -56,6 +56,8 @@ realtime_rig:
     overrun_policy: catch_up        # catch_up | slow_down | fault
     overrun_error_fraction: 0.01    # ERROR on /diagnostics above this fraction of overrun ticks
     realtime_priority: 50           # SCHED_FIFO priority (a warning if not permitted); 0: normal
+    magnetic_state_rate_hz: 100.0   # /magbrake/em/state (inspection only in this layout) [Hz]
+    tf_rate_hz: 50.0
     min_supply_voltage_v: -60.0     # command limits [V]
     max_supply_voltage_v: 60.0
     safe_supply_voltage_v: 0.0      # safe state [V]

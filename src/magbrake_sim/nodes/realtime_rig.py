@@ -47,7 +47,7 @@ from .common import (STEADY, ParamSpec, RuntimeStats, declare, farray, load_rig_
                      set_stamp, stamp_of, time_ns_of)
 from .em_solver import to_msg as magnetic_msg
 from .instruments import Acquisition, Channel
-from .pad_dynamics import PadDynamicsNode
+from .messages import TFMessage, fill_circuit_state, fill_pad_state, sequence_status, transforms
 from .qos import qos_of
 from .rig_sensors import CHANNELS
 from .rig_sensors import PARAMS as INSTRUMENT_PARAMS
@@ -56,15 +56,9 @@ from .topics import (ACTUATOR_COMMAND, CIRCUIT_STATE, CLOCK, CLOCK_STATUS, DIAGN
                      INSTRUMENT_READINGS, MAGNETIC_STATE, PAD_STATE, RAIL_FRAME, SEQUENCE_STATUS,
                      SRV_PAUSE, SRV_RESUME, SRV_START, SRV_STEP, SUPPLY_COMMAND, TF)
 
-try:  # the ros-* wheels have no tf2_msgs; magbrake_msgs' pip build supplies it when missing
-    from tf2_msgs.msg import TFMessage
-except ImportError:  # pragma: no cover - without it there is simply no /tf
-    TFMessage = None
-
 __all__ = ["RealtimeRigNode", "main", "PARAMS", "NODE_NAME"]
 
 NODE_NAME = "realtime_rig"
-KELVIN_OFFSET = 273.15  # the core works in °C, the messages in K
 STATUS_PERIOD_S = 0.5  # wall-clock period of the latched status
 DIAGNOSTICS_PERIOD_S = 1.0  # wall-clock period of /diagnostics (the recent window of levels)
 IDLE_WAIT_S = 0.05  # the tick thread's wait while not running
@@ -118,6 +112,9 @@ PARAMS = [
     ParamSpec("watchdog_timeout_s", 0.5, "after a first valid command: safe state when no valid "
               "command came for this wall time [s]; 0 disables", 0.0, 3600.0),
     ParamSpec("tf_rate_hz", 50.0, "rate of /tf in simulation time [Hz]; 0 disables", 0.0, 1e4),
+    ParamSpec("magnetic_state_rate_hz", 100.0, "rate of /magbrake/em/state in simulation time "
+              "[Hz] (no node of this layout needs it: for inspection and recording); 0 "
+              "disables", 0.0, 1e6),
     ParamSpec("pad_spacing_m", 0.2, "display: distance between neighbouring pads in /tf [m]",
               0.0, 10.0),
     *INSTRUMENT_PARAMS,
@@ -217,7 +214,8 @@ class RealtimeRigNode(LifecycleNode):
         self._published_wall = np.full(PUBLISHED_RING, np.nan)
         self._previous_supply_A = float(self.rig.circuit.supply_current(
             self.state.branch_current_A))
-        self._next_tf_ns = 0
+        self._next_tf_ns = 0  # next /tf and /magbrake/em/state due [ns of simulation time]
+        self._next_magnetic_ns = 0
         self._window_start = (time.monotonic(), 0)
         self._sequence_reported: tuple[str, int] = ("", -1)
         # The commands applied during the newest tick (values and stamps), for its messages.
@@ -438,28 +436,11 @@ class RealtimeRigNode(LifecycleNode):
         clock = m["clock"]
         clock.clock = stamp_of(t_ns)
         self._clock_pub.publish(clock)
-        j = state.branch_current_A
-        supply = float(rig.circuit.supply_current(j))
-        current = rig.circuit.pad_currents(j)
-        circuit = m["circuit"]
-        circuit.tick = tick
-        circuit.supply_voltage_v = rig.circuit.effective_supply_voltage(voltage, supply)
-        circuit.ammeter_current_a = supply
-        circuit.pad_current_a = farray(current)
-        circuit.winding_temperature_k = farray(state.temperature_C + KELVIN_OFFSET)
-        circuit.winding_resistance_ohm = farray(rig.circuit.resistance_ohm(state.temperature_C))
-        set_stamp(circuit.header, t_ns)
-        circuit.command_stamp = stamp_of(v_stamp)
-        pose, rate = rig.mechanics.face_pose(state.mech)
-        contact, _, normal = rig.mechanics.contact_forces(state.mech)
-        pads = m["pads"]
-        pads.tick = tick
-        pads.pose, pads.twist, pads.gap_m = farray(pose), farray(rate), farray(pose[:, 1])
-        pads.contact_force_n, pads.actuator_force_n = farray(contact), farray(force)
-        pads.in_contact = np.any(normal > 0.0, axis=1).tolist()
-        set_stamp(pads.header, t_ns)
-        pads.header.frame_id = RAIL_FRAME
-        pads.command_stamp = stamp_of(f_stamp)
+        circuit = fill_circuit_state(m["circuit"], rig.circuit, tick, t_ns, voltage,
+                                     state.branch_current_A, state.temperature_C, v_stamp)
+        pads, pose, rate = fill_pad_state(m["pads"], rig.mechanics, tick, t_ns, state.mech, force,
+                                          f_stamp)
+        supply = circuit.ammeter_current_a
         sample = self.acquisition.update(t_ns, self.dt_ns * 1e-9, {
             "ammeter": np.array([supply]), "supply_voltage": np.array([circuit.supply_voltage_v]),
             "load_cell": force, "displacement": pose[:, 1]})
@@ -476,15 +457,15 @@ class RealtimeRigNode(LifecycleNode):
         self._circuit_pub.publish(circuit)
         self._pads_pub.publish(pads)
         magnetic = state.magnetic
-        if magnetic is not None:
+        rate_hz = self.p["magnetic_state_rate_hz"]
+        if magnetic is not None and rate_hz > 0 and t_ns >= self._next_magnetic_ns:
+            self._next_magnetic_ns = t_ns + int(1e9 / rate_hz)
+            current = rig.circuit.pad_currents(state.branch_current_A)
             self._magnetic_pub.publish(magnetic_msg(
                 magnetic, rig.em.name, tick, t_ns, current, rate, 0.0, m["magnetic"]))
         if self._tf_pub is not None and self.p["tf_rate_hz"] > 0 and t_ns >= self._next_tf_ns:
             self._next_tf_ns = t_ns + int(1e9 / self.p["tf_rate_hz"])
-            self._tf_pub.publish(self._transforms(pose, t_ns))
-
-    def _transforms(self, pose: np.ndarray, t_ns: int) -> Any:
-        return PadDynamicsNode._transforms(self, pose, t_ns)  # type: ignore[arg-type]
+            self._tf_pub.publish(transforms(pose, t_ns, self._pad_x_m))
 
     def _pad_x_m(self, k: int) -> float:
         return (k - (self.n - 1) / 2) * self.p["pad_spacing_m"]
@@ -495,7 +476,8 @@ class RealtimeRigNode(LifecycleNode):
             key = (self.rig.sequence.phase, len(self.rig.sequence.detachments))
             if key != self._sequence_reported:
                 self._sequence_reported = key
-                self._sequence_pub.publish(self._sequence_status(tick))
+                self._sequence_pub.publish(
+                    sequence_status(self.rig.sequence, tick, tick * self.dt_ns))
         finished = self.sequence_enabled and self.p["stop_when_finished"] and \
             self.rig.sequence.finished
         if (self.end_tick is not None and tick >= self.end_tick) or finished:
@@ -512,19 +494,6 @@ class RealtimeRigNode(LifecycleNode):
                     self.p["overrun_error_fraction"]:
                 self.fault(f"{window.overruns} of the last {window.ticks} ticks overran "
                            f"(overrun_policy fault)")
-
-    def _sequence_status(self, tick: int) -> SequenceStatus:
-        seq = self.rig.sequence
-        d = seq.detachments
-        msg = SequenceStatus(
-            tick=tick, phase=seq.phase, cycles_completed=seq.cycle, finished=seq.finished,
-            detachment_pad=[x.pad for x in d], detachment_cycle=[x.cycle for x in d],
-            detachment_time_s=farray([x.t_s for x in d]),
-            detachment_force_n=farray([x.load_cell_N for x in d]),
-            phase_time_s=farray([t for t, _ in seq.phase_log]),
-            phase_name=[ph for _, ph in seq.phase_log])
-        msg.header.stamp = stamp_of(tick * self.dt_ns)
-        return msg
 
     # -- run state -----------------------------------------------------------------------
     def _set_state(self, state: int, message: str) -> None:

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Sequence
 
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -103,7 +104,9 @@ class Recorder(Node):
         self._thread = _BagThread(self.bag)
         self._thread.start()
         self._discover()
-        self.create_timer(DISCOVERY_PERIOD_S, self._discover)
+        # on the steady clock: with sim time the node's clock stands still until /clock runs
+        self.create_timer(DISCOVERY_PERIOD_S, self._discover,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         what = ", ".join(sorted(self.wanted)) if self.wanted else f"every {MAGBRAKE_PREFIX}* topic"
         base = "simulation time (/clock)" if self.sim_time else "wall-clock receive time"
         self.get_logger().info(f"recording {what} into {out}, log time: {base}")

@@ -83,16 +83,29 @@ def _stamp_ns(msg: Any) -> int:
 
 
 def _use_stamps(rows: dict[str, list[tuple[int, Any]]]) -> bool:
-    """Every reading stamped (the stamps strictly increasing; unstamped ones are all zero),
-    and every other topic stamped too (else its times would be on another base)."""
+    """Every reading stamped (the stamps increasing, a repeat aside; unstamped ones are all
+    zero), and every other topic stamped too (else its times would be on another base)."""
     for topic, entries in rows.items():
         stamps = np.array([_stamp_ns(m) for _, m in entries], dtype=np.int64)
         if topic == INSTRUMENTS.name:
-            if not (len(stamps) > 1 and np.all(np.diff(stamps) > 0)):
+            if not (len(np.unique(stamps)) > 1 and np.all(np.diff(stamps) >= 0)):
                 return False
         elif len(stamps) and not np.any(stamps > 0):
             return False
     return True
+
+
+def _without_repeats(entries: list[tuple[int, Any]]) -> list[tuple[int, Any]]:
+    """The messages in stamp order, each stamp once: a lockstep node re-sends a tick's
+    message when the clock re-opens the tick, and a recorder keeps both copies."""
+    seen: set[int] = set()
+    out = []
+    for entry in sorted(entries, key=lambda e: _stamp_ns(e[1])):
+        stamp = _stamp_ns(entry[1])
+        if stamp not in seen:
+            seen.add(stamp)
+            out.append(entry)
+    return out
 
 
 def load_recording(path: Path | str) -> Recording:
@@ -121,6 +134,10 @@ def load_recording(path: Path | str) -> Recording:
     if len(pads) != 1:
         raise ValidationError(f"{path}: readings disagree on the number of pads ({sorted(pads)}).")
     stamped = _use_stamps(rows)
+    if stamped:
+        rows = {topic: _without_repeats(entries) if topic != SEQUENCE_STATUS.name else entries
+                for topic, entries in rows.items()}
+        readings = rows[INSTRUMENTS.name]
 
     def times(entries: list[tuple[int, Any]]) -> list[int]:
         return [_stamp_ns(m) if stamped else t for t, m in entries]

@@ -458,23 +458,29 @@ class _Participating:
         (JIT compilation), since the clock starts once every participant subscribed."""
         self.subscribe_decoded(Tick, TICK, self._on_tick)
 
-    def subscribe_decoded(self, msg_type: type, topic: Any, callback: Callable[[Any], None]) -> Any:
+    def subscribe_decoded(self, msg_type: type, topic: Any, callback: Callable[[Any], None],
+                          qos: Any = None) -> Any:
         """Subscribe ``topic`` for ``callback``, which gets the message decoded from its bytes by
         :class:`.cdr.CdrReader` (same field names; arrays for sequences): a third to a half of
-        the cost of rclpy building the message object, on every input of every tick."""
+        the cost of rclpy building the message object, on every input of every tick. ``qos``
+        replaces the topic's profile (e.g. a deeper queue for a passive subscriber)."""
         read = CdrReader(msg_type)
         return self.create_subscription(msg_type, topic.name, lambda data: callback(read(data)),
-                                        qos_of(topic), raw=True)
+                                        qos if qos is not None else qos_of(topic), raw=True)
 
     # -- inputs --------------------------------------------------------------------------
-    def add_input(self, key: str, msg_type: type, topic: Any) -> None:
+    def add_input(self, key: str, msg_type: type, topic: Any, qos: Any = None) -> None:
         """Subscribe ``topic``; messages are kept by their ``tick`` field under ``key``."""
         self.inbox[key] = {}
 
         def on_message(msg: Any) -> None:
-            self.keep(key, int(msg.tick), msg)
+            self.on_input(key, msg)
             self.try_advance()
-        self.subscribe_decoded(msg_type, topic, on_message)
+        self.subscribe_decoded(msg_type, topic, on_message, qos)
+
+    def on_input(self, key: str, msg: Any) -> None:
+        """Keep an input message of ``key`` by its tick (a passive subscriber also opens it)."""
+        self.keep(key, int(msg.tick), msg)
 
     def keep(self, key: str, tick: int, value: Any) -> None:
         """Store the input ``value`` of ``tick`` under ``key`` (the first one wins), unless it
@@ -553,7 +559,11 @@ class _Participating:
                 box.pop(old, None)
         self._pruned_below = max(self._pruned_below, oldest)
 
+    acknowledges = True  # a passive subscriber (not a participant of the clock) does not
+
     def _ack(self, tick: int, elapsed_s: float) -> None:
+        if not self.acknowledges:
+            return
         ack = StepDone(node=self.get_name(), tick=tick, compute_time_s=elapsed_s,
                        finished=self.finished)
         ack.header.stamp = stamp_of(self.t_ns(tick))

@@ -22,7 +22,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     p = bag_sub.add_parser("recover", help="rebuild a bag from a killed recording or bare MCAP")
     p.add_argument("source", type=Path, help="<bag>.partial folder, bag folder or .mcap file")
-    p.add_argument("--out", type=Path, default=None, help="new bag (default: name without .partial)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="new bag (default: name without .partial)")
     p.set_defaults(func=_recover)
 
     p = bag_sub.add_parser(

@@ -14,7 +14,7 @@ __all__ = ["TopicInfo", "BagInfo", "bag_info", "format_info"]
 class TopicInfo(NamedTuple):
     name: str
     msgtype: str
-    count: int
+    count: int  # type: ignore[assignment]  # shadows tuple.count; the name is API
     first_ns: int  # receive time of the first message [ns]
     last_ns: int  # receive time of the last message [ns]
     rate_hz: float  # mean rate (count - 1) / (last - first); 0 for fewer than 2 messages

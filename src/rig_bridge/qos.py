@@ -4,7 +4,8 @@ Imports rclpy: only the nodes use it.
 """
 from __future__ import annotations
 
-from typing import Sequence
+from enum import Enum
+from typing import Sequence, TypeVar
 
 from rclpy.duration import Duration
 from rclpy.qos import (
@@ -27,6 +28,7 @@ __all__ = ["to_bag_qos", "to_rclpy_qos", "subscription_qos", "RECORD_DEPTH"]
 
 RECORD_DEPTH = 10_000  # [messages] subscriber queue: 0.33 s of 30 kHz, absorbs write stalls
 _INFINITE_NS = 0x7FFF_FFFF_FFFF_FFFF  # rmw's RMW_DURATION_INFINITE
+_E = TypeVar("_E", bound=Enum)
 
 
 def _time(d: Duration) -> QosTime:
@@ -36,7 +38,7 @@ def _time(d: Duration) -> QosTime:
     return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
 
 
-def _by_name(enum: type, value: object, default: object) -> object:
+def _by_name(enum: type[_E], value: object, default: _E) -> _E:
     name = getattr(value, "name", str(value)).upper()
     return enum.__members__.get(name, default)
 

@@ -64,7 +64,7 @@ class TopicSummary(NamedTuple):
 
     name: str
     msgtype: str
-    count: int
+    count: int  # type: ignore[assignment]  # shadows tuple.count; the name is API
     qos: list[Qos]
 
 
@@ -106,7 +106,7 @@ def _check_folder(path: Path) -> None:
 class _MetaTopic(NamedTuple):
     name: str
     msgtype: str
-    count: int
+    count: int  # type: ignore[assignment]  # shadows tuple.count; the name is API
     serialization_format: str
     qos: list[Qos]
     digest: str
@@ -138,7 +138,7 @@ def _parse_qos(text: Any, where: str) -> list[Qos]:
     try:
         items = _yaml_load(text) if isinstance(text, str) else text
         return parse_qos(items) if isinstance(items, list) else []
-    except Exception:  # noqa: BLE001 - QoS is informative; an unreadable profile is none
+    except Exception:  # QoS is informative; an unreadable profile is none
         return []
 
 
@@ -213,7 +213,7 @@ class _Channel(NamedTuple):
     msgdef: MessageDefinition
     digest: str
     qos: list[Qos]
-    count: int  # messages in this file
+    count: int  # type: ignore[assignment]  # messages in this file (shadows tuple.count)
     first_ns: int  # receive time of the first message [ns]; -1 if unknown
     last_ns: int
 
@@ -284,6 +284,7 @@ class _McapFile:
 
     def _from_summary(self) -> None:
         s = self.summary
+        assert s is not None and s.statistics is not None  # __init__ scans the file otherwise
         counts = s.statistics.channel_message_counts
         self.chunks = sorted(s.chunk_indexes, key=lambda c: (c.message_start_time,
                                                              c.chunk_start_offset))
@@ -313,8 +314,11 @@ class _McapFile:
         self.f.seek(0)
         try:
             for record in StreamReader(self.f, skip_magic=False).records:
-                inner = (StreamReader(get_chunk_data_stream(record)[0], skip_magic=True).records
-                         if isinstance(record, Chunk) else (record,))
+                inner: Iterable[Any] = (record,)
+                if isinstance(record, Chunk):
+                    stream = get_chunk_data_stream(record)[0]
+                    # mcap annotates StreamReader's input as a file; it reads a ReadDataStream.
+                    inner = StreamReader(stream, skip_magic=True).records  # type: ignore[arg-type]
                 for rec in inner:
                     if isinstance(rec, Schema):
                         schemas[rec.id] = rec
@@ -649,8 +653,9 @@ class BagReader:
         for conn in self.connections:
             old = by_name.get(conn.topic)
             count = conn.msgcount + (old.count if old else 0)
-            by_name[conn.topic] = TopicSummary(conn.topic, conn.msgtype, count,
-                                               list(conn.ext.offered_qos_profiles))
+            qos = (list(conn.ext.offered_qos_profiles)
+                   if isinstance(conn.ext, ConnectionExtRosbag2) else [])
+            by_name[conn.topic] = TopicSummary(conn.topic, conn.msgtype, count, qos)
         return [by_name[k] for k in sorted(by_name)]
 
     def topic_times(self) -> dict[str, tuple[int, int]]:
@@ -698,8 +703,8 @@ class BagReader:
         streams.sort(key=lambda s: s[0].start_ns)
         sequential = all(a[0].end_ns <= b[0].start_ns
                          for a, b in zip(streams, streams[1:], strict=False))
-        merged = (chain.from_iterable(s for _, s in streams) if sequential
-                  else heapq.merge(*(s for _, s in streams), key=_BY_TIME))
+        merged: Iterator[Any] = (chain.from_iterable(s for _, s in streams) if sequential
+                                 else heapq.merge(*(s for _, s in streams), key=_BY_TIME))
         if self._message_zstd:
             merged = self._decompressed(merged)
         read = 0

@@ -72,7 +72,8 @@ def recover(source: Path | str, destination: Path | str | None = None) -> Recove
         if f.read(len(_MAGIC)) != _MAGIC:
             raise BagError(f"{mcap_path}: not an MCAP file (it does not start with the MCAP "
                            "magic); nothing to recover.")
-    with mcap_path.open("rb") as f, BagWriter(dest, typestore=store, partial_suffix=".recovering") as out:
+    with (mcap_path.open("rb") as f,
+          BagWriter(dest, typestore=store, partial_suffix=".recovering") as out):
         reader = StreamReader(f, skip_magic=False, validate_crcs=False)
         good_offset = 8
         try:

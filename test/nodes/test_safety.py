@@ -35,12 +35,27 @@ class _Rig:
     """A one-process rig without the test sequence, and the probe's view of it."""
 
     def __init__(self, graph, probe) -> None:
-        from magbrake_msgs.msg import ActuatorCommand, CircuitState, SupplyCommand
+        from rclpy.qos import QoSProfile
+
+        from magbrake_msgs.msg import (
+            ActuatorCommand,
+            CircuitState,
+            InstrumentReadings,
+            SupplyCommand,
+        )
         from magbrake_sim.nodes.qos import qos_of
-        from magbrake_sim.nodes.topics import ACTUATOR_COMMAND, CIRCUIT_STATE, SUPPLY_COMMAND
+        from magbrake_sim.nodes.topics import (
+            ACTUATOR_COMMAND,
+            CIRCUIT_STATE,
+            INSTRUMENT_READINGS,
+            SUPPLY_COMMAND,
+        )
 
         self.probe = probe
         self.circuit = latest(probe, CircuitState, CIRCUIT_STATE)
+        # As a ROS user subscribes by default: reliable, keep last 10.
+        self.readings = latest(probe, InstrumentReadings, INSTRUMENT_READINGS,
+                               qos=QoSProfile(depth=10))
         self.diagnostics = diagnostics(probe)
         self.supply_pub = probe.create_publisher(SupplyCommand, SUPPLY_COMMAND.name,
                                                  qos_of(SUPPLY_COMMAND))
@@ -94,6 +109,8 @@ def test_every_lifecycle_transition_out_of_active_de_energises_the_supply(graph,
     from lifecycle_msgs.msg import Transition
 
     rig = _Rig(graph, probe)
+    probe.spin_until(lambda: rig.readings["msg"] is not None, DEADLINE_S,
+                     "the readings at a default-QoS (reliable) subscriber")
     node = "supply_circuit"
     rig.supply(10.0)
     rig.settle(10.0, "the supply at the commanded 10 V")

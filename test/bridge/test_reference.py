@@ -84,3 +84,33 @@ def test_report_overlays_current_and_force_around_each_detachment(reference) -> 
     assert "![detachment_1.png](detachment_1.png)" in report
     for det in metrics["models"]["magnetic_circuit"]["detachments"]:
         assert det["force"]["simulated"]["value"] > 5000.0  # the model's own detachment force
+
+
+def test_one_instrument_model_for_the_node_the_synthesiser_and_validation() -> None:
+    import math
+
+    import numpy as np
+
+    from magbrake_sim.nodes.rig_sensors import CHANNELS
+
+    params_file = REFERENCE_BAG.parents[1] / "rig.params.yaml"
+    assert [tuple(c) for c in CHANNELS] == [tuple(c) for c in instruments.DEFAULT_CHANNELS]
+    specs, rate_hz = instruments.load_channel_specs(params_file)
+    assert specs == list(instruments.DEFAULT_CHANNELS)
+    assert rate_hz == instruments.DEFAULT_SAMPLE_RATE_HZ
+    # The node's per-tick filter and the whole-signal low-pass are the same recursion, exact
+    # for a ramp: the output lags it by the time constant 1/(2 pi f), whatever the step.
+    bandwidth_hz = 500.0
+    tau_s = 1.0 / (2.0 * math.pi * bandwidth_hz)
+    for step_s in (1e-3, 1e-4):
+        t = np.arange(0.0, 0.02, step_s)
+        ramp = 4.0e4 * t  # [N] the pull's force ramp
+        exact = 4.0e4 * (t - tau_s * (1.0 - np.exp(-t / tau_s)))
+        np.testing.assert_allclose(instruments.low_pass(t, ramp, bandwidth_hz), exact,
+                                   rtol=0, atol=1e-9)
+        channel = instruments.Channel("load_cell", 0.0, 0.0, bandwidth_hz)
+        ticked = []
+        for k, value in enumerate(ramp):
+            channel.filter(np.array([value]), step_s if k else 0.0)
+            ticked.append(float(channel.filtered[0]))
+        np.testing.assert_allclose(ticked, exact, rtol=0, atol=1e-9)

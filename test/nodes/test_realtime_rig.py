@@ -288,3 +288,29 @@ def test_a_raised_limit_takes_effect_after_the_watchdog_tripped_on_refused_comma
     ctl.send(10.0)
     assert ctl.applied_after(0.1).supply_voltage_v == pytest.approx(10.0)
     graph.stop(proc)
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_single_layout_recording_is_the_fixed_step_simulation(graph, tmp_path):
+    """The single layout runs the core's fixed-step scheme with the in-process test sequence:
+    recorded with --out (a passive recorder: the rig does not wait for it), it is
+    simulate(method="fixed") at the same step, whatever the wall clock did."""
+    import json
+
+    from magbrake_sim import load_config, simulate
+
+    out = tmp_path / "rt"
+    proc = graph.rig("rig_rt", "--mode", "realtime", "--rate-factor", "2",
+                     "--realtime-priority", "0", "--out", str(out))
+    graph.wait(proc, 180.0)
+    summary = json.loads((out / "summary.json").read_text())
+    cfg = load_config().with_changes(**{"simulation.fixed_step_s": 1e-3})
+    reference = simulate(cfg, method="fixed").summary  # the default model: flux_map
+    assert summary["ticks"] == round(reference["sim_time_s"] / 1e-3) + 1
+    assert summary["peak_current_A"] == pytest.approx(reference["peak_current_A"], rel=1e-9)
+    assert summary["t_peak_current_s"] == pytest.approx(reference["t_peak_current_s"], abs=1e-9)
+    assert [d["t_s"] for d in summary["detachments"]] == pytest.approx(
+        [d["t_s"] for d in reference["detachments"]], abs=1e-9)
+    assert len(summary["detachments"]) == 2 and summary["peak_current_A"] > 90.0
+    assert summary["clock"]["mode"] == "realtime"

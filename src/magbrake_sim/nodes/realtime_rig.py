@@ -85,6 +85,9 @@ PARAMS = [
     ParamSpec("stop_when_finished", True, "with sequence: finish when the test sequence is done"),
     ParamSpec("autostart", True, "configure, arm and start ticking at start-up (false: wait for "
               "the start or step service and the lifecycle transitions)", read_only=True),
+    ParamSpec("start_after_subscribers", [""], "autostart: first wait until these nodes (by "
+              "name) subscribe to /magbrake/circuit/state, e.g. a recorder that needs tick 0",
+              read_only=True),
     ParamSpec("overrun_policy", "catch_up", "when behind schedule: catch_up (compute late ticks "
               "back to back, re-anchor beyond max_lag_ticks), slow_down (re-anchor at once: "
               "fresh readings, simulated time runs slow) or fault (catch_up, and fault the rig "
@@ -199,11 +202,13 @@ class RealtimeRigNode(LifecycleNode):
         if not self.sequence_enabled:
             self.rig.sequence.phase = "done"  # commands come from outside
         self.state: RigState = self.rig.initial_state()
+        self.state.magnetic = self.rig.magnetics(self.state)[3]  # tick 0's, published with it
         self.tick = 0  # the newest tick computed (0: the initial state)
         self.armed = False
         self.run_state = ClockStatus.STATE_IDLE
         self.fault_reason = ""
         self.step_target: int | None = None
+        self._ended_wall: float | None = None  # when the run finished or faulted
         self._lock = threading.Lock()  # run-state changes between the executor and the ticks
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -273,7 +278,6 @@ class RealtimeRigNode(LifecycleNode):
         # Warm up (JIT compilation, first evaluations) before the schedule starts.
         self.rig.step(self.state.copy(), self.p["dt_s"], float(self.supply.gate.held[0]),
                       np.zeros(self.n) if not self.sequence_enabled else None)
-        self._publish_tick(self.state)  # tick 0: the initial state
         self._thread = threading.Thread(target=self._run, name="realtime_rig_ticks", daemon=True)
         self._thread.start()
         failed = apply_realtime_priority(self.p["realtime_priority"])
@@ -289,11 +293,18 @@ class RealtimeRigNode(LifecycleNode):
         if self.p["autostart"]:
             self.trigger_configure()
             self.trigger_activate()
-            # Start from the executor's first turn: the process's start-up work (gc.freeze's
-            # full collection among it) must not fall into the first ticks.
+            # Start from the executor's turns: the process's start-up work (gc.freeze's full
+            # collection among it) must not fall into the first ticks.
             self._autostart_timer = self.create_timer(0.0, self._autostart, clock=steady)
 
     def _autostart(self) -> None:
+        waited = {n for n in self.p["start_after_subscribers"] if n}
+        if waited:
+            self._autostart_timer.timer_period_ns = 50_000_000  # check again in 50 ms
+            names = {i.node_name for i in self.get_subscriptions_info_by_topic(
+                CIRCUIT_STATE.name)}
+            if not waited <= names:
+                return
         self.destroy_timer(self._autostart_timer)
         self.start()
 
@@ -499,14 +510,18 @@ class RealtimeRigNode(LifecycleNode):
     def _set_state(self, state: int, message: str) -> None:
         with self._lock:
             self.run_state = state
+            ended = state in (ClockStatus.STATE_FINISHED, STATE_FAULT)
+            self._ended_wall = time.monotonic() if ended else None
         log = self.get_logger()
         (log.error if state == STATE_FAULT else log.info)(message)
         self.publish_status()
         self._wake.set()
 
     def start(self) -> bool:
+        """Publish tick 0 (the initial state) and start ticking."""
         if self.run_state != ClockStatus.STATE_IDLE:
             return False
+        self._publish_tick(self.state)
         self._resume("started")
         return True
 
@@ -567,7 +582,9 @@ class RealtimeRigNode(LifecycleNode):
 
     # -- status and diagnostics ----------------------------------------------------------
     def publish_status(self) -> None:
-        schedule, now = self.schedule, time.monotonic()
+        schedule = self.schedule
+        # The achieved rate is the run's: it stops counting when the run ends.
+        now = self._ended_wall if self._ended_wall is not None else time.monotonic()
         p50, p99 = schedule.latency.percentiles_s(0.5, 0.99)
         msg = ClockStatus(
             mode=ClockStatus.MODE_REALTIME, state=self.run_state, tick=self.tick,

@@ -1,9 +1,15 @@
-"""``recorder`` (run by ``rig --out``): a lockstep participant that keeps the graph's per-tick
-results and writes the same timeseries.csv, summary.json and plot.png as the in-process
-simulator (magbrake_sim.outputs), so the two can be compared directly. Being a participant, it
-never misses a tick and the run stays deterministic. In lockstep the clock keeps several ticks
-open, so participants may compute a few ticks beyond the one at which the clock finished (the
-test sequence's end); the results are cut at the clock's final tick (``final_tick``).
+"""``recorder`` (run by ``rig --out``): keeps the rig's per-tick results and writes the same
+timeseries.csv, summary.json and plot.png as the in-process simulator (magbrake_sim.outputs),
+so the two can be compared directly.
+
+It is a passive subscriber: the clock does not wait for it, so recording costs the graph no
+tick rate. Its subscriptions are reliable with queues deep enough to hold every tick of
+``PASSIVE_QUEUE_S`` of lag, and the launcher waits at the end until it has every tick up to the
+clock's final one (:meth:`RecorderNode.missing`, nothing silently lost). Without a clock (the
+single-node real-time rig) the inputs themselves open their ticks. In lockstep the clock keeps
+several ticks open, so the rig may compute a few ticks beyond the one at which the clock
+finished (the test sequence's end); the results are cut at the clock's final tick
+(``final_tick``).
 """
 from __future__ import annotations
 
@@ -28,8 +34,9 @@ from ..config import RigConfig
 from ..em import create_model
 from ..rig import energy_balance, field_work_J, supply_power_and_loss_W
 from ..simulate import run_parameters
+from .messages import KELVIN_OFFSET
 from .common import Participant, nparray, time_ns_of
-from .qos import qos_of
+from .qos import profile, qos_of
 from .topics import (
     ACTUATOR_COMMAND,
     CIRCUIT_STATE,
@@ -39,9 +46,9 @@ from .topics import (
     SUPPLY_COMMAND,
 )
 
-__all__ = ["RecorderNode"]
+__all__ = ["RecorderNode", "PASSIVE_QUEUE_S"]
 
-KELVIN_OFFSET = 273.15
+PASSIVE_QUEUE_S = 10.0  # [s] of wall-clock lag at 1 kHz that the input queues hold
 
 
 class RecorderNode(Participant):
@@ -71,9 +78,11 @@ class RecorderNode(Participant):
         self.energy = np.zeros(3)
         self.magnetic_energy_start_J: float | None = None
         self._previous: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self.add_input("circuit", CircuitState, CIRCUIT_STATE)
-        self.add_input("pads", PadState, PAD_STATE)
-        self.add_input("magnetic", MagneticState, MAGNETIC_STATE)
+        self.acknowledges = False  # passive: the clock never waits for the recorder
+        deep = profile(CIRCUIT_STATE.qos._replace(depth=int(PASSIVE_QUEUE_S * 1000)))
+        self.add_input("circuit", CircuitState, CIRCUIT_STATE, deep)
+        self.add_input("pads", PadState, PAD_STATE, deep)
+        self.add_input("magnetic", MagneticState, MAGNETIC_STATE, deep)
         if commands_from_sequence:
             self.inbox["supply"], self.inbox["actuator"] = {}, {}
             self.subscribe_decoded(SupplyCommand, SUPPLY_COMMAND,
@@ -83,6 +92,18 @@ class RecorderNode(Participant):
         self.create_subscription(SequenceStatus, SEQUENCE_STATUS.name, self._on_status,
                                  qos_of(SEQUENCE_STATUS))
         self.join()
+
+    def on_input(self, key: str, msg: Any) -> None:
+        tick = int(msg.tick)
+        if self.dt_ns == 0 and tick > 0:  # no clock's Tick (the single layout): from stamps
+            self.dt_ns = time_ns_of(msg.header.stamp) // tick
+        if self.dt_ns:
+            self.opened_tick = max(self.opened_tick, tick)
+        super().on_input(key, msg)
+
+    def missing(self, final_tick: int) -> int:
+        """Ticks up to ``final_tick`` not recorded yet (0: complete)."""
+        return max(final_tick - self.last_tick, 0)
 
     def _command(self, key: str, msg: Any) -> None:
         stamp = time_ns_of(msg.header.stamp)

@@ -42,6 +42,7 @@ NODES = {  # executable name -> (module, node class)
 REALTIME_RIG = ("realtime_rig", "magbrake_sim.nodes.realtime_rig", "RealtimeRigNode")
 LAYOUTS = ("single", "graph")
 STOP_TIMEOUT_S = 10.0  # a child that has not exited this long after SIGINT is killed
+RECORDER_TIMEOUT_S = 30.0  # at the end, wait this long for the recorder's last ticks
 _PR_SET_PDEATHSIG = 1
 
 __all__ = ["main", "build_parser", "run", "default_params_file", "process_group", "NODES"]
@@ -135,6 +136,9 @@ def _overrides(args: argparse.Namespace, participants: list[str]) -> dict[str, d
         realtime_rig["end_time_s"] = -1.0 if args.no_sequence else 0.0
     if args.realtime_priority is not None:
         realtime_rig["realtime_priority"] = int(args.realtime_priority)
+    if args.out:  # the recorder needs tick 0 and the magnetic state of every tick
+        realtime_rig["magnetic_state_rate_hz"] = 1e6
+        realtime_rig["start_after_subscribers"] = ["recorder"]
     if args.lookahead is not None:
         nodes["clock"]["lookahead_ticks"] = int(args.lookahead)
     if args.keep_running:
@@ -233,18 +237,12 @@ def run(args: argparse.Namespace) -> int:
 
     layout = layout_of(args)
     if layout == "single":
-        if args.out:
-            raise SystemExit("rig: --out records the graph layout; in the single layout record "
-                             "with `magbrake bag record --use-sim-time --out DIR` beside it, or "
-                             "add --layout graph")
         if args.without:
             raise SystemExit("rig: --without applies to the graph layout (--layout graph)")
         programs = {REALTIME_RIG[0]: REALTIME_RIG[1:]}
     else:
         programs = {n: NODES[n] for n in NODES if n not in args.without}
     participants = list(DEFAULT_PARTICIPANTS)  # a node run elsewhere (--without) still takes part
-    if args.out:
-        participants.append("recorder")
     tmpdir = tempfile.mkdtemp(prefix="magbrake_rig-")
     ros = _ros_args(args, participants, tmpdir)
     children: dict[str, subprocess.Popen] = {}
@@ -289,6 +287,7 @@ def run(args: argparse.Namespace) -> int:
                     print(f"rig: fault: {watcher.fault}; the supply is de-energised",
                           file=sys.stderr)
                     return EXIT_FAULT
+                watcher.wait_for_recorder(executor)
                 watcher.write()
                 return 0
             finally:
@@ -331,8 +330,12 @@ class _Watcher:
             cfg = load_config(args.config) if args.config else load_config(self._config_file())
             method = f"ros-{args.mode or 'lockstep'}" + ("-one-process" if args.one_process
                                                          else "")
-            self.recorder = RecorderNode(cfg, commands_from_sequence=not args.no_sequence,
-                                         method=method)
+            single = layout_of(args) == "single"
+            if single:
+                method = "ros-realtime-single" + ("-one-process" if args.one_process else "")
+            # The single layout's test sequence runs inside the rig: no command topics.
+            self.recorder = RecorderNode(
+                cfg, commands_from_sequence=not args.no_sequence and not single, method=method)
 
     def _config_file(self) -> str | None:
         import yaml
@@ -351,6 +354,21 @@ class _Watcher:
             self.finished = True
         elif msg.state == self._fault_state:
             self.fault = getattr(msg, "fault", "") or "the clock reported a fault"
+
+    def wait_for_recorder(self, executor: Any) -> None:
+        """Spin until the recorder has every tick up to the clock's final one, or say how many
+        are missing after RECORDER_TIMEOUT_S (they are then absent from the files, not
+        invented)."""
+        if self.recorder is None or self.clock_status is None:
+            return
+        final = int(self.clock_status.tick)
+        deadline = time.monotonic() + RECORDER_TIMEOUT_S
+        while self.recorder.missing(final) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        missing = self.recorder.missing(final)
+        if missing:
+            print(f"rig: the recorder is missing the last {missing} ticks (up to {final}); "
+                  f"the files end at tick {self.recorder.last_tick}", file=sys.stderr)
 
     def write(self) -> None:
         if self.recorder is not None and self.args.out:

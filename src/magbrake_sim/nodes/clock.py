@@ -56,7 +56,17 @@ from .common import (
     stamp_of,
 )
 from .qos import qos_of
-from .topics import CLOCK, CLOCK_STATUS, SRV_PAUSE, SRV_RESUME, SRV_START, SRV_STEP, STEP_DONE, TICK
+from .topics import (
+    CLOCK,
+    CLOCK_STATUS,
+    LOCKSTEP_OUTPUTS,
+    SRV_PAUSE,
+    SRV_RESUME,
+    SRV_START,
+    SRV_STEP,
+    STEP_DONE,
+    TICK,
+)
 
 __all__ = ["ClockNode", "main", "DEFAULT_PARTICIPANTS"]
 
@@ -105,6 +115,10 @@ PARAMS = [
               "for", read_only=True),
     ParamSpec("autostart", True, "start once every participant (by node name) subscribed to "
               "the tick topic"),
+    ParamSpec("start_after_subscribers", [""], "autostart: also wait until these nodes (by "
+              "name) subscribe to the tick topic and every per-tick output topic, without "
+              "waiting for them each tick (a passive recorder, which needs tick 0)",
+              read_only=True),
     ParamSpec("resend_timeout_s", 0.5, "re-publish a tick not acknowledged within this wall "
               "time [s] (lost messages, late discovery)", 0.01, 60.0),
     ParamSpec("config_file", "", "rig configuration YAML ('' = default); used for end_time_s",
@@ -499,8 +513,13 @@ class ClockNode(Node):
         name: other subscribers, e.g. a benchmark's or Foxglove's, must not start the run
         before a participant is there)."""
         names = {info.node_name for info in self.get_subscriptions_info_by_topic(TICK.name)}
-        return set(self.participants) <= names and \
-            self._tick_pub.get_subscription_count() >= len(self.participants)
+        if not (set(self.participants) <= names and
+                self._tick_pub.get_subscription_count() >= len(self.participants)):
+            return False
+        observers = {n for n in self.p["start_after_subscribers"] if n}
+        return all(observers <= {info.node_name for info in
+                                 self.get_subscriptions_info_by_topic(topic.name)}
+                   for topic in (TICK, *LOCKSTEP_OUTPUTS))
 
     def _waiting_for(self) -> list[str]:
         return sorted(n for n, t in self.acked_tick.items() if t < self.tick)

@@ -8,10 +8,11 @@ delivery order does not matter), publishes its outputs stamped ``t_k = k dt`` an
 with ``StepDone(k)``, which acknowledges every tick up to k. It sends that acknowledgement when
 it has computed every open tick, when k is a multiple of half the window the clock opens
 (:attr:`Participant.ack_stride`), or when it reports that it finished, so that a window of
-open ticks costs a few messages, not one per tick and participant. Delivery is at least once: the clock re-publishes its newest Tick when the
-ticks do not complete in time, and a participant then re-publishes its recent outputs and its
-acknowledgement (receivers key by tick, so duplicates are harmless). This also covers endpoints
-still being discovered.
+open ticks costs a few messages, not one per tick and participant. Delivery is at least once:
+the clock re-publishes its newest Tick when the ticks do not complete in time, and a
+participant then re-publishes its recent outputs and its acknowledgement (receivers key by
+tick, so duplicates are harmless). This also covers endpoints still being discovered, and it
+is how the clock tells a live participant from one that stopped answering.
 """
 from __future__ import annotations
 

@@ -49,17 +49,21 @@ def _play(procs: Processes, bag: Path, *args: str, name: str = "player"):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_a_user_stop_exits_0_without_traceback(tmp_path, store, procs, sig) -> None:
+def test_a_user_stop_exits_0_without_traceback(tmp_path, store, procs, domain_id, sig) -> None:
     from magbrake_sim.nodes.topics import SENSOR_DATA
 
-    bag = float_bag(tmp_path / "bag", store, 3000, period_ns=1_000_000, qos=SENSOR_DATA)
-    player = _play(procs, bag)
-    procs.wait_for_line(player, "[RUNNING]")
-    time.sleep(0.5)  # in the middle of the 3 s bag
-    assert procs.stop(player, sig) == 0
+    # 100 kHz for 3 s, played at rate 0.5: the stop arrives while the player is publishing.
+    count = 300_000
+    bag = float_bag(tmp_path / "bag", store, count, period_ns=10_000, qos=SENSOR_DATA)
+    with in_process_node(domain_id, "stop_watcher") as (node, executor):
+        player = _play(procs, bag, "--rate", "0.5")
+        spin_until(executor, lambda: node.count_publishers(TOPIC) > 0, what="the player")
+        time.sleep(1.5)
+        assert procs.stop(player, sig) == 0
     log = procs.log(player)
     assert "Traceback" not in log and "RCLError" not in log, log
-    assert "[RUNNING] bag time" in log
+    published = int(log.split("published ")[-1].split()[0])
+    assert 0 < published < count  # stopped in the middle of the bag
 
 
 def test_a_failure_mid_bag_exits_1_and_says_how_far_it_got(tmp_path, store, procs) -> None:

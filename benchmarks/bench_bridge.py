@@ -11,6 +11,11 @@
 2. Player timing at rate 1.0: a 1 kHz bag is played into a subscriber in this process;
    inter-message interval error = received interval - recorded interval, p50 and p99 of |e|.
 3. Validation run time on the reference bag, per model.
+4. Bag tools on a 1,000,000-message bag (``--only bag-tools``, ``--messages N``): CPU time of
+   ``magbrake bag info`` and ``magbrake bag play`` (as fast as it goes: ``--rate 10000``, no
+   subscriber) as commands, of the bridge's reader alone, and of rosbags' AnyReader and the
+   mcap library reading every message of the same file, side by side; CLI start-up
+   (``magbrake --help``). CPU of a command = user + system time of its process.
 Runs on an isolated ROS domain (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
 """
 from __future__ import annotations
@@ -136,7 +141,8 @@ def recorder_trial(rate_hz: float, duration_s: float, kind: str, qos: str, execu
 
 
 # -- player timing --------------------------------------------------------------------------
-def player_timing(domain: int, work: Path, rate_hz: float = 1000.0, duration_s: float = 5.0) -> dict:
+def player_timing(domain: int, work: Path, rate_hz: float = 1000.0,
+                  duration_s: float = 5.0) -> dict:
     import rclpy
     from rclpy.context import Context
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -154,7 +160,8 @@ def player_timing(domain: int, work: Path, rate_hz: float = 1000.0, duration_s: 
     with BagWriter(bag_path, typestore=store) as bag:
         bag.add_topic(TOPIC, "std_msgs/msg/Float64", qos=[bag_qos(SENSOR_DATA)])
         for k in range(int(rate_hz * duration_s)):
-            bag.write_message(TOPIC, k * period_ns, store.types["std_msgs/msg/Float64"](data=float(k)))
+            bag.write_message(TOPIC, k * period_ns,
+                              store.types["std_msgs/msg/Float64"](data=float(k)))
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("bench_listener", context=ctx)
@@ -182,7 +189,8 @@ def player_timing(domain: int, work: Path, rate_hz: float = 1000.0, duration_s: 
         node.destroy_node()
         ctx.try_shutdown()
     log.close()
-    timing = [ln for ln in (work / "player.log").read_text().splitlines() if ln.startswith("timing:")]
+    timing = [ln for ln in (work / "player.log").read_text().splitlines()
+              if ln.startswith("timing:")]
     t = np.array([r[0] for r in recv], dtype=np.int64)
     k = np.array([r[1] for r in recv])
     consecutive = np.diff(k) == 1
@@ -209,6 +217,94 @@ def validation_time(work: Path, models: list[str]) -> dict:
                        for m, r in metrics["models"].items()}}
 
 
+# -- bag tools: info, play, read -----------------------------------------------------------
+BENCH_TOPICS = ("/bench/a", "/bench/b", "/bench/c")  # c reliable, a and b best effort
+
+
+def write_million(path: Path, messages: int) -> Path:
+    """``messages`` Float64 over three topics every 10 us, the bridge's MCAP writer."""
+    from magbrake_sim.nodes.topics import RELIABLE_COMMAND, SENSOR_DATA
+    from rig_bridge.topics import bag_qos
+    from rig_bridge.typestore import magbrake_typestore
+    from rig_bridge.writer import BagWriter
+
+    store = magbrake_typestore()
+    raw = store.serialize_cdr(store.types["std_msgs/msg/Float64"](data=1.0), "std_msgs/msg/Float64")
+    with BagWriter(path, typestore=store) as bag:
+        for topic in BENCH_TOPICS:
+            qos = RELIABLE_COMMAND if topic.endswith("c") else SENSOR_DATA
+            bag.add_topic(topic, "std_msgs/msg/Float64", qos=[bag_qos(qos)])
+        for k in range(messages):
+            bag.write(BENCH_TOPICS[k % 3], 1_000_000_000 + k * 10_000, raw)
+    return path
+
+
+def _child_cpu(args: list[str], env: dict[str, str] | None = None) -> tuple[float, float, str]:
+    """(CPU [s], wall [s], stderr+stdout) of one child process."""
+    t = time.perf_counter()
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, start_new_session=True)
+    out = proc.stdout.read()
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    wall = time.perf_counter() - t
+    if proc.returncode != 0:
+        raise RuntimeError(f"{args} exited {proc.returncode}: {out[-2000:]}")
+    return usage.ru_utime + usage.ru_stime, wall, out
+
+
+READERS = {
+    "bridge": """
+from rig_bridge.reader import open_bag
+with open_bag(BAG, decode=False) as bag:
+    n = sum(1 for _ in bag.messages())""",
+    "anyreader": """
+from rosbags.highlevel import AnyReader
+with AnyReader([BAG]) as r:
+    n = sum(1 for _ in r.messages())""",
+    "mcap": """
+from mcap.reader import make_reader
+with open(next(BAG.glob("*.mcap")), "rb") as f:
+    n = sum(1 for _ in make_reader(f).iter_messages(log_time_order=True))""",
+    "bridge_info": """
+from rig_bridge.info import bag_info
+n = bag_info(BAG).message_count""",
+}
+
+
+def _read_cpu(name: str, bag: Path) -> dict:
+    """CPU of one reader in a fresh process, imports excluded (measured around the read)."""
+    code = ("import json, time, pathlib\nBAG = pathlib.Path(%r)\nt0 = time.process_time()\n"
+            "w0 = time.perf_counter()\n%s\nprint(json.dumps({'n': n, 'cpu_s': "
+            "time.process_time() - t0, 'wall_s': time.perf_counter() - w0}))") % (
+        str(bag), READERS[name])
+    _, _, out = _child_cpu([sys.executable, "-c", code])
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def bag_tools(work: Path, messages: int, domain: int) -> dict:
+    bag = write_million(work / "million", messages)
+    cli = [sys.executable, "-m", "magbrake_sim.cli"]
+    res: dict = {"messages": messages}
+    cpu, wall, _ = _child_cpu([*cli, "--help"])
+    res["cli_help"] = {"cpu_s": cpu, "wall_s": wall}
+    cpu, wall, out = _child_cpu([*cli, "bag", "info", str(bag)])
+    res["info_command"] = {"cpu_s": cpu, "wall_s": wall}
+    assert f"Messages:     {messages}" in out, out
+    for name in READERS:
+        res[name] = _read_cpu(name, bag)
+        assert res[name]["n"] == messages, res[name]
+    env = _env(domain)
+    cpu, wall, out = _child_cpu([*cli, "bag", "play", str(bag), "--rate", "10000", "--clock",
+                                 "0", "--quiet"], env=env)
+    played = [ln for ln in out.splitlines() if ln.startswith("played ")]
+    res["play_command"] = {"cpu_s": cpu, "wall_s": wall, "line": played[-1] if played else out}
+    words = played[-1].split() if played else []
+    res["play_command"]["msg_per_s"] = (int(words[1]) / float(words[4])) if words else 0.0
+    res["play_cpu_over_anyreader_read"] = cpu / res["anyreader"]["cpu_s"]
+    return res
+
+
 def main() -> int:
     if len(sys.argv) > 1 and sys.argv[1] == "_publish":
         p = argparse.ArgumentParser()
@@ -222,12 +318,16 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--quick", action="store_true", help="fewer rates, shorter trials")
     p.add_argument("--json", type=Path, default=None, help="also write the raw figures here")
-    p.add_argument("--only", choices=["recorder", "player", "validation"], default=None)
+    p.add_argument("--only", choices=["recorder", "player", "validation", "bag-tools"],
+                   default=None)
+    p.add_argument("--messages", type=int, default=1_000_000,
+                   help="messages of the bag-tools bag (default 1,000,000)")
     args = p.parse_args()
     domain = 60 + os.getpid() % 40
     duration = 2.0 if args.quick else 3.0
-    results: dict = {"load_average_1min": os.getloadavg()[0], "machine": f"{platform.processor() or platform.machine()}, "
-                                f"{os.cpu_count()} cores, Python {platform.python_version()}",
+    machine = (f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+               f"Python {platform.python_version()}")
+    results: dict = {"load_average_1min": os.getloadavg()[0], "machine": machine,
                      "recorder": [], "player": None, "validation": None}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
@@ -247,6 +347,9 @@ def main() -> int:
         if args.only in (None, "player"):
             results["player"] = player_timing(domain, work)
             print(json.dumps(results["player"]), flush=True)
+        if args.only in (None, "bag-tools"):
+            results["bag_tools"] = bag_tools(work, args.messages, domain)
+            print(json.dumps(results["bag_tools"]), flush=True)
         if args.only in (None, "validation"):
             results["validation"] = validation_time(
                 work, ["magnetic_circuit", "table", "lumped", "literature"])

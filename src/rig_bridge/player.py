@@ -34,6 +34,7 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
@@ -181,7 +182,8 @@ class Player(Node):
             qos = to_rclpy_qos(info.qos)
             if qos.reliability == ReliabilityPolicy.RELIABLE:
                 qos.depth = reliable_depth(qos.depth, info.count, bag.duration_ns, self.rate)
-            pub = self.create_publisher(classes[name], self.remap.get(name, name), qos)
+            pub: Publisher[Any] = self.create_publisher(classes[name], self.remap.get(name, name),
+                                                        qos)
             self.publishers_by_topic[name] = pub
             if qos.reliability == ReliabilityPolicy.RELIABLE:
                 self._reliable[name] = _Reliable(pub, name, self._warn)
@@ -490,7 +492,8 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] | None = None) -> int:
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     # Our own SIGINT/SIGTERM handlers: stop playback first, then shut rclpy down, so that no
     # publish meets an invalid context (rclpy's handlers would shut it down under the thread).
-    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=list(ros_args) if ros_args is not None else None,
+               signal_handler_options=SignalHandlerOptions.NO)
     stopped = threading.Event()
     player: Player | None = None
 
@@ -529,7 +532,7 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] | None = None) -> int:
                 print(("\n" if sys.stderr.isatty() else "") + player.progress_line(),
                       file=sys.stderr)
                 print(player.timing_summary(), file=sys.stderr)
-            if player.error is None and player.finished.is_set() and not args.quiet:
+            if player.error is None and player.finished.is_set():
                 rate = player.published / wall_s if wall_s > 0 else 0.0
                 print(f"played {player.published} messages in {wall_s:.3f} s "
                       f"({rate:,.0f} msg/s)", file=sys.stderr)

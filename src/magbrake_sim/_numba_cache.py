@@ -55,7 +55,8 @@ _KEEP_STALE = 2  # caches of earlier sources kept besides the current one (switc
 _STALE_AGE_S = 600.0  # and none younger than this (a process of that version may still run)
 
 
-def prune_stale(current: Path, keep: int = _KEEP_STALE, min_age_s: float = _STALE_AGE_S) -> list[Path]:
+def prune_stale(current: Path, keep: int = _KEEP_STALE,
+                min_age_s: float = _STALE_AGE_S) -> list[Path]:
     """Remove the caches of earlier kernel sources beside ``current`` (each edit of a kernel
     module starts a new one, ~10 MB): all but the ``keep`` most recently used, and only those
     unused for ``min_age_s``. Returns what was removed."""

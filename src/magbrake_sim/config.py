@@ -36,8 +36,9 @@ class InductanceWarning(UserWarning):
 
 def _config_dir() -> Path:
     """config/ of the source tree, or share/magbrake_sim/config of an installed package."""
-    for candidate in (REPO_DIR / "config", PACKAGE_DIR.parents[3] / "share" / "magbrake_sim" / "config"
-                      if len(PACKAGE_DIR.parents) > 3 else REPO_DIR / "config"):
+    installed = (PACKAGE_DIR.parents[3] / "share" / "magbrake_sim" / "config"
+                 if len(PACKAGE_DIR.parents) > 3 else REPO_DIR / "config")
+    for candidate in (REPO_DIR / "config", installed):
         if (candidate / "default.yaml").exists():
             return candidate
     return REPO_DIR / "config"
@@ -99,7 +100,8 @@ class PadParameters(Strict):
     centre_of_mass_m: Vector3 = [0.0, 0.06, 0.0]  # from the face centre, pad frame
     face_length_m: Positive = 0.1233  # along the rail (x)
     face_width_m: Positive = 0.072  # across the rail (z)
-    contact_points_m: Optional[list[Annotated[list[float], Field(min_length=2, max_length=2)]]] = None
+    contact_points_m: Optional[list[Annotated[list[float],
+                                    Field(min_length=2, max_length=2)]]] = None
     thermal: ThermalParameters = ThermalParameters()
 
     @field_validator("inertia_kg_m2")

@@ -265,7 +265,8 @@ class Rig:
                         float(e[2]))
 
     # -- coupled evaluation --------------------------------------------------------------
-    def magnetics(self, state: RigState) -> tuple[np.ndarray, np.ndarray, np.ndarray, MagneticState]:
+    def magnetics(self, state: RigState
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, MagneticState]:
         """Pad currents, face pose and its rate, and the EM model's answer for them."""
         i = self.circuit.pad_currents(state.branch_current_A)
         pose, rate = self.mechanics.face_pose(state.mech)
@@ -363,8 +364,8 @@ class Rig:
             set_voltage_V = self.circuit.profile(t)
         magnetic = state.magnetic
         i0, pose, rate, m0 = self.magnetics(state) if magnetic is None else (
-            self.circuit.pad_currents(state.branch_current_A), *self.mechanics.face_pose(state.mech),
-            magnetic)
+            self.circuit.pad_currents(state.branch_current_A),
+            *self.mechanics.face_pose(state.mech), magnetic)
         emf = m0.motional_emf_V(rate)
         j, temperature = self.circuit.step(dt_s, set_voltage_V, state.branch_current_A,
                                            state.temperature_C, m0.incremental_inductance_H, emf)

@@ -89,7 +89,8 @@ class TestSequence:
         return self.phase == "done"
 
     # -- actuator law --------------------------------------------------------------------
-    def _start_servo(self, pads: np.ndarray, t_s: float, gap_m, gap_rate_m_s, goal_m: float) -> None:
+    def _start_servo(self, pads: np.ndarray, t_s: float, gap_m, gap_rate_m_s,
+                     goal_m: float) -> None:
         self.mode[pads] = MODE_SERVO
         self.mode_start_s[pads] = t_s
         self.target_goal_m[pads] = goal_m

@@ -342,8 +342,9 @@ def _run_stiff(rig, state, t_end, voltage, external, recorder, tracker, stop_whe
                 obs = _observe(rig, rhs, t_new, y_new)
                 if rig.sequence.probe(obs):
                     # Locate the transition inside the step and restart exactly there.
-                    t_new = _locate(lambda tt: rig.sequence.probe(_observe(rig, rhs, tt, dense(tt))),
-                                    t_old, t_new)
+                    t_new = _locate(
+                        lambda tt: rig.sequence.probe(_observe(rig, rhs, tt, dense(tt))),
+                        t_old, t_new)
                     y_new = dense(t_new)
                     restart = True
             _record_until(recorder, rig, dense, t_new, energy, voltage, external)
@@ -352,7 +353,8 @@ def _run_stiff(rig, state, t_end, voltage, external, recorder, tracker, stop_whe
             now_contact = rig.mechanics.in_contact(mech_new)
             for k in np.nonzero(in_contact & ~now_contact)[0]:
                 rig.sequence.last_contact_s[k] = _locate(
-                    lambda tt: not rig.mechanics.in_contact(rig._views(dense(tt))[2])[k], t_old, t_new)
+                    lambda tt: not rig.mechanics.in_contact(rig._views(dense(tt))[2])[k],
+                    t_old, t_new)
             in_contact = now_contact
             phase = rig.sequence.phase
             if external is not None or restart:  # else the probe's observation is this one

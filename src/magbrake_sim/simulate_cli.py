@@ -47,7 +47,8 @@ def _print_summary(summary: dict) -> None:
     print(f"  steady current   {summary['steady_current_A']:.4g} A "
           f"(V / (R_s + R_amm + R/n) = {summary['steady_current_expected_A']:.4g} A)"
           if summary["steady_current_A"] is not None else "  steady current   not reached")
-    print(f"  peak current     {summary['peak_current_A']:.4g} A at {summary['t_peak_current_s']:.4f} s")
+    print(f"  peak current     {summary['peak_current_A']:.4g} A at "
+          f"{summary['t_peak_current_s']:.4f} s")
     print(f"  detachments      {det}")
     print(f"  peak load cell   {summary['peak_load_cell_N'] / 1e3:.3f} kN")
     print(f"  simulated {summary['sim_time_s']:.3f} s in {summary['wall_time_s']:.2f} s "

@@ -33,7 +33,8 @@ def axis_index(axis: str | int, where: str = "axis") -> int:
 
 @dataclass(frozen=True)
 class Material:
-    """``kind`` is ``air``, ``linear`` (relative permeability ``mu_r``) or ``nonlinear`` (``bh``)."""
+    """``kind`` is ``air``, ``linear`` (relative permeability ``mu_r``) or ``nonlinear``
+    (``bh``)."""
 
     name: str
     kind: str = "air"

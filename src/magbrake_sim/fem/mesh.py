@@ -275,9 +275,10 @@ def build_mesh(geometry: Geometry, controls: MeshControls, check_memory: bool = 
         have = available_memory_bytes() * controls.memory_fraction
         if need > have:
             raise ConfigError(
-                f"mesh of {geometry.name}: {cells} cells ({'x'.join(str(len(c) - 1) for c in coords)}"
-                f") would need about {need / 2**30:.1f} GiB, more than the "
-                f"{have / 2**30:.1f} GiB allowed; raise min_size_m/max_size_m or use symmetry")
+                f"mesh of {geometry.name}: {cells} cells "
+                f"({'x'.join(str(len(c) - 1) for c in coords)}) would need about "
+                f"{need / 2**30:.1f} GiB, more than the {have / 2**30:.1f} GiB allowed; raise "
+                f"min_size_m/max_size_m or use symmetry")
     names = list(geometry.materials)
     centres = [0.5 * (c[1:] + c[:-1]) for c in coords]
     CX, CY, CZ = np.meshgrid(*centres, indexing="ij")

@@ -17,7 +17,8 @@ from .cell_kernels import face_stress
 from .element import gauss_points, jacobians, map_points, physical_curls
 from .problem import MagnetostaticProblem, Solution
 
-__all__ = ["BodyForce", "maxwell_force", "maxwell_force_and_derivative", "virtual_work_force", "body_forces"]
+__all__ = ["BodyForce", "maxwell_force", "maxwell_force_and_derivative", "virtual_work_force",
+           "body_forces"]
 
 _TANGENTS = {0: (1, 2), 1: (2, 0), 2: (0, 1)}  # (t1, t2) with t1 × t2 = +axis
 

@@ -298,14 +298,16 @@ class RealtimeRigNode(LifecycleNode):
             self._autostart_timer = self.create_timer(0.0, self._autostart, clock=steady)
 
     def _autostart(self) -> None:
+        if self.run_state != ClockStatus.STATE_IDLE or self._autostart_timer.is_canceled():
+            return  # an event of the timer queued before it was cancelled
         waited = {n for n in self.p["start_after_subscribers"] if n}
         if waited:
-            self._autostart_timer.timer_period_ns = 50_000_000  # check again in 50 ms
             names = {i.node_name for i in self.get_subscriptions_info_by_topic(
                 CIRCUIT_STATE.name)}
             if not waited <= names:
+                self._autostart_timer.timer_period_ns = 50_000_000  # check again in 50 ms
                 return
-        self.destroy_timer(self._autostart_timer)
+        self._autostart_timer.cancel()
         self.start()
 
     # -- lifecycle: arm / disarm ---------------------------------------------------------

@@ -130,7 +130,7 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] | None = None) -> int:
         from .errors import BagExistsError
 
         raise BagExistsError(f"{args.out} exists already, not overwriting.")
-    rclpy.init(args=ros_args)
+    rclpy.init(args=list(ros_args) if ros_args is not None else None)
     node = None
     try:
         node = LiveComparison(measured_topic=args.measured_topic,

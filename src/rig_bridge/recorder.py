@@ -192,7 +192,7 @@ def spin(node: Node, *, executor_kind: str, duration_s: float | None) -> None:
 
 
 def run(args: argparse.Namespace, ros_args: Sequence[str] | None = None) -> int:
-    rclpy.init(args=ros_args)
+    rclpy.init(args=list(ros_args) if ros_args is not None else None)
     recorder = None
     try:
         recorder = Recorder(args.out, topics=args.topics, record_all=args.record_all,

@@ -106,7 +106,7 @@ def synthesise(out: Path | str, *, model: str = "magnetic_circuit",
 
     temps = [c for c in ts if c.endswith("_temperature_C")]
     drift_K = float(ts[temps[0]][-1] - ts[temps[0]][0]) if temps else 0.0
-    meta = {
+    meta: dict[str, Any] = {  # custom_data (strings), then the run's figures
         "synthetic": "true",
         "generator": "rig_bridge.synth",
         "model": model,

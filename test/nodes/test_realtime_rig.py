@@ -314,3 +314,32 @@ def test_single_layout_recording_is_the_fixed_step_simulation(graph, tmp_path):
         [d["t_s"] for d in reference["detachments"]], abs=1e-9)
     assert len(summary["detachments"]) == 2 and summary["peak_current_A"] > 90.0
     assert summary["clock"]["mode"] == "realtime"
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_the_launcher_names_a_node_that_died_and_exits_non_zero(graph, probe):
+    from pathlib import Path
+
+    from magbrake_sim.nodes.rig import EXIT_NODE_DIED, process_group
+
+    proc = graph.rig("rig", "--model", "lumped", "--keep-running", "--duration", "600")
+    ctl = _Controller(probe)
+    ctl.wait_running()
+
+    def em_solver_pid() -> int | None:
+        for pid, _, _ in process_group(proc.pid):
+            try:
+                cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+            except OSError:
+                continue
+            if b"magbrake_sim.nodes.em_solver" in cmdline:
+                return pid
+        return None
+
+    pid = em_solver_pid()
+    assert pid is not None
+    os.kill(pid, signal.SIGKILL)
+    assert proc.wait(timeout=30) == EXIT_NODE_DIED
+    assert "node em_solver exited (code -9)" in graph.log(proc)
+    graph.stop(proc)

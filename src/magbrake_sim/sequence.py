@@ -56,15 +56,16 @@ class TestSequence:
     phase: str = "contact"
     phase_start_s: float = 0.0
     cycle: int = 0  # detachments completed on every pad
-    mode: np.ndarray = field(default=None)  # type: ignore[assignment]
-    force_start_N: np.ndarray = field(default=None)  # type: ignore[assignment]
-    force_rate_N_s: np.ndarray = field(default=None)  # type: ignore[assignment]
-    mode_start_s: np.ndarray = field(default=None)  # type: ignore[assignment]
-    target_goal_m: np.ndarray = field(default=None)  # type: ignore[assignment]
-    target_a_m: np.ndarray = field(default=None)  # type: ignore[assignment]
-    target_b_m_s: np.ndarray = field(default=None)  # type: ignore[assignment]
-    detached: np.ndarray = field(default=None)  # type: ignore[assignment]
-    last_contact_s: np.ndarray = field(default=None)  # type: ignore[assignment]
+    # per-pad state (one entry per pad), set in __post_init__
+    mode: np.ndarray = field(init=False)
+    force_start_N: np.ndarray = field(init=False)
+    force_rate_N_s: np.ndarray = field(init=False)
+    mode_start_s: np.ndarray = field(init=False)
+    target_goal_m: np.ndarray = field(init=False)
+    target_a_m: np.ndarray = field(init=False)
+    target_b_m_s: np.ndarray = field(init=False)
+    detached: np.ndarray = field(init=False)
+    last_contact_s: np.ndarray = field(init=False)
     detachments: list[Detachment] = field(default_factory=list)
     phase_log: list[tuple[float, str]] = field(default_factory=list)
 
@@ -201,7 +202,7 @@ class TestSequence:
                     t_lost - self.mode_start_s[newly])
                 self.detachments += [Detachment(int(k) + 1, self.cycle + 1, float(tk),
                                                 float(fk), t)
-                                     for k, tk, fk in zip(newly, t_lost, load)]
+                                     for k, tk, fk in zip(newly, t_lost, load, strict=True)]
                 self.detached[newly] = True
                 self.mode_start_s[newly] = t
                 self.force_rate_N_s[newly] = 0.0

@@ -299,9 +299,13 @@ def bag_tools(work: Path, messages: int, domain: int) -> dict:
                                  "0", "--quiet"], env=env)
     played = [ln for ln in out.splitlines() if ln.startswith("played ")]
     res["play_command"] = {"cpu_s": cpu, "wall_s": wall, "line": played[-1] if played else out}
-    words = played[-1].split() if played else []
-    res["play_command"]["msg_per_s"] = (int(words[1]) / float(words[4])) if words else 0.0
-    res["play_cpu_over_anyreader_read"] = cpu / res["anyreader"]["cpu_s"]
+    words = played[-1].replace(";", " ").replace(")", " ").split() if played else []
+    if words:  # "played N messages in W s (R msg/s; CPU C s)": the playback alone
+        n, wall_play, cpu_play = int(words[1]), float(words[4]), float(words[-2])
+        res["play_command"].update(msg_per_s=n / wall_play, playback_cpu_s=cpu_play,
+                                   msg_per_cpu_s=n / cpu_play)
+        res["playback_cpu_over_anyreader_read"] = cpu_play / res["anyreader"]["cpu_s"]
+    res["play_command_cpu_over_anyreader_read"] = cpu / res["anyreader"]["cpu_s"]
     return res
 
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import contextlib
 import math
 import signal
 import sys
@@ -218,6 +219,12 @@ class Player(Node):
         self._thread = threading.Thread(target=self._play, name="bag-player", daemon=True)
         self._publish_by_id = {c.id: self.publishers_by_topic[c.topic].publish
                                for c in bag.connections if c.topic in self.publishers_by_topic}
+        # The batch path: each publisher's handle entered once per batch (what Publisher.publish
+        # does per message) and its publish_raw called directly; Publisher.publish otherwise.
+        self._handles = [p.handle for p in self.publishers_by_topic.values()]
+        self._raw_by_id = ({c.id: self.publishers_by_topic[c.topic].handle.publish_raw
+                            for c in bag.connections if c.topic in self.publishers_by_topic}
+                           if all(hasattr(h, "publish_raw") for h in self._handles) else None)
         self._reliable_by_id = {c.id: self._reliable[c.topic]
                                 for c in bag.connections if c.topic in self._reliable}
         if progress:
@@ -300,7 +307,10 @@ class Player(Node):
                     cond.wait(self.clock_period_ns * 1e-9 or 0.1)
                     continue
                 anchors = (self._anchor_wall_ns, self._anchor_bag_ns, self._epoch)
-            with self._read_lock:
+            with self._read_lock, contextlib.ExitStack() as handles:
+                if self._raw_by_id is not None:
+                    for handle in self._handles:
+                        handles.enter_context(handle)
                 status, due_ns = self._batch(*anchors)
             if status == _END:
                 return
@@ -314,7 +324,7 @@ class Player(Node):
         """Publish the messages due now (at most BATCH_MESSAGES). Returns (_WAIT, due time
         [ns] of the next message), (_AGAIN, 0) or (_END, 0)."""
         rate, now_ns = self.rate, time.monotonic_ns
-        publish, reliable = self._publish_by_id, self._reliable_by_id
+        publish, reliable = self._raw_by_id or self._publish_by_id, self._reliable_by_id
         pending = self._peek()
         wall = now_ns()
         limit = anchor_bag + int((wall - anchor_wall) * rate)  # bag time now [ns]
@@ -504,7 +514,7 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] | None = None) -> int:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     executor = make_executor("single")
-    status, t0, wall_s = 0, time.monotonic(), 0.0
+    status, t0, wall_s, cpu0, cpu_s = 0, time.monotonic(), 0.0, time.process_time(), 0.0
     try:
         player = Player(
             args.bag, rate=args.rate, loop=args.loop, start_offset_s=args.start_offset,
@@ -518,11 +528,11 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] | None = None) -> int:
         if args.wait_for_subscribers > 0:
             _wait_for_subscribers(player, executor, args.wait_for_subscribers, stopped)
         if not stopped.is_set():
-            t0 = time.monotonic()
+            t0, cpu0 = time.monotonic(), time.process_time()
             player.start()
             while rclpy.ok() and not player.finished.is_set() and not stopped.is_set():
                 executor.spin_once(timeout_sec=0.05)
-        wall_s = time.monotonic() - t0
+        wall_s, cpu_s = time.monotonic() - t0, time.process_time() - cpu0
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -535,7 +545,7 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] | None = None) -> int:
             if player.error is None and player.finished.is_set():
                 rate = player.published / wall_s if wall_s > 0 else 0.0
                 print(f"played {player.published} messages in {wall_s:.3f} s "
-                      f"({rate:,.0f} msg/s)", file=sys.stderr)
+                      f"({rate:,.0f} msg/s; CPU {cpu_s:.3f} s)", file=sys.stderr)
             if player.error is not None:
                 print(f"magbrake: error: {player.bag.path}: {player.error}", file=sys.stderr)
                 status = 1

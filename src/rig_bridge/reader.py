@@ -779,7 +779,8 @@ class BagReader:
         try:
             return store.deserialize_cdr(data, msgtype)
         except KeyError:
-            why = self._type_errors.get(msgtype, f"no definition of {msgtype}")
+            why = self._type_errors.get(msgtype, f"no definition of {msgtype} (the bag embeds "
+                                                 "none and it is not a Kilted or magbrake type)")
             raise BagTypeError(f"{self.path}: cannot decode a {msgtype} message: {why}") from None
         except Exception as exc:  # struct/index errors of a short or foreign message
             raise BagTypeError(f"{self.path}: cannot decode a {msgtype} message: "

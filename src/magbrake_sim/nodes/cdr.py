@@ -20,7 +20,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["CdrReader", "CDR_LE"]
+__all__ = ["CdrReader", "CdrWriter", "CDR_LE", "blank"]
 
 CDR_LE = b"\x00\x01\x00\x00"  # encapsulation header: plain CDR, little endian
 _HEADER_BYTES = len(CDR_LE)
@@ -134,3 +134,112 @@ class CdrReader:
         from rclpy.serialization import deserialize_message
 
         return deserialize_message(data, self.msg_type)
+
+
+# -- writing ------------------------------------------------------------------------------
+# A writing step appends one field of ``value`` to the buffer; offsets count from the payload.
+_WriteStep = Callable[[bytearray, Any], None]
+_PAD = bytes(8)
+
+
+def _pad(buf: bytearray, size: int) -> None:
+    missing = -(len(buf) - _HEADER_BYTES) % size
+    if missing:
+        buf += _PAD[:missing]
+
+
+def _write_primitive(fmt: str, size: int) -> _WriteStep:
+    pack = struct.Struct("<" + fmt).pack
+
+    def step(buf: bytearray, value: Any) -> None:
+        _pad(buf, size)
+        buf += pack(value)
+    return step
+
+
+def _write_string(buf: bytearray, value: str) -> None:
+    data = value.encode()
+    _pad(buf, 4)
+    buf += _U32.pack(len(data) + 1)
+    buf += data
+    buf += b"\x00"
+
+
+def _write_sequence(dtype: Any, size: int) -> _WriteStep:
+    def step(buf: bytearray, value: Any) -> None:
+        values = np.ascontiguousarray(value, dtype=dtype)
+        _pad(buf, 4)
+        buf += _U32.pack(values.size)
+        if values.size:
+            _pad(buf, size)
+            buf += values.tobytes()
+    return step
+
+
+def _write_string_sequence(buf: bytearray, value: Any) -> None:
+    _pad(buf, 4)
+    buf += _U32.pack(len(value))
+    for text in value:
+        _write_string(buf, text)
+
+
+def _write_plan(msg_type: type) -> _WriteStep | None:
+    """The writing step of a message type, or None if a field type is not supported."""
+    steps: list[tuple[str, _WriteStep]] = []
+    for name, kind in msg_type.get_fields_and_field_types().items():
+        step: _WriteStep | None
+        if kind in _PRIMITIVES:
+            step = _write_primitive(*_PRIMITIVES[kind])
+        elif kind == "string":
+            step = _write_string
+        elif kind.startswith("sequence<") and kind.endswith(">"):
+            inner = kind[len("sequence<"):-1]
+            if inner in _NUMPY:
+                step = _write_sequence(_NUMPY[inner], _PRIMITIVES[inner][1])
+            elif inner == "string":
+                step = _write_string_sequence
+            else:
+                return None
+        elif "/" in kind and "<" not in kind and "[" not in kind:
+            step = _write_plan(_message_type(kind))
+            if step is None:
+                return None
+        else:
+            return None
+        steps.append((name, step))
+
+    def write(buf: bytearray, value: Any) -> None:
+        for name, step in steps:
+            step(buf, getattr(value, name))
+    return write
+
+
+class CdrWriter:
+    """Serialises objects that carry a message type's fields (the message itself, or any object
+    with those attributes, numpy arrays for sequences) into plain little-endian CDR, the bytes
+    that ``Publisher.publish`` accepts in place of a message: no message object to fill, no
+    conversion of the arrays."""
+
+    def __init__(self, msg_type: type) -> None:
+        self.msg_type = msg_type
+        plan = _write_plan(msg_type)
+        if plan is None:
+            raise TypeError(f"{msg_type.__name__}: a field type CdrWriter does not write")
+        self._write = plan
+
+    def __call__(self, value: Any) -> bytes:
+        buf = bytearray(CDR_LE)
+        self._write(buf, value)
+        return bytes(buf)
+
+
+def blank(msg_type: type) -> SimpleNamespace:
+    """A namespace with the fields of a default ``msg_type`` message (nested messages as
+    namespaces too): what :class:`CdrWriter` takes, refilled without rclpy's setters."""
+    default = msg_type()
+    fields = {}
+    for name in msg_type.get_fields_and_field_types():
+        value = getattr(default, name)
+        fields[name] = blank(type(value)) if hasattr(value, "get_fields_and_field_types") \
+            else value
+    return SimpleNamespace(**fields)

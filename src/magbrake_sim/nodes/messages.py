@@ -31,31 +31,36 @@ def _set_time(stamp: Any, t_ns: int) -> None:
     stamp.sec, stamp.nanosec = int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000)
 
 
-def fill_circuit_state(msg: CircuitState, circuit: SupplyCircuit, tick: int, t_ns: int,
+def fill_circuit_state(msg: Any, circuit: SupplyCircuit, tick: int, t_ns: int,
                        set_voltage_V: float, branch_current_A: np.ndarray,
-                       temperature_C: np.ndarray, command_stamp_ns: int = 0) -> CircuitState:
-    """The circuit's state at tick ``tick`` after a step with ``set_voltage_V`` applied."""
+                       temperature_C: np.ndarray, command_stamp_ns: int = 0,
+                       seq: Callable[[Any], Any] = farray) -> CircuitState:
+    """The circuit's state at tick ``tick`` after a step with ``set_voltage_V`` applied, into a
+    CircuitState (``seq`` = farray) or a :func:`.cdr.blank` namespace (``seq`` = np.asarray,
+    for :class:`.cdr.CdrWriter`)."""
     supply = float(circuit.supply_current(branch_current_A))
     msg.tick = tick
     msg.supply_voltage_v = circuit.effective_supply_voltage(set_voltage_V, supply)
     msg.ammeter_current_a = supply
-    msg.pad_current_a = farray(circuit.pad_currents(branch_current_A))
-    msg.winding_temperature_k = farray(temperature_C + KELVIN_OFFSET)
-    msg.winding_resistance_ohm = farray(circuit.resistance_ohm(temperature_C))
+    msg.pad_current_a = seq(circuit.pad_currents(branch_current_A))
+    msg.winding_temperature_k = seq(temperature_C + KELVIN_OFFSET)
+    msg.winding_resistance_ohm = seq(circuit.resistance_ohm(temperature_C))
     set_stamp(msg.header, t_ns)
     _set_time(msg.command_stamp, command_stamp_ns)
     return msg
 
 
-def fill_pad_state(msg: PadState, mechanics: PadMechanics, tick: int, t_ns: int,
+def fill_pad_state(msg: Any, mechanics: PadMechanics, tick: int, t_ns: int,
                    state: MechanicalState, actuator_force_N: np.ndarray,
-                   command_stamp_ns: int = 0) -> tuple[PadState, np.ndarray, np.ndarray]:
-    """The pads' state at tick ``tick``; also returns their face pose and rate (n, 6)."""
+                   command_stamp_ns: int = 0, seq: Callable[[Any], Any] = farray
+                   ) -> tuple[PadState, np.ndarray, np.ndarray]:
+    """The pads' state at tick ``tick`` (into a message or a namespace, as
+    :func:`fill_circuit_state`); also returns their face pose and rate (n, 6)."""
     pose, rate = mechanics.face_pose(state)
     contact, _, normal = mechanics.contact_forces(state)
     msg.tick = tick
-    msg.pose, msg.twist, msg.gap_m = farray(pose), farray(rate), farray(pose[:, 1])
-    msg.contact_force_n, msg.actuator_force_n = farray(contact), farray(actuator_force_N)
+    msg.pose, msg.twist, msg.gap_m = seq(pose), seq(rate), seq(pose[:, 1])
+    msg.contact_force_n, msg.actuator_force_n = seq(contact), seq(actuator_force_N)
     msg.in_contact = np.any(normal > 0.0, axis=1).tolist()
     set_stamp(msg.header, t_ns)
     msg.header.frame_id = RAIL_FRAME

@@ -42,9 +42,10 @@ from magbrake_msgs.msg import (ActuatorCommand, CircuitState, ClockStatus, Instr
 from magbrake_msgs.srv import Step
 
 from ..rig import Rig, RigState
+from .cdr import CdrWriter, blank
 from .commands import CommandGate, Watchdog
-from .common import (STEADY, ParamSpec, RuntimeStats, declare, farray, load_rig_config,
-                     set_stamp, stamp_of, time_ns_of)
+from .common import (STEADY, ParamSpec, RuntimeStats, declare, load_rig_config, set_stamp,
+                     stamp_of, time_ns_of)
 from .em_solver import to_msg as magnetic_msg
 from .instruments import Acquisition, Channel
 from .messages import TFMessage, fill_circuit_state, fill_pad_state, sequence_status, transforms
@@ -259,9 +260,13 @@ class RealtimeRigNode(LifecycleNode):
                                                       qos_of(DIAGNOSTICS))
         self._tf_pub = None if TFMessage is None else self.create_publisher(
             TFMessage, TF.name, qos_of(TF))
-        self._messages = {"clock": ClockMsg(), "circuit": CircuitState(),
-                          "magnetic": MagneticState(), "pads": PadState(),
-                          "readings": InstrumentReadings()}
+        # Per-tick messages: refilled namespaces written straight to CDR bytes (no rclpy
+        # message to fill, no conversion of the arrays), the rest as messages.
+        self._messages = {"clock": ClockMsg(), "circuit": blank(CircuitState),
+                          "magnetic": MagneticState(), "pads": blank(PadState),
+                          "readings": blank(InstrumentReadings)}
+        self._write = {name: CdrWriter(t) for name, t in (
+            ("circuit", CircuitState), ("pads", PadState), ("readings", InstrumentReadings))}
         if not self.sequence_enabled:
             self.create_subscription(SupplyCommand, SUPPLY_COMMAND.name, self._on_supply,
                                      qos_of(SUPPLY_COMMAND))
@@ -450,9 +455,10 @@ class RealtimeRigNode(LifecycleNode):
         clock.clock = stamp_of(t_ns)
         self._clock_pub.publish(clock)
         circuit = fill_circuit_state(m["circuit"], rig.circuit, tick, t_ns, voltage,
-                                     state.branch_current_A, state.temperature_C, v_stamp)
+                                     state.branch_current_A, state.temperature_C, v_stamp,
+                                     np.asarray)
         pads, pose, rate = fill_pad_state(m["pads"], rig.mechanics, tick, t_ns, state.mech, force,
-                                          f_stamp)
+                                          f_stamp, np.asarray)
         supply = circuit.ammeter_current_a
         sample = self.acquisition.update(t_ns, self.dt_ns * 1e-9, {
             "ammeter": np.array([supply]), "supply_voltage": np.array([circuit.supply_voltage_v]),
@@ -462,13 +468,13 @@ class RealtimeRigNode(LifecycleNode):
             readings.sequence = self.acquisition.sequence - 1
             readings.ammeter_current_a = float(sample["ammeter"][0])
             readings.supply_voltage_v = float(sample["supply_voltage"][0])
-            readings.load_cell_force_n = farray(sample["load_cell"])
-            readings.displacement_m = farray(sample["displacement"])
+            readings.load_cell_force_n = sample["load_cell"]
+            readings.displacement_m = sample["displacement"]
             set_stamp(readings.header, t_ns)
             readings.header.frame_id = RAIL_FRAME
-            self._readings_pub.publish(readings)
-        self._circuit_pub.publish(circuit)
-        self._pads_pub.publish(pads)
+            self._readings_pub.publish(self._write["readings"](readings))
+        self._circuit_pub.publish(self._write["circuit"](circuit))
+        self._pads_pub.publish(self._write["pads"](pads))
         magnetic = state.magnetic
         rate_hz = self.p["magnetic_state_rate_hz"]
         if magnetic is not None and rate_hz > 0 and t_ns >= self._next_magnetic_ns:

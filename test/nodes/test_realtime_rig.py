@@ -343,3 +343,21 @@ def test_the_launcher_names_a_node_that_died_and_exits_non_zero(graph, probe):
     assert proc.wait(timeout=30) == EXIT_NODE_DIED
     assert "node em_solver exited (code -9)" in graph.log(proc)
     graph.stop(proc)
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_ctrl_c_of_the_launcher_stops_the_single_layout_cleanly(graph, probe):
+    from magbrake_sim.nodes.rig import EXIT_INTERRUPTED
+
+    proc = graph.rig("rig", "--mode", "realtime", "--no-sequence", "--model", "lumped",
+                     "--realtime-priority", "0")
+    ctl = _Controller(probe)
+    ctl.wait_running()
+    os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+    assert proc.wait(timeout=30) == EXIT_INTERRUPTED
+    graph.stop(proc)  # fails if any process of the group is left
+    log = graph.log(proc)
+    assert "interrupted: supply de-energised" in log
+    for bad in ("Traceback", "Aborted", "terminate called", "context is invalid"):
+        assert bad not in log, log

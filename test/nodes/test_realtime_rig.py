@@ -358,6 +358,6 @@ def test_ctrl_c_of_the_launcher_stops_the_single_layout_cleanly(graph, probe):
     assert proc.wait(timeout=30) == EXIT_INTERRUPTED
     graph.stop(proc)  # fails if any process of the group is left
     log = graph.log(proc)
-    assert "interrupted: supply de-energised" in log
+    assert "interrupted: disarmed, supply at 0 V" in log  # at warning level: --quiet shows it
     for bad in ("Traceback", "Aborted", "terminate called", "context is invalid"):
         assert bad not in log, log

@@ -336,6 +336,7 @@ def _fmt(value, fmt: str, scale: float = 1.0) -> str:
 # graph of --baseline-src at its own defaults.
 CASES: dict[str, tuple[str, int, bool, dict[str, str]]] = {
     "baseline": ("baseline", 0, False, {}),
+    "baseline-recorder": ("baseline", 0, True, {}),
     "default-1": ("default", 1, False, {}),
     "events-1": ("events", 1, False, {}),
     "default-16": ("default", 16, False, {}),

@@ -102,7 +102,8 @@ def parallel_rates(set_voltage_V, supply_current_A, common_resistance_ohm, limit
         i = current_A[k]
         r = r20_ohm[k] * (1.0 + alpha_per_K[k] * (temperature_C[k] - 20.0))
         dj_out[k] = (common - r * i - motional_emf_V[k]) / incremental_inductance_H[k]
-        dtemp_out[k] = ((r * i * i - (temperature_C[k] - ambient_C[k]) / thermal_resistance_K_per_W[k])
+        dtemp_out[k] = ((r * i * i
+                         - (temperature_C[k] - ambient_C[k]) / thermal_resistance_K_per_W[k])
                         / heat_capacity_J_per_K[k]) if thermal_enabled[k] else 0.0
         loss += multiplicity[k] * r * i * i
     return power_and_loss(set_voltage_V, v, supply_current_A, common_resistance_ohm, loss)
@@ -145,8 +146,8 @@ class SupplyProfile:
             return cls.tabulated(PROFILE_LINEAR, [t0, t1], [v0, v1],
                                  f"ramp {v0:g} V -> {v1:g} V over [{t0:g}, {t1:g}] s")
         path = cfg.data_path(s.csv_file or "")
-        t, v = _read_voltage_csv(path)
-        return cls.tabulated(PROFILE_LINEAR, t, v, f"CSV {path.name} ({t.size} rows)")
+        csv_t, csv_v = _read_voltage_csv(path)
+        return cls.tabulated(PROFILE_LINEAR, csv_t, csv_v, f"CSV {path.name} ({csv_t.size} rows)")
 
 
 def _read_voltage_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -190,9 +191,11 @@ class SupplyCircuit:
             mutual_inductance_H=c.mutual_inductance_H,
             current_limit_A=c.current_limit_A,
             thermal_enabled=np.array([p.thermal.enabled for p in pads]),
-            alpha_per_K=np.array([p.thermal.resistance_temperature_coefficient_per_K for p in pads]),
+            alpha_per_K=np.array([p.thermal.resistance_temperature_coefficient_per_K
+                                  for p in pads]),
             heat_capacity_J_per_K=np.array([p.thermal.heat_capacity_J_per_K for p in pads]),
-            thermal_resistance_K_per_W=np.array([p.thermal.thermal_resistance_K_per_W for p in pads]),
+            thermal_resistance_K_per_W=np.array([p.thermal.thermal_resistance_K_per_W
+                                                 for p in pads]),
             ambient_C=np.array([p.thermal.ambient_temperature_C for p in pads]),
             initial_C=np.array([p.thermal.initial_temperature_C for p in pads]),
         )
@@ -224,7 +227,7 @@ class SupplyCircuit:
     def pad_currents(self, branch_currents: np.ndarray) -> np.ndarray:
         return self.branch_matrix @ branch_currents
 
-    def supply_current(self, branch_currents: np.ndarray) -> np.ndarray:
+    def supply_current(self, branch_currents: np.ndarray) -> float:
         return float(self.supply_vector @ branch_currents)
 
     def resistance_ohm(self, temperature_C: np.ndarray) -> np.ndarray:
@@ -277,14 +280,16 @@ class SupplyCircuit:
         supply = float(c @ branch_currents)
         v = self.effective_supply_voltage(set_voltage_V, supply)
         r = self.resistance_ohm(temperature_C)
-        rhs = v * c - self.params.common_resistance_ohm * c * supply - b.T @ (r * i + motional_emf_V)
+        rhs = (v * c - self.params.common_resistance_ohm * c * supply
+               - b.T @ (r * i + motional_emf_V))
         dj = np.linalg.solve(self.branch_inductance(incremental_inductance_H), rhs)
         return dj, self.temperature_rate(temperature_C, r, i)
 
     def temperature_rate(self, temperature_C, resistance_ohm, pad_current_A) -> np.ndarray:
         p = self.params
-        rate = (resistance_ohm * pad_current_A**2
-                - (temperature_C - p.ambient_C) / p.thermal_resistance_K_per_W) / p.heat_capacity_J_per_K
+        rate = ((resistance_ohm * pad_current_A**2
+                 - (temperature_C - p.ambient_C) / p.thermal_resistance_K_per_W)
+                / p.heat_capacity_J_per_K)
         return np.where(p.thermal_enabled, rate, 0.0)
 
     def step(self, dt_s: float, set_voltage_V: float, branch_currents: np.ndarray,

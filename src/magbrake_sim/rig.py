@@ -48,12 +48,13 @@ def _em_model(cfg: RigConfig) -> ElectromagneticModel:
         return create_model(name, cfg)
     stamps = []
     for dotted in _EM_DATA_FILES[name]:
-        section, key = dotted.split(".")
-        path = cfg.data_path(getattr(getattr(cfg.electromagnetic, section), key))
+        section, option = dotted.split(".")
+        path = cfg.data_path(getattr(getattr(cfg.electromagnetic, section), option))
         try:
             stamps.append((str(path), os.stat(path).st_mtime_ns))
         except OSError:
             return create_model(name, cfg)  # let the model report the missing file
+    key: tuple[object, ...]
     if name == "flux_map":
         from .fem.io import pad_from_config
         key = (name, cfg.pads.count, json.dumps(pad_from_config(cfg).to_dict(), sort_keys=True))
@@ -230,7 +231,7 @@ class Rig:
         with another EM model or pad count."""
         if not isinstance(cfg, RigConfig):
             cfg = load_config(cfg)
-        changes = {}
+        changes: dict[str, str | int] = {}
         if model is not None:
             changes["electromagnetic.model"] = model
         if pads is not None:

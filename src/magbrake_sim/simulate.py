@@ -128,7 +128,8 @@ class _Recorder:
     def table(self) -> dict[str, np.ndarray]:
         # Rows are single samples or blocks of them (the compiled integrator's).
         data = np.vstack(self.rows) if self.rows else np.zeros((0, len(self.columns)))
-        return dict(zip(self.columns, data.T))  # data.T's rows: the columns of data (views)
+        # data.T's rows: the columns of data (views)
+        return dict(zip(self.columns, data.T, strict=True))
 
 
 def simulate(cfg: RigConfig | str | None = None, *, model: str | None = None,
@@ -343,7 +344,8 @@ def _run_stiff(rig, state, t_end, voltage, external, recorder, tracker, stop_whe
                 if rig.sequence.probe(obs):
                     # Locate the transition inside the step and restart exactly there.
                     t_new = _locate(
-                        lambda tt: rig.sequence.probe(_observe(rig, rhs, tt, dense(tt))),
+                        lambda tt, dense=dense: rig.sequence.probe(_observe(rig, rhs, tt,
+                                                                            dense(tt))),
                         t_old, t_new)
                     y_new = dense(t_new)
                     restart = True
@@ -353,7 +355,8 @@ def _run_stiff(rig, state, t_end, voltage, external, recorder, tracker, stop_whe
             now_contact = rig.mechanics.in_contact(mech_new)
             for k in np.nonzero(in_contact & ~now_contact)[0]:
                 rig.sequence.last_contact_s[k] = _locate(
-                    lambda tt: not rig.mechanics.in_contact(rig._views(dense(tt))[2])[k],
+                    lambda tt, dense=dense, k=k: not rig.mechanics.in_contact(
+                        rig._views(dense(tt))[2])[k],
                     t_old, t_new)
             in_contact = now_contact
             phase = rig.sequence.phase
@@ -365,8 +368,9 @@ def _run_stiff(rig, state, t_end, voltage, external, recorder, tracker, stop_whe
                          if external is None else force_fn(t_new)[0])
             tracker.see(rig.unpack(t_new, np.r_[y_new, energy]), load, phase)
             supply_vector, j_slice = rig.circuit.supply_vector, s["j"]
-            tracker.see_peak_inside(lambda tt: float(supply_vector @ dense(tt)[j_slice]),
-                                    t_old, t_new)
+            tracker.see_peak_inside(
+                lambda tt, c=supply_vector, j=j_slice, dense=dense: float(c @ dense(tt)[j]),
+                t_old, t_new)
             if reporter:
                 reporter(t_new, rig.sequence.phase)
             if restart:
@@ -385,7 +389,7 @@ def _step_energy(rig: Rig, dense, t0: float, t1: float, voltage) -> np.ndarray:
     """∫ power dt over one step: 3-point Gauss-Legendre on the dense output."""
     half, mid = 0.5 * (t1 - t0), 0.5 * (t0 + t1)
     total = np.zeros(3)
-    for x, w in zip(_GAUSS_NODES, _GAUSS_WEIGHTS):
+    for x, w in zip(_GAUSS_NODES, _GAUSS_WEIGHTS, strict=True):
         tt = mid + half * x
         total += w * rig.power(tt, dense(tt), voltage(tt))
     return half * total

@@ -69,12 +69,14 @@ class _Rig:
                          "supply_circuit" in self.diagnostics, DEADLINE_S * 3,
                          "the graph ticking, matched to our publishers")
 
-    def supply(self, volts: float, stamped: bool = True, frame: str = "") -> None:
+    def supply(self, volts: float, stamped: bool = True, frame: str = "") -> int:
+        """Send a supply command; returns its stamp [ns]."""
         msg = self.SupplyCommand(supply_voltage_v=float(volts))
         msg.header.frame_id = frame
         if stamped:
             msg.header.stamp = self.circuit["msg"].header.stamp
         self.supply_pub.publish(msg)
+        return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
     def actuator(self, newtons: list[float]) -> None:
         msg = self.ActuatorCommand(force_n=[float(f) for f in newtons])
@@ -157,8 +159,10 @@ def test_limits_set_at_run_time_bound_the_next_command(graph, probe):
     rig.supply_diagnostics(lambda d: int(d.get("supply_voltage_rejected_out_of_range", 0)) >= 1,
                            "35 V rejected against the new 30 V limit")
     rig.holds(10.0)  # the last valid command, held
-    rig.supply(25.0)
+    sent_ns = rig.supply(25.0)
     rig.settle(25.0, "25 V, within the new limit, applied")
+    echoed = rig.circuit["msg"].command_stamp  # the command in force, by its stamp
+    assert echoed.sec * 1_000_000_000 + echoed.nanosec == sent_ns
 
     # A command in force that new limits exclude gives way to the safe value (set at run time).
     assert set_parameter(probe, "supply_circuit", "safe_supply_voltage_v", 1.0).successful

@@ -11,11 +11,9 @@ ERROR, when the watchdog trips (real time, latest mode) or the clock faults.
 """
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import TransformStamped
 from visualization_msgs.msg import Marker, MarkerArray
 
 from magbrake_msgs.msg import ActuatorCommand, MagneticState, PadState
@@ -28,21 +26,14 @@ from .common import (
     ParamSpec,
     Participant,
     declare,
-    farray,
     load_rig_config,
     magnetic_from_msg,
-    set_stamp,
     spin_node,
-    stamp_of,
 )
+from .messages import TFMessage, fill_pad_state, quaternion_of, transforms
 from .qos import qos_of
 from .supply_circuit import COMMAND_PARAMS, CommandInput, validate_command_params
 from .topics import ACTUATOR_COMMAND, MAGNETIC_STATE, MARKERS, PAD_STATE, RAIL_FRAME, TF, pad_frame
-
-try:  # the ros-* wheels have no tf2_msgs; magbrake_msgs' pip build supplies it when missing
-    from tf2_msgs.msg import TFMessage
-except ImportError:  # pragma: no cover - without it there is simply no /tf
-    TFMessage = None
 
 __all__ = ["PadDynamicsNode", "main", "quaternion_of"]
 
@@ -59,15 +50,6 @@ PARAMS = [
     ParamSpec("tf_rate_hz", 50.0, "rate of /tf in simulation time [Hz]; 0 disables", 0.0, 1e4),
     *COMMAND_PARAMS,
 ]
-
-
-def quaternion_of(alpha: float, beta: float, gamma: float) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of R = Rz(γ) Ry(β) Rx(α), the core's rotation convention."""
-    ca, sa = math.cos(alpha / 2), math.sin(alpha / 2)
-    cb, sb = math.cos(beta / 2), math.sin(beta / 2)
-    cg, sg = math.cos(gamma / 2), math.sin(gamma / 2)
-    return (sa * cb * cg - ca * sb * sg, ca * sb * cg + sa * cb * sg,
-            ca * cb * sg - sa * sb * cg, ca * cb * cg + sa * sb * sg)
 
 
 class PadDynamicsNode(Participant):
@@ -108,19 +90,12 @@ class PadDynamicsNode(Participant):
         return tick == 0 or (self.has("magnetic", tick - 1) and self.command.ready(tick))
 
     def compute(self, tick: int) -> list[tuple[Any, Any]]:
-        force = self.command.value(tick, self.safe)
+        force, stamp_ns = self.command.value(tick, self.safe)
         if tick > 0:
             loads = magnetic_from_msg(self.get("magnetic", tick - 1), self.n)
             self.state = self.mechanics.step(self.dt_ns * 1e-9, self.state, loads, force)
-        pose, rate = self.mechanics.face_pose(self.state)
-        contact, _, normal = self.mechanics.contact_forces(self.state)
-        msg = self.messages.at(
-            tick, tick=tick, pose=farray(pose), twist=farray(rate), gap_m=farray(pose[:, 1]),
-            contact_force_n=farray(contact), actuator_force_n=farray(force),
-            in_contact=np.any(normal > 0.0, axis=1).tolist())
-        set_stamp(msg.header, self.t_ns(tick))
-        msg.header.frame_id = RAIL_FRAME
-        self._pose = pose
+        msg, self._pose, _ = fill_pad_state(self.messages.at(tick), self.mechanics, tick,
+                                            self.t_ns(tick), self.state, force, stamp_ns)
         return [(self.pub, msg)]
 
     def compute_after(self, tick: int) -> list[tuple[Any, Any]]:
@@ -129,26 +104,10 @@ class PadDynamicsNode(Participant):
         if self.tf_pub is None or self.p["tf_rate_hz"] <= 0 or t_ns < self._next_tf_ns:
             return []
         self._next_tf_ns = t_ns + int(1e9 / self.p["tf_rate_hz"])
-        return [(self.tf_pub, self._transforms(self._pose, t_ns))]
+        return [(self.tf_pub, transforms(self._pose, t_ns, self._pad_x_m))]
 
     def _pad_x_m(self, k: int) -> float:
         return (k - (self.n - 1) / 2) * self.p["pad_spacing_m"]
-
-    def _transforms(self, pose: np.ndarray, t_ns: int) -> Any:
-        transforms = []
-        for k in range(self.n):
-            tf = TransformStamped()
-            tf.header.stamp = stamp_of(t_ns)
-            tf.header.frame_id = RAIL_FRAME
-            tf.child_frame_id = pad_frame(k)
-            tf.transform.translation.x = float(pose[k, 0]) + self._pad_x_m(k)
-            tf.transform.translation.y = float(pose[k, 1])
-            tf.transform.translation.z = float(pose[k, 2])
-            q = quaternion_of(*pose[k, 3:6])
-            tf.transform.rotation.x, tf.transform.rotation.y = q[0], q[1]
-            tf.transform.rotation.z, tf.transform.rotation.w = q[2], q[3]
-            transforms.append(tf)
-        return TFMessage(transforms=transforms)
 
     def _publish_markers(self) -> None:
         markers = []

@@ -42,19 +42,17 @@ from .common import (
     Participant,
     SinceLast,
     declare,
-    farray,
     load_rig_config,
     nparray,
-    set_stamp,
     spin_node,
     time_ns_of,
 )
+from .messages import fill_circuit_state
 from .qos import qos_of
 from .topics import CIRCUIT_STATE, CLOCK_STATUS, MAGNETIC_STATE, RAIL_FRAME, SUPPLY_COMMAND
 
 __all__ = ["SupplyCircuitNode", "main", "COMMAND_PARAMS", "CommandInput"]
 
-KELVIN_OFFSET = 273.15  # the core works in °C, the messages in K
 ERROR_LOG_THROTTLE_S = 2.0
 
 COMMAND_PARAMS = [
@@ -117,6 +115,7 @@ class CommandInput:
         self.watchdog = Watchdog(params["watchdog_timeout_s"])
         self.realtime = False
         self.clock_fault = ""  # the clock's fault once it faulted
+        self.held_stamp_ns = 0  # header stamp of the command in force, as received (0: none)
         self.on_clock_fault: Callable[[str], None] | None = None
         self._since = SinceLast()
         node.inbox[key] = {}
@@ -139,11 +138,11 @@ class CommandInput:
                 f"{gate.name} command in force {gate.held.tolist()[:6]} is outside the limits "
                 f"[{gate.lower:g}, {gate.upper:g}] now: the safe value {safe.tolist()[:6]} "
                 "instead")
-            gate.held = safe.copy()
+            gate.held, self.held_stamp_ns = safe.copy(), 0
         box = self.node.inbox[self.key]
-        for tick, value in box.items():
+        for tick, (value, _) in box.items():
             if not self._within(value):
-                box[tick] = safe.copy()
+                box[tick] = (safe.copy(), 0)
 
     def _within(self, values: np.ndarray) -> bool:
         return values.size == 0 or (float(values.min()) >= self.gate.lower and
@@ -168,6 +167,7 @@ class CommandInput:
                             node.t_ns(max(node.done_tick, 0)),
                             node.t_ns(max(node.opened_tick, node.done_tick, 0)))
         if reason is None:
+            self.held_stamp_ns = stamp_ns
             if self.watchdog.tripped:
                 node.get_logger().info(f"valid {gate.name} command again: leaving the safe state")
             self.watchdog.feed(time.monotonic())
@@ -176,27 +176,27 @@ class CommandInput:
                                     throttle_duration_sec=ERROR_LOG_THROTTLE_S)
         if self.lockstep and node.dt_ns and stamp_ns % node.dt_ns == 0 and reason != "stale":
             # The command of tick k (valid, or refused: then the held one) releases tick k+1.
-            node.keep(self.key, stamp_ns // node.dt_ns, gate.held.copy())
+            node.keep(self.key, stamp_ns // node.dt_ns, (gate.held.copy(), self.held_stamp_ns))
         node.try_advance()
 
     def ready(self, tick: int) -> bool:
         return not self.lockstep or tick == 0 or (tick - 1) in self.node.inbox[self.key]
 
-    def value(self, tick: int, safe: np.ndarray) -> np.ndarray:
-        """The command in force for tick ``tick`` (``safe`` when the watchdog tripped or the
-        clock faulted)."""
+    def value(self, tick: int, safe: np.ndarray) -> tuple[np.ndarray, int]:
+        """The command in force for tick ``tick`` and its stamp as received (``safe`` and 0
+        when the watchdog tripped or the clock faulted)."""
         if self.clock_fault:
-            return safe
+            return safe, 0
         if self.lockstep:
-            box = self.node.inbox[self.key]
-            return box[tick - 1] if tick > 0 else self.gate.held
+            return self.node.inbox[self.key][tick - 1] if tick > 0 else \
+                (self.gate.held, self.held_stamp_ns)
         if self.realtime:
             self.watchdog.arm(time.monotonic())
             if self.watchdog.check(time.monotonic()):
                 self.node.get_logger().error(
                     f"watchdog: no valid {self.gate.name} command for "
                     f"{self.watchdog.timeout_s:g} s: safe state {safe.tolist()}")
-        return safe if self.watchdog.tripped else self.gate.held
+        return (safe, 0) if self.watchdog.tripped else (self.gate.held, self.held_stamp_ns)
 
     def status(self) -> tuple[int, str]:
         """Level and message of this input for the node's diagnostics: ERROR in the safe state
@@ -287,7 +287,7 @@ class SupplyCircuitNode(LifecycleParticipant):
 
     def on_cleanup(self, state: State) -> TransitionCallbackReturn:
         # Unconfigured forgets the command in force: arming again starts from the safe value.
-        self.command.gate.held = self.safe.copy()
+        self.command.gate.held, self.command.held_stamp_ns = self.safe.copy(), 0
         self._de_energise("cleaned up (unconfigured; the command in force is forgotten)")
         return super().on_cleanup(state)
 
@@ -310,20 +310,15 @@ class SupplyCircuitNode(LifecycleParticipant):
 
     def compute(self, tick: int) -> list[tuple[Any, Any]]:
         safe = self.safe
-        voltage = float(self.command.value(tick, safe)[0]) if self.armed else float(safe[0])
+        command, stamp_ns = self.command.value(tick, safe) if self.armed else (safe, 0)
+        voltage = float(command[0])
         if tick > 0:
             mag = self.get("magnetic", tick - 1)
             self.j, self.temperature_C = self.circuit.step(
                 self.dt_ns * 1e-9, voltage, self.j, self.temperature_C,
                 nparray(mag.incremental_inductance_h), nparray(mag.motional_emf_v))
-        supply = self.circuit.supply_current(self.j)
-        msg = self.messages.at(
-            tick, tick=tick,
-            supply_voltage_v=self.circuit.effective_supply_voltage(voltage, supply),
-            ammeter_current_a=supply, pad_current_a=farray(self.circuit.pad_currents(self.j)),
-            winding_temperature_k=farray(self.temperature_C + KELVIN_OFFSET),
-            winding_resistance_ohm=farray(self.circuit.resistance_ohm(self.temperature_C)))
-        set_stamp(msg.header, self.t_ns(tick))
+        msg = fill_circuit_state(self.messages.at(tick), self.circuit, tick, self.t_ns(tick),
+                                 voltage, self.j, self.temperature_C, stamp_ns)
         return [(self.pub, msg)]
 
     def _diagnostics(self) -> tuple[int, str, dict[str, str]]:

@@ -28,8 +28,8 @@ from .common import (
     nparray,
     set_stamp,
     spin_node,
-    stamp_of,
 )
+from .messages import sequence_status
 from .qos import qos_of
 from .topics import (
     ACTUATOR_COMMAND,
@@ -116,17 +116,7 @@ class TestSequenceNode(Participant):
         return [(self.status_pub, self._status(tick, self.sequence.phase))]
 
     def _status(self, tick: int, phase: str) -> SequenceStatus:
-        seq = self.sequence
-        d = seq.detachments
-        msg = SequenceStatus(
-            tick=tick, phase=phase, cycles_completed=seq.cycle, finished=seq.finished,
-            detachment_pad=[x.pad for x in d], detachment_cycle=[x.cycle for x in d],
-            detachment_time_s=farray([x.t_s for x in d]),
-            detachment_force_n=farray([x.load_cell_N for x in d]),
-            phase_time_s=farray([t for t, _ in seq.phase_log]),
-            phase_name=[p for _, p in seq.phase_log])
-        msg.header.stamp = stamp_of(self.t_ns(tick))
-        return msg
+        return sequence_status(self.sequence, tick, self.t_ns(tick), phase)
 
     def _diagnostics(self) -> tuple[int, str, dict[str, str]]:
         values = {**self.runtime.report(), "phase": self.sequence.phase if self.enabled else "off",

@@ -253,31 +253,29 @@ def _child_cpu(args: list[str], env: dict[str, str] | None = None) -> tuple[floa
     return usage.ru_utime + usage.ru_stime, wall, out
 
 
-READERS = {
-    "bridge": """
-from rig_bridge.reader import open_bag
+READERS = {  # name -> (imports, the read); only the read is timed
+    "bridge": ("from rig_bridge.reader import open_bag", """
 with open_bag(BAG, decode=False) as bag:
-    n = sum(1 for _ in bag.messages())""",
-    "anyreader": """
-from rosbags.highlevel import AnyReader
+    n = sum(1 for _ in bag.messages())"""),
+    "anyreader": ("from rosbags.highlevel import AnyReader", """
 with AnyReader([BAG]) as r:
-    n = sum(1 for _ in r.messages())""",
-    "mcap": """
-from mcap.reader import make_reader
+    n = sum(1 for _ in r.messages())"""),
+    "mcap": ("from mcap.reader import make_reader", """
 with open(next(BAG.glob("*.mcap")), "rb") as f:
-    n = sum(1 for _ in make_reader(f).iter_messages(log_time_order=True))""",
-    "bridge_info": """
-from rig_bridge.info import bag_info
-n = bag_info(BAG).message_count""",
+    n = sum(1 for _ in make_reader(f).iter_messages(log_time_order=True))"""),
+    "bridge_info": ("from rig_bridge.info import bag_info", """
+n = bag_info(BAG).message_count"""),
 }
 
 
 def _read_cpu(name: str, bag: Path) -> dict:
-    """CPU of one reader in a fresh process, imports excluded (measured around the read)."""
+    """CPU of one reader in a fresh process, around the read (imports timed apart)."""
+    imports, read = READERS[name]
     code = ("import json, time, pathlib\nBAG = pathlib.Path(%r)\nt0 = time.process_time()\n"
+            "%s\nt_import = time.process_time() - t0\nt0 = time.process_time()\n"
             "w0 = time.perf_counter()\n%s\nprint(json.dumps({'n': n, 'cpu_s': "
-            "time.process_time() - t0, 'wall_s': time.perf_counter() - w0}))") % (
-        str(bag), READERS[name])
+            "time.process_time() - t0, 'wall_s': time.perf_counter() - w0, "
+            "'import_cpu_s': t_import}))") % (str(bag), imports, read)
     _, _, out = _child_cpu([sys.executable, "-c", code])
     return json.loads(out.strip().splitlines()[-1])
 

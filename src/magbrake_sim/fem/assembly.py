@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from ..materials import MU0
+from ..materials import MU0, BHCurve
 from .cell_kernels import VECTOR_ALL, VECTOR_NONE, cell_fields, scatter_tangent
 from .element import CellBasis
 from .geometry import Material
@@ -86,9 +86,13 @@ class MaterialLaw:
     def __init__(self, materials: list[Material], cell_material: np.ndarray, n_points: int):
         nu = np.array([m.nu_reference if m.kind != "nonlinear" else 0.0 for m in materials])
         self.nu_const = np.repeat(nu[cell_material][:, None], n_points, axis=1)  # (ne, q)
-        self.nonlinear = [(m.bh, np.nonzero(cell_material == k)[0])
-                          for k, m in enumerate(materials) if m.kind == "nonlinear"]
-        self.nonlinear = [(bh, cells) for bh, cells in self.nonlinear if cells.size]
+        # (B-H curve, its cells) of each nonlinear material that has cells (Material checks
+        # that a nonlinear one has a curve)
+        self.nonlinear: list[tuple[BHCurve, np.ndarray]] = []
+        for k, m in enumerate(materials):
+            cells = np.nonzero(cell_material == k)[0]
+            if m.kind == "nonlinear" and m.bh is not None and cells.size:
+                self.nonlinear.append((m.bh, cells))
         self.is_linear = not self.nonlinear
         # the compiled loops' view: per cell ν (linear) or the index of its B-H curve, whose
         # tables are concatenated
@@ -98,7 +102,7 @@ class MaterialLaw:
         offsets = [0]
         for c, (bh, cells) in enumerate(self.nonlinear):
             self.cell_curve[cells] = c
-            tables = [np.concatenate([t, v]) for t, v in zip(tables, bh.tables())]
+            tables = [np.concatenate([t, v]) for t, v in zip(tables, bh.tables(), strict=True)]
             offsets.append(offsets[-1] + bh.nodes_b.size)
         self.curve_offsets = np.array(offsets, dtype=np.int64)
         self.curve_tables = tuple(np.ascontiguousarray(t) for t in tables)

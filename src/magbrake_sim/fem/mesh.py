@@ -60,7 +60,7 @@ def grade_axis(lo: float, hi: float, breaks, refine, controls: MeshControls) -> 
     refine = np.asarray([r for r in refine if lo - 1e-12 <= r <= hi + 1e-12] or [lo], float)
     h_min, h_max, g = controls.min_size_m, controls.max_size_m, controls.growth_rate
     nodes = [pts[0]]
-    for a, b in zip(pts[:-1], pts[1:]):
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
         s = np.linspace(a, b, _SAMPLES_PER_INTERVAL + 1)
         d = np.min(np.abs(s[:, None] - refine[None, :]), axis=1)
         h = np.minimum(h_max, h_min + (g - 1.0) * d)
@@ -103,10 +103,11 @@ class HexMesh:
     materials: list[str]
     dirichlet_edges: np.ndarray  # bool (n_edges,): n × A = 0 there
     symmetry: list[SymmetryPlane] = field(default_factory=list)
-    nodes: np.ndarray | None = None  # (n_nodes, 3), possibly deformed
+    # (n_nodes, 3), possibly deformed; empty: the grid's nodes (filled in by __post_init__)
+    nodes: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
 
     def __post_init__(self) -> None:
-        if self.nodes is None:
+        if self.nodes.size == 0:
             X, Y, Z = np.meshgrid(*self.coords, indexing="ij")
             self.nodes = np.ascontiguousarray(
                 np.stack([X.ravel("F"), Y.ravel("F"), Z.ravel("F")], axis=1))
@@ -114,7 +115,8 @@ class HexMesh:
     # --- sizes ---------------------------------------------------------------------------
     @property
     def shape(self) -> tuple[int, int, int]:
-        return tuple(len(c) - 1 for c in self.coords)  # type: ignore[return-value]
+        cx, cy, cz = self.coords
+        return len(cx) - 1, len(cy) - 1, len(cz) - 1
 
     @property
     def n_cells(self) -> int:
@@ -162,8 +164,8 @@ class HexMesh:
         parts = []
         for d, (mx, my, mz) in enumerate(((nx, ny + 1, nz + 1), (nx + 1, ny, nz + 1),
                                           (nx + 1, ny + 1, nz))):
-            k, j, i = np.meshgrid(np.arange(mz), np.arange(my), np.arange(mx), indexing="ij")
-            i, j, k = i.ravel(), j.ravel(), k.ravel()
+            kk, jj, ii = np.meshgrid(np.arange(mz), np.arange(my), np.arange(mx), indexing="ij")
+            i, j, k = ii.ravel(), jj.ravel(), kk.ravel()
             step = np.eye(3, dtype=int)[d]
             parts.append(np.stack([self.node_id(i, j, k),
                                    self.node_id(i + step[0], j + step[1], k + step[2])], axis=1))
@@ -185,10 +187,17 @@ class HexMesh:
         return estimate_memory_bytes(self.n_cells)
 
 
+def _numbering_mesh(shape: tuple[int, int, int]) -> HexMesh:
+    """A mesh with only its grid coordinates (zeros): numbering depends on the shape alone."""
+    m = HexMesh.__new__(HexMesh)
+    nx, ny, nz = shape
+    m.coords = (np.zeros(nx + 1), np.zeros(ny + 1), np.zeros(nz + 1))
+    return m
+
+
 @functools.lru_cache(maxsize=8)
 def _cell_nodes(shape: tuple[int, int, int]) -> np.ndarray:
-    m = HexMesh.__new__(HexMesh)  # numbering only: it depends on the grid shape alone
-    m.coords = tuple(np.zeros(n + 1) for n in shape)
+    m = _numbering_mesh(shape)
     i, j, k = m.cell_ijk()
     out = np.stack([m.node_id(i + a, j + b, k + c)
                     for c in (0, 1) for b in (0, 1) for a in (0, 1)], axis=1)
@@ -198,8 +207,7 @@ def _cell_nodes(shape: tuple[int, int, int]) -> np.ndarray:
 
 @functools.lru_cache(maxsize=8)
 def _cell_edges(shape: tuple[int, int, int]) -> np.ndarray:
-    m = HexMesh.__new__(HexMesh)
-    m.coords = tuple(np.zeros(n + 1) for n in shape)
+    m = _numbering_mesh(shape)
     i, j, k = m.cell_ijk()
     cols = [m.edge_id(0, i, j + b, k + c) for c in (0, 1) for b in (0, 1)]
     cols += [m.edge_id(1, i + a, j, k + c) for c in (0, 1) for a in (0, 1)]
@@ -224,8 +232,8 @@ def _dirichlet_edges(shape, coords, symmetry: list[SymmetryPlane], mesh: HexMesh
                 ranges = [np.arange(nx + (d != 0)), np.arange(ny + (d != 1)),
                           np.arange(nz + (d != 2))]
                 ranges[axis] = np.array([idx])
-                I, J, K = np.meshgrid(*ranges, indexing="ij")
-                mask[mesh.edge_id(d, I.ravel(), J.ravel(), K.ravel())] = True
+                ei, ej, ek = np.meshgrid(*ranges, indexing="ij")  # edge indices along x, y, z
+                mask[mesh.edge_id(d, ei.ravel(), ej.ravel(), ek.ravel())] = True
     return mask
 
 
@@ -266,9 +274,10 @@ def build_mesh(geometry: Geometry, controls: MeshControls, check_memory: bool = 
         refine[a] += list(geometry.refine_faces[a])
     for s in geometry.symmetry:
         breaks[s.axis].append(s.value)  # so the full model's mesh contains the half model's
-    coords = tuple(grade_axis(lo[a], hi[a], breaks[a], refine[a], controls) for a in range(3))
+    cx, cy, cz = (grade_axis(lo[a], hi[a], breaks[a], refine[a], controls) for a in range(3))
     if subdivide > 1:
-        coords = tuple(subdivide_axis(c, subdivide) for c in coords)
+        cx, cy, cz = (subdivide_axis(c, subdivide) for c in (cx, cy, cz))
+    coords = (cx, cy, cz)
     cells = int(np.prod([len(c) - 1 for c in coords]))
     if check_memory:
         need = estimate_memory_bytes(cells)

@@ -9,6 +9,7 @@ second-order for the tangential one). Symmetry planes: the traction points are m
 from __future__ import annotations
 
 from dataclasses import dataclass
+from dataclasses import field as dataclass_field
 
 import numpy as np
 
@@ -38,10 +39,11 @@ class _Face:
     outward: float
     cells: np.ndarray  # (2, nf): the cell below (side 0, ξ = 1) and above (side 1, ξ = 0)
     ref: tuple[np.ndarray, np.ndarray]  # reference points (q, 3) on side 0 and side 1
-    curls: np.ndarray | None = None  # (2, nf, q, 12, 3)
-    edges: np.ndarray | None = None  # (2, nf, 12) global edge ids
-    points: np.ndarray | None = None  # (nf·q, 3)
-    nda: np.ndarray | None = None  # (nf·q, 3)
+    # On one mesh, from with_geometry (empty arrays until then):
+    curls: np.ndarray = dataclass_field(default_factory=lambda: np.empty(0))  # (2, nf, q, 12, 3)
+    edges: np.ndarray = dataclass_field(default_factory=lambda: np.empty(0))  # (2, nf, 12) ids
+    points: np.ndarray = dataclass_field(default_factory=lambda: np.empty(0))  # (nf·q, 3)
+    nda: np.ndarray = dataclass_field(default_factory=lambda: np.empty(0))  # (nf·q, 3)
 
     def with_geometry(self, mesh, reuse: "_Face | None" = None,
                       changed: np.ndarray | None = None) -> "_Face":
@@ -120,11 +122,10 @@ def _enclosure_faces(prob: MagnetostaticProblem, body_name: str) -> list[_Face]:
                 continue  # a symmetry plane is not part of the closed surface
             cells, refs = [], []
             for side, xi in ((index - 1, 1.0), (index, 0.0)):
-                ijk = [None, None, None]
+                ijk = list(ranges)
                 ijk[axis] = np.array([side])
-                ijk[t1], ijk[t2] = ranges[t1], ranges[t2]
-                I, J, K = np.meshgrid(*ijk, indexing="ij")
-                cells.append((I + nx * (J + ny * K)).ravel())
+                ci, cj, ck = np.meshgrid(*ijk, indexing="ij")  # cell indices along x, y, z
+                cells.append((ci + nx * (cj + ny * ck)).ravel())
                 ref = np.zeros((len(g2), 3))
                 ref[:, axis] = xi
                 ref[:, t1], ref[:, t2] = g2[:, 0], g2[:, 1]
@@ -152,7 +153,7 @@ def maxwell_force(sol: Solution, body_name: str,
     With ``d_edges`` (a field increment δA, e.g. ∂A/∂i), the linearised stress gives the
     derivative of force and moment along it (for reciprocity: ∂F/∂i = ∂ψ/∂x)."""
     force, derivative = maxwell_force_and_derivative(sol, body_name, d_edges)
-    return force if d_edges is None else derivative
+    return force if derivative is None else derivative
 
 
 def maxwell_force_and_derivative(sol: Solution, body_name: str,
@@ -202,7 +203,7 @@ def _images(symmetry) -> tuple[np.ndarray, np.ndarray]:
     (2^k, 3) each, the identity first; the same set :func:`_mirror` builds point by point."""
     signs, offsets = [np.ones(3)], [np.zeros(3)]
     for s in symmetry:
-        for sg, of in list(zip(signs, offsets)):
+        for sg, of in list(zip(signs, offsets, strict=True)):
             sg2, of2 = sg.copy(), of.copy()
             sg2[s.axis], of2[s.axis] = -sg[s.axis], 2 * s.value - of[s.axis]
             signs.append(sg2)

@@ -104,6 +104,8 @@ class MagnetostaticProblem:
         self.shared = shared
         self.pattern = shared.pattern
         self.law = shared.law
+        self.tau: dict[str, np.ndarray]  # per coil
+        self.source_unit: dict[str, np.ndarray]
         if sources_from is not None:  # the same coil sources (see moved())
             self.tau, self.source_unit = sources_from.tau, sources_from.source_unit
         else:
@@ -125,8 +127,8 @@ class MagnetostaticProblem:
         return rotation_matrix(*p[3:]), c, c + p[:3]
 
     def _sources(self) -> None:
-        self.tau: dict[str, np.ndarray] = {}
-        self.source_unit: dict[str, np.ndarray] = {}
+        self.tau = {}
+        self.source_unit = {}
         for coil in self.geometry.coils:
             R, c_ref, c_now = self._coil_frame(coil.body)
             # τ moves rigidly with its body: evaluate at the point's reference position
@@ -298,8 +300,7 @@ class MagnetostaticProblem:
                         backend=self.backend, strict=strict, reuse=reuse)
         if result.factor is None and self.law.is_linear and reuse is not None:
             result.factor = reuse
-        sol = Solution(self, currents, result, result.state,  # type: ignore[attr-defined]
-                       compiled=compiled)
+        sol = Solution(self, currents, result, result.state, compiled=compiled)
         if result.factor is None and precondition_tangent:
             sol._precond = result.last_factor
             sol.tangent_rtol = tangent_rtol

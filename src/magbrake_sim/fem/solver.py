@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -25,6 +25,7 @@ BACKENDS = ("superlu", "superlu_mmd", "superlu_colamd", "pardiso")
 DEFAULT_RTOL = 2.5e-6
 _ARMIJO_C = 1e-4  # sufficient-decrease constant of the energy line search
 _MAX_HALVINGS = 12
+_State = TypeVar("_State")  # what the residual returns besides R and Π, for the tangent
 # Relative size of the energy's round-off (its sum over cells, a few thousand ulps): a step
 # whose energy change is below it cannot be judged by the energy, and is accepted when it
 # lowers the residual norm (near tight tolerances, 1e-11, the Armijo test on round-off noise
@@ -123,10 +124,11 @@ class NewtonResult:
     factor: Factor | None = None  # factor of the tangent at the final iterate, when exact
     time_s: float = 0.0
     last_factor: Factor | None = None  # the factor of the last step (exact or chord)
+    state: Any = None  # the residual's state at ``a`` (what the tangent is evaluated from)
 
 
-def newton(residual: Callable[[np.ndarray], tuple[np.ndarray, float, object]],
-           tangent: Callable[[object], sp.csr_matrix],
+def newton(residual: Callable[[np.ndarray], tuple[np.ndarray, float, _State]],
+           tangent: Callable[[_State], sp.csr_matrix],
            rhs_norm: float, a0: np.ndarray, *, linear: bool, rtol: float = DEFAULT_RTOL,
            max_iterations: int = 30, backend: str = "superlu", strict: bool = True,
            reuse: Factor | None = None) -> NewtonResult:
@@ -144,9 +146,7 @@ def newton(residual: Callable[[np.ndarray], tuple[np.ndarray, float, object]],
     a = a0.copy()
     R, energy, state = residual(a)
     if rhs_norm == 0.0:
-        result = NewtonResult(a, True, 0, [0.0], None, 0.0)
-        result.state = state  # type: ignore[attr-defined]
-        return result
+        return NewtonResult(a, True, 0, [0.0], None, 0.0, state=state)
     scale = rhs_norm
     history = [float(np.linalg.norm(R) / scale)]
     factor = None
@@ -179,8 +179,7 @@ def newton(residual: Callable[[np.ndarray], tuple[np.ndarray, float, object]],
     converged = history[-1] <= rtol
     result = NewtonResult(a, converged, steps, history, factor if (linear and factor) else None,
                           time.perf_counter() - t0,
-                          factor if factor is not None else reuse)
-    result.state = state  # type: ignore[attr-defined]
+                          factor if factor is not None else reuse, state)
     if not converged and strict:
         raise SolverError(f"Newton did not converge in {steps} iterations: relative residual "
                           f"{history[-1]:.3e} > {rtol:.1e} (history "

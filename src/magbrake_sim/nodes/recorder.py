@@ -34,8 +34,8 @@ from ..config import RigConfig
 from ..em import create_model
 from ..rig import energy_balance, field_work_J, supply_power_and_loss_W
 from ..simulate import run_parameters
-from .messages import KELVIN_OFFSET
 from .common import Participant, nparray, time_ns_of
+from .messages import KELVIN_OFFSET
 from .qos import profile, qos_of
 from .topics import (
     ACTUATOR_COMMAND,
@@ -84,11 +84,14 @@ class RecorderNode(Participant):
         self.add_input("pads", PadState, PAD_STATE, deep)
         self.add_input("magnetic", MagneticState, MAGNETIC_STATE, deep)
         if commands_from_sequence:
+            # As deep as the states: a lagging recorder must not lose a command of the queue.
             self.inbox["supply"], self.inbox["actuator"] = {}, {}
             self.subscribe_decoded(SupplyCommand, SUPPLY_COMMAND,
-                                   lambda m: self._command("supply", m))
+                                   lambda m: self._command("supply", m), qos=profile(
+                                       SUPPLY_COMMAND.qos._replace(depth=deep.depth)))
             self.subscribe_decoded(ActuatorCommand, ACTUATOR_COMMAND,
-                                   lambda m: self._command("actuator", m))
+                                   lambda m: self._command("actuator", m), qos=profile(
+                                       ACTUATOR_COMMAND.qos._replace(depth=deep.depth)))
         self.create_subscription(SequenceStatus, SEQUENCE_STATUS.name, self._on_status,
                                  qos_of(SEQUENCE_STATUS))
         self.join()
@@ -228,11 +231,11 @@ class RecorderNode(Participant):
         detachments, phases, steady = [], [], None
         if status is not None:
             rows = zip(status.detachment_pad, status.detachment_cycle, status.detachment_time_s,
-                       status.detachment_force_n)
+                       status.detachment_force_n, strict=True)
             detachments = [{"pad": int(p), "cycle": int(c), "t_s": float(t),
                             "load_cell_N": float(f)} for p, c, t, f in rows]
             phases = [{"t_s": float(t), "phase": p}
-                      for t, p in zip(status.phase_time_s, status.phase_name)]
+                      for t, p in zip(status.phase_time_s, status.phase_name, strict=True)]
             pull = [p["t_s"] for p in phases if p["phase"] == "pull"]
             if pull and ts["t_s"].size:
                 steady = float(np.interp(pull[0], ts["t_s"], ts["ammeter_current_A"]))

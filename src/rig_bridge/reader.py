@@ -393,7 +393,8 @@ class _McapFile:
                     yield conn, t, data
             return
         chunks = [c for c in self.chunks if c.message_end_time >= lo and c.message_start_time < hi
-                  and any(k in conns for k in c.message_index_offsets)]
+                  and (not c.message_index_offsets  # no message index: read to know
+                       or any(k in conns for k in c.message_index_offsets))]
         # Chunks whose time ranges overlap are read together and merged; usually each run
         # is one chunk (the writer closes a chunk before it opens the next).
         run: list = []
@@ -669,6 +670,10 @@ class BagReader:
                     continue
                 old = out.get(conn.topic)
                 out[conn.topic] = (min(t0, old[0]), max(t1, old[1])) if old else (t0, t1)
+        if missing := [c.topic for c in self.connections if c.msgcount and c.topic not in out]:
+            for conn, t, _ in self.messages(topics=missing):  # files without message index
+                old = out.get(conn.topic)
+                out[conn.topic] = (old[0], t) if old else (t, t)
         return out
 
     def check_types(self, expected: Mapping[str, str]) -> None:

@@ -212,17 +212,18 @@ def test_compressed_bags(tmp_path, store, storage, suffix, mode, capsys) -> None
 
 def write_mcap(path: Path, channels: list[tuple[str, str, str, bytes, list[bytes]]], *,
                topics_meta: list[tuple[str, str]], compression: str = "zstd",
-               chunk_size: int = 2048) -> Path:
+               chunk_size: int = 2048, index: str = "ALL") -> Path:
     """A bag folder around an MCAP file written with the mcap library: ``channels`` are
     (topic, schema name or "" for none, schema encoding, schema text, messages); metadata.yaml lists
     ``topics_meta`` (topic, type)."""
-    from mcap.writer import CompressionType
+    from mcap.writer import CompressionType, IndexType
     from mcap.writer import Writer as McapWriter
 
     path.mkdir()
     counts: dict[str, int] = {}
     with (path / "bag_0.mcap").open("wb") as f:
-        w = McapWriter(f, chunk_size=chunk_size, compression=CompressionType[compression.upper()])
+        w = McapWriter(f, chunk_size=chunk_size, compression=CompressionType[compression.upper()],
+                       index_types=IndexType[index])
         w.start(profile="ros2")
         ids = []
         for topic, schema_name, encoding, schema_text, _ in channels:
@@ -251,13 +252,19 @@ def _reading_bytes(store, n: int) -> list[bytes]:
             for k in range(n)]
 
 
-@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+@pytest.mark.parametrize("compression,index", [("zstd", "ALL"), ("lz4", "ALL"), ("none", "ALL"),
+                                               ("zstd", "CHUNK"), ("zstd", "NONE")])
 def test_channel_without_schema_is_read_with_the_installed_definition(tmp_path, store,
-                                                                      compression) -> None:
-    # 300 readings of ~170 bytes in 2 KiB chunks: many chunks.
+                                                                      compression, index) -> None:
+    # 300 readings of ~170 bytes in 2 KiB chunks: many chunks; with every index, with chunk
+    # indexes but no message indexes, and with no index at all (read by a scan).
     path = write_mcap(tmp_path / "noschema", [(READINGS, "", "", b"", _reading_bytes(store, 300))],
-                      topics_meta=[(READINGS, READINGS_TYPE)], compression=compression)
+                      topics_meta=[(READINGS, READINGS_TYPE)], compression=compression,
+                      index=index)
     assert storage_counts(path) == {READINGS: 300}
+    info = bag_info(path)
+    assert [(t.count, t.first_ns, t.last_ns) for t in info.topics] == [
+        (300, 1_000_000, 300_000_000)]
     with open_bag(path) as bag:
         seqs = [bag.deserialize(raw, c.msgtype).sequence for c, _, raw in bag.messages()]
         assert [(t.name, t.msgtype, t.count) for t in bag.topics()] == [

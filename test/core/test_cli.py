@@ -20,11 +20,13 @@ def test_simulate_writes_outputs(tmp_path, capsys):
     for key in REQUIRED_SUMMARY:
         assert key in summary, key
     assert set(summary["parameters"]) >= {"supply_voltage_V", "pad_resistance_ohm",
-                                          "ammeter_resistance_ohm", "supply_resistance_ohm", "turns"}
+                                          "ammeter_resistance_ohm", "supply_resistance_ohm",
+                                          "turns"}
     assert len(summary["detachments"]) == 2
     header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
     assert header[:5] == ["t_s", "supply_voltage_V", "ammeter_current_A", "load_cell_N", "gap_m"]
-    assert {"pad2_current_A", "pad2_gap_m", "pad2_em_force_N", "pad2_contact_force_N"} <= set(header)
+    assert {"pad2_current_A", "pad2_gap_m", "pad2_em_force_N",
+            "pad2_contact_force_N"} <= set(header)
     data = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
     assert data.shape[1] == len(header) and np.all(np.isfinite(data))
     assert (out / "plot.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -62,7 +62,8 @@ def test_compiled_matches_stiff_on_the_detachment_test(model, pads):
     d_got, d_ref = got["detachments"][0], ref["detachments"][0]
     assert d_got["load_cell_N"] == pytest.approx(d_ref["load_cell_N"], rel=DETACH_LOAD_REL)
     detach_time_s = DETACH_TIME_FLUX_MAP_S if model == "flux_map" else DETACH_TIME_S
-    assert abs((d_got["t_s"] - _pull_start(got)) - (d_ref["t_s"] - _pull_start(ref))) < detach_time_s
+    assert abs((d_got["t_s"] - _pull_start(got))
+               - (d_ref["t_s"] - _pull_start(ref))) < detach_time_s
     if model != "lumped":  # Eq 15 holds nothing at contact: the current has no peak to time
         assert abs((got["t_peak_current_s"] - d_got["t_s"])
                    - (ref["t_peak_current_s"] - d_ref["t_s"])) < PEAK_TIME_S

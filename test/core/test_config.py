@@ -153,7 +153,8 @@ def test_fem_values_are_validated(tmp_path):
                             "pose_derivatives: differences}}\n")
     with pytest.raises(ConfigError) as info:
         load_config(path)
-    assert f"{path}: electromagnetic.fem.mesh.growth_rate: expected greater than 1" in str(info.value)
+    assert (f"{path}: electromagnetic.fem.mesh.growth_rate: expected greater than 1"
+            in str(info.value))
     assert "electromagnetic.fem.pose_derivatives: expected True, False or 'difference', found " \
            "'differences'" in str(info.value)
 

@@ -59,10 +59,11 @@ def test_force_is_virtual_work_of_coenergy(default_cfg, name):
     # ψ = ∂W'/∂i and ∂ψ/∂i by finite differences; W + W' = i ψ.
     h_i = FD_STEP["current"]
     plus, minus = model.evaluate(i + h_i, pose), model.evaluate(i - h_i, pose)
-    np.testing.assert_allclose(state.flux_linkage_Wb, (plus.coenergy_J - minus.coenergy_J) / (2 * h_i),
-                               rtol=1e-6)
+    np.testing.assert_allclose(state.flux_linkage_Wb,
+                               (plus.coenergy_J - minus.coenergy_J) / (2 * h_i), rtol=1e-6)
     np.testing.assert_allclose(state.incremental_inductance_H,
-                               (plus.flux_linkage_Wb - minus.flux_linkage_Wb) / (2 * h_i), rtol=1e-5)
+                               (plus.flux_linkage_Wb - minus.flux_linkage_Wb) / (2 * h_i),
+                               rtol=1e-5)
     np.testing.assert_allclose(state.energy_J + state.coenergy_J, i * state.flux_linkage_Wb,
                                rtol=1e-10)
 
@@ -104,8 +105,8 @@ def test_table_model_interpolation_and_extrapolation(tmp_path):
     values = 0.1 / (1 + gaps / 1e-3)
     np.savetxt(path, np.c_[gaps, values], delimiter=",", header="gap_m,inductance_H", comments="")
     model = TableModel(gaps.size, file=path)
-    l, dl = model.inductance(gaps)
-    np.testing.assert_allclose(l, values, rtol=1e-12)  # passes through the table
+    inductance, dl = model.inductance(gaps)
+    np.testing.assert_allclose(inductance, values, rtol=1e-12)  # passes through the table
     # C1: the derivative is continuous across a node.
     one = TableModel(1, file=path)
     left = one.inductance(np.array([1e-3 - 1e-9]))[1][0]
@@ -151,7 +152,7 @@ def test_magnetic_circuit_saturates_and_holds_at_contact(default_cfg):
     model = create_model("magnetic_circuit", cfg)
     pose = np.zeros((1, 6))
     forces = [-model.evaluate([i], pose).force_N[0, 1] for i in (1.0, 4.17, 20.0, 100.0, 200.0)]
-    assert all(b > a for a, b in zip(forces, forces[1:]))  # monotone in current
+    assert all(b > a for a, b in zip(forces[:-1], forces[1:], strict=True))  # monotone in current
     gains = np.diff(forces) / np.diff([1.0, 4.17, 20.0, 100.0, 200.0])
     assert gains[-1] < 0.1 * gains[0]  # saturation: force per ampere collapses
     # At contact the force is finite and bounded by the saturation flux density of the

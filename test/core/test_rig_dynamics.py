@@ -59,7 +59,8 @@ def test_energy_balance_over_whole_run(default_run):
     e = default_run.summary["energy_balance"]
     moved = abs(e["mechanical_work_J"]) + abs(e["magnetic_energy_J"])
     assert moved > 10.0  # a real exchange between circuit, field and mechanics
-    residual = e["supply_J"] - e["resistive_loss_J"] - e["magnetic_energy_J"] - e["mechanical_work_J"]
+    residual = (e["supply_J"] - e["resistive_loss_J"] - e["magnetic_energy_J"]
+                - e["mechanical_work_J"])
     assert residual == pytest.approx(e["residual_J"])
     assert abs(residual) < ENERGY_TOLERANCE * moved
 

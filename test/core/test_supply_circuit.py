@@ -20,7 +20,8 @@ def test_steady_current_parallel(default_cfg, pads):
     cfg = _no_sequence(default_cfg, **{"pads.count": pads, "circuit.supply_resistance_ohm": 0.05})
     result = simulate(cfg, duration_s=1.5)
     expected = 24.0 / (0.05 + 0.125 + 4.5 / pads)
-    assert result.timeseries["ammeter_current_A"][-1] == pytest.approx(expected, rel=STEADY_TOLERANCE)
+    assert result.timeseries["ammeter_current_A"][-1] == pytest.approx(expected,
+                                                                       rel=STEADY_TOLERANCE)
     assert result.summary["steady_current_expected_A"] == pytest.approx(expected)
 
 
@@ -127,7 +128,8 @@ def _profile_case(tmp_path, profile):
         return changes, lambda t: np.interp(t, [0.05, 0.25], [6.0, 24.0])
     times, volts = [0.0, 0.08, 0.16, 0.3], [10.0, 24.0, 24.0, 16.0]
     path = tmp_path / "supply.csv"
-    path.write_text("t_s,voltage_V\n" + "".join(f"{t},{v}\n" for t, v in zip(times, volts, strict=True)))
+    rows = "".join(f"{t},{v}\n" for t, v in zip(times, volts, strict=True))
+    path.write_text("t_s,voltage_V\n" + rows)
     return ({"supply.profile": "csv", "supply.csv_file": str(path)},
             lambda t: np.interp(t, times, volts))
 

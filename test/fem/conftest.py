@@ -23,7 +23,7 @@ def _seed() -> None:
 
 @pytest.fixture(scope="session")
 def nonlinear_pad():
-    """Quarter model of the default (saturating) pad at 1.5 mm, 40 A (saturating), and its solution."""
+    """Quarter model of the default pad at 1.5 mm and 40 A (saturating), and its solution."""
     p = PadGeometry(**COARSE)
     prob = MagnetostaticProblem(pad_geometry(p, 0.0015), p.mesh_controls())
     return p, prob, prob.solve({"winding": 40.0})

@@ -9,7 +9,7 @@ def assert_models_agree_along(model, other, gaps_m, currents_A, rtol: float) -> 
     """Evaluate two EM models of 10 identical pads along a path of gaps [m] and currents [A];
     ψ, L_inc, W', F_y and ∂ψ/∂y agree within ``rtol`` at every step."""
     pose = np.zeros((10, 6))
-    for y, i in zip(gaps_m, currents_A):
+    for y, i in zip(gaps_m, currents_A, strict=True):
         pose[:, 1] = y
         a, b = model.evaluate(np.full(10, i), pose), other.evaluate(np.full(10, i), pose)
         for name in ("flux_linkage_Wb", "incremental_inductance_H", "coenergy_J"):

@@ -70,7 +70,7 @@ def test_residual_energy_and_tangent_equal_numpy(problems, which) -> None:
         # the residual's scale: its largest terms, |K| |a| (they cancel to R)
         assert np.max(np.abs(R_c - R_r)) < ROUND_OFF * np.max(abs(K_r) @ np.abs(a))
         assert abs(e_c - e_r) < ROUND_OFF * (abs(e_r) + float(np.abs(f) @ np.abs(a)))
-        for got, ref in zip(state_c, state_r):
+        for got, ref in zip(state_c, state_r, strict=True):
             assert _max_rel(got, ref) < ROUND_OFF
         K_c = problem.tangent_matrix(state_c, compiled=True)
         assert np.max(np.abs((K_c - K_r).data)) < ROUND_OFF * np.max(np.abs(K_r.data))
@@ -125,7 +125,7 @@ def test_maxwell_stress_sums_equal_numpy(symmetry, pose) -> None:
     d = sol.dflux_dcurrent_solution("winding")
     got = maxwell_force_and_derivative(sol, "pad", d)
     ref = maxwell_force_and_derivative(sol, "pad", d, compiled=False)
-    for g, r in zip(got, ref):
+    for g, r in zip(got, ref, strict=True):
         scale = np.max(np.abs(r.force_N))
         np.testing.assert_allclose(g.force_N, r.force_N, rtol=0, atol=ROUND_OFF * scale)
         np.testing.assert_allclose(g.moment_Nm, r.moment_Nm, rtol=0,

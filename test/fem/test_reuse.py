@@ -78,12 +78,13 @@ def test_identical_pads_one_solve_per_step_and_wide_deformation(paper_pad) -> No
     currents = [5.3, 6.5, 7.2, 7.0]
     wide, narrow = FemModel(10, paper_pad, remesh_fraction=1.5), FemModel(10, paper_pad)
     pose = np.zeros((10, 6))
-    for y, i in zip(gaps, currents):
+    for y, i in zip(gaps, currents, strict=True):
         pose[:, 1] = y
         a = wide.evaluate(np.full(10, i), pose)
         b = narrow.evaluate(np.full(10, i), pose)
         assert a.stats["unique_solves"] == 1 and b.stats["unique_solves"] == 1
-        assert np.all(a.force_N == a.force_N[0]) and np.all(a.flux_linkage_Wb == a.flux_linkage_Wb[0])
+        assert np.all(a.force_N == a.force_N[0])
+        assert np.all(a.flux_linkage_Wb == a.flux_linkage_Wb[0])
         cold = MagnetostaticProblem(pad_geometry(paper_pad, air_gap_m(paper_pad, y)),
                                     paper_pad.mesh_controls()).solve(
             {"winding": i}, precondition_tangent=False)
@@ -107,7 +108,7 @@ def test_warm_remesh_matches_cold_remesh(paper_pad) -> None:
     gaps, currents = [1e-4, 2e-4, 4e-4], [5.3, 7.0, 6.0]
     warm, cold = FemModel(10, paper_pad), FemModel(10, paper_pad, warm_remesh=False)
     pose = np.zeros((10, 6))
-    for y, i in zip(gaps, currents):
+    for y, i in zip(gaps, currents, strict=True):
         pose[:, 1] = y
         a, b = warm.evaluate(np.full(10, i), pose), cold.evaluate(np.full(10, i), pose)
         np.testing.assert_allclose(a.force_N[0, 1], b.force_N[0, 1], rtol=WARM_RTOL)
@@ -133,7 +134,7 @@ def test_enclosure_curls_of_rigid_cells_are_reused_exactly(paper_pad) -> None:
         moved.__dict__.pop("_enclosure_faces")
         moved.reference_problem = None  # every face cell's curls from the moved nodes
         fresh = maxwell_force_and_derivative(sol, "pad", d)
-        for a, b in zip(reused, fresh):
+        for a, b in zip(reused, fresh, strict=True):
             np.testing.assert_allclose(a.force_N, b.force_N, rtol=1e-12, atol=1e-9)
             np.testing.assert_allclose(a.moment_Nm, b.moment_Nm, rtol=1e-12, atol=1e-9)
 

@@ -397,3 +397,24 @@ def test_non_cdr_serialization_is_refused(tmp_path, store) -> None:
     _edit_metadata(path, fmt)
     with pytest.raises(BagError, match=r"is serialized as 'json'; only cdr can be read"):
         open_bag(path)
+
+
+def test_info_reads_no_message(tmp_path, store) -> None:
+    """info answers from the summary and indexes: a damaged chunk does not change it, while a
+    read of the messages names the chunk."""
+    path = write_mcap(tmp_path / "bag", [(READINGS, "", "", b"", _reading_bytes(store, 300))],
+                      topics_meta=[(READINGS, READINGS_TYPE)])
+    before = bag_info(path)
+    mcap = path / "bag_0.mcap"
+    with mcap.open("rb") as f:
+        chunk = sorted(make_reader(f).get_summary().chunk_indexes,
+                       key=lambda c: c.chunk_start_offset)[5]
+    data = bytearray(mcap.read_bytes())
+    start = chunk.chunk_start_offset + chunk.chunk_length - 100
+    data[start:start + 50] = b"\xff" * 50
+    mcap.write_bytes(bytes(data))
+    assert bag_info(path) == before
+    with open_bag(path, decode=False) as bag, pytest.raises(
+            BagError, match=rf"bag_0.mcap: chunk at byte {chunk.chunk_start_offset} cannot be "
+                            r"read .* corrupt file"):
+        list(bag.messages())

@@ -30,7 +30,8 @@ class BagInfo(NamedTuple):
     message_count: int
     topics: list[TopicInfo]
     custom_data: dict[str, str]
-    compression: str = ""  # "" or e.g. "zstd (file)"
+    compression: str = ""  # rosbag2's: "" or e.g. "zstd (file)"
+    chunk_compression: str = ""  # of the MCAP chunks: "zstd", "lz4", "none"; "" if unknown
     files: int = 1  # storage files (a split bag has several)
     metadata_version: int = 0
     warnings: tuple[str, ...] = ()
@@ -53,8 +54,8 @@ def bag_info(path: Path | str) -> BagInfo:
                                     is_service_event(t.name)))
         return BagInfo(
             bag.path, bag.storage, bag.start_ns, bag.end_ns, bag.message_count, topics,
-            bag.custom_data, bag.compression, len(bag.files), bag.metadata_version,
-            tuple(bag.warnings),
+            bag.custom_data, bag.compression, bag.chunk_compression, len(bag.files),
+            bag.metadata_version, tuple(bag.warnings),
         )
 
 
@@ -64,7 +65,8 @@ def format_info(info: BagInfo) -> str:
     lines = [
         f"Bag:          {info.path}",
         f"Storage:      {storage}",
-        f"Compression:  {info.compression or 'none'}",
+        f"Compression:  {info.compression or 'none'}" + (
+            f" (MCAP chunks: {info.chunk_compression})" if info.chunk_compression else ""),
     ]
     if info.message_count == 0:
         lines.append("Messages:     0 (the bag is empty)")

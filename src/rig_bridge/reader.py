@@ -288,6 +288,7 @@ class _McapFile:
         counts = s.statistics.channel_message_counts
         self.chunks = sorted(s.chunk_indexes, key=lambda c: (c.message_start_time,
                                                              c.chunk_start_offset))
+        self.chunk_compression = {c.compression or "none" for c in self.chunks}
         self.start_ns = s.statistics.message_start_time
         self.end_ns = s.statistics.message_end_time
         self.channels = {}
@@ -332,6 +333,7 @@ class _McapFile:
         msgs.sort(key=_BY_TIME)
         self.scanned = msgs
         self.chunks = []
+        self.chunk_compression: set[str] = set()
         self.start_ns = msgs[0][1] if msgs else 0
         self.end_ns = msgs[-1][1] if msgs else 0
         counts: dict[int, int] = {}
@@ -638,6 +640,12 @@ class BagReader:
         """The storage format of the files ("mcap" or "sqlite3"), from their content."""
         kinds = sorted({f.storage for f in self._files})
         return "+".join(kinds) if kinds else "none"
+
+    @property
+    def chunk_compression(self) -> str:
+        """Compression of the MCAP chunks ("zstd", "lz4", "none"; "" without chunk index)."""
+        kinds = set().union(*(getattr(f, "chunk_compression", set()) for f in self._files))
+        return "+".join(sorted(kinds))
 
     @property
     def files(self) -> list[Path]:

@@ -265,6 +265,7 @@ def test_channel_without_schema_is_read_with_the_installed_definition(tmp_path, 
     info = bag_info(path)
     assert [(t.count, t.first_ns, t.last_ns) for t in info.topics] == [
         (300, 1_000_000, 300_000_000)]
+    assert info.chunk_compression == ("" if index == "NONE" else compression)
     with open_bag(path) as bag:
         seqs = [bag.deserialize(raw, c.msgtype).sequence for c, _, raw in bag.messages()]
         assert [(t.name, t.msgtype, t.count) for t in bag.topics()] == [

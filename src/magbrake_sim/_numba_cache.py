@@ -43,7 +43,8 @@ def kernel_sources_digest(package: Path = _PACKAGE) -> str:
 def _writable_dir(path: Path) -> bool:
     try:
         path.mkdir(parents=True, exist_ok=True)
-        probe = path / ".write-test"
+        # one probe per process: node processes started together set up the cache at once
+        probe = path / f".write-test-{os.getpid()}"
         probe.touch()
         probe.unlink()
         return True

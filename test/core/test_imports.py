@@ -68,3 +68,14 @@ def test_numba_cache_is_set_up_by_the_kernel_modules_and_reused():
     assert list(Path(first["dir"]).rglob("*search_right*.nbi"))
     second = _run(code)
     assert second["dir"] == first["dir"] and second["hits"] >= 1
+
+
+def test_processes_started_together_share_one_cache():
+    """Node processes started at once each set the cache up: all pick the same directory."""
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    code = "from magbrake_sim import _numba_cache; print(_numba_cache.CACHE_DIR)"
+    procs = [subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE,
+                              text=True) for _ in range(8)]
+    dirs = {proc.communicate(timeout=300)[0].strip() for proc in procs}
+    assert all(proc.returncode == 0 for proc in procs)
+    assert len(dirs) == 1 and Path(dirs.pop()).name.startswith("numba-")

@@ -26,8 +26,8 @@ import numpy as np
 from .. import _numba_cache  # noqa: F401  (numba's cache directory, before any kernel)
 from ..materials import _bh_scalar
 
-__all__ = ["cell_curls", "cell_fields", "scatter_tangent", "face_stress", "VECTOR_NONE", "VECTOR_ALL",
-           "VECTOR_NONLINEAR"]
+__all__ = ["cell_curls", "cell_fields", "scatter_tangent", "face_stress", "VECTOR_NONE",
+           "VECTOR_ALL", "VECTOR_NONLINEAR"]
 
 SMALL_B_T = 1e-12  # |B| below this: ν is the curve's initial slope (as MaterialLaw.evaluate)
 VECTOR_NONE, VECTOR_ALL, VECTOR_NONLINEAR = 0, 1, 2  # cell_fields: whose element vectors

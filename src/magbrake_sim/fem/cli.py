@@ -6,6 +6,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from ..errors import ConfigError
 
@@ -58,7 +59,7 @@ def _solve(args: argparse.Namespace) -> int:
     forces = body_forces(sol)
     L = sol.incremental_inductance_H()
     elapsed = time.perf_counter() - t0
-    out = {
+    out: dict[str, Any] = {
         "bodies": {n: {"force_N": f.force_N.tolist(), "moment_Nm": f.moment_Nm.tolist()}
                    for n, f in forces.items()},
         "coils": {c.name: {"flux_linkage_Wb": sol.flux_linkage_Wb(c.name),

@@ -146,7 +146,7 @@ def write_mesh_png(problem, path: Path, window_m: float = 0.12) -> Path:
     pole = next((bx for bx in geo.boxes if bx.lo[2] > 0), geo.boxes[0])
     zc = 0.5 * (pole.lo[2] + pole.hi[2])
     fig, axes = plt.subplots(1, 2, figsize=(12, 6))
-    for ax, (axis, value) in zip(axes, ((0, 0.0), (2, zc))):
+    for ax, (axis, value) in zip(axes, ((0, 0.0), (2, zc)), strict=True):
         a, b = (1, 2) if axis == 0 else (1, 0)
         for c in mesh.coords[b]:
             ax.axvline(c, color="0.75", lw=0.3)

@@ -82,7 +82,7 @@ class Box:
     def __post_init__(self) -> None:
         lo = tuple(float(v) for v in self.lo)
         hi = tuple(float(v) for v in self.hi)
-        if len(lo) != 3 or len(hi) != 3 or any(b <= a for a, b in zip(lo, hi)):
+        if len(lo) != 3 or len(hi) != 3 or any(b <= a for a, b in zip(lo, hi, strict=True)):
             raise ConfigError(f"box {self.name}: expected lo < hi in x, y and z; "
                               f"found lo={lo}, hi={hi}")
         object.__setattr__(self, "lo", lo)
@@ -234,7 +234,11 @@ class Geometry:
     def __post_init__(self) -> None:
         if "air" not in self.materials:
             self.materials["air"] = Material("air", "air")
-        self.domain = (tuple(map(float, self.domain[0])), tuple(map(float, self.domain[1])))
+        lo, hi = (tuple(map(float, p)) for p in self.domain)
+        if len(lo) != 3 or len(hi) != 3:
+            raise ConfigError(f"geometry {self.name}: domain: expected lo and hi in x, y and z; "
+                              f"found {self.domain}")
+        self.domain = (lo, hi)
 
     # --- derived -------------------------------------------------------------------------
     def box(self, name: str) -> Box:
@@ -363,10 +367,13 @@ class Geometry:
     def _validate_symmetry(self) -> None:
         for s in self.symmetry_kinds():
             a = s.axis
-            def mirror(lo, hi):
+
+            def mirror(lo, hi, a: int = a, value: float = s.value):
+                """The box (lo, hi) mirrored about the plane x_a = value."""
                 lo2, hi2 = np.array(lo, float), np.array(hi, float)
-                lo2[a], hi2[a] = 2 * s.value - hi[a], 2 * s.value - lo[a]
+                lo2[a], hi2[a] = 2 * value - hi[a], 2 * value - lo[a]
                 return lo2, hi2
+
             dlo, dhi = mirror(*self.domain)
             if not (np.allclose(dlo, self.domain[0]) and np.allclose(dhi, self.domain[1])):
                 raise ConfigError(f"symmetry {AXES[a]}={s.value}: the far boundary is not "

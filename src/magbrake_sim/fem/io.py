@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, overload
 
 import yaml
 
@@ -54,7 +54,12 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     return data
 
 
+@overload
+def _vec(value: Any, n: Literal[2], where: str) -> tuple[float, float]: ...
+@overload
+def _vec(value: Any, n: Literal[3], where: str) -> tuple[float, float, float]: ...
 def _vec(value: Any, n: int, where: str) -> tuple[float, ...]:
+    """``value`` as ``n`` floats (a point or extent of the geometry file)."""
     try:
         out = tuple(float(v) for v in value)
     except (TypeError, ValueError):

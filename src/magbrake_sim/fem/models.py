@@ -323,10 +323,11 @@ class FemModel(ElectromagneticModel):
         reciprocity = bool(self.pose_derivatives) and self.pose_derivatives != "difference"
         mst, dF = maxwell_force_and_derivative(
             sol, "pad", sol.dflux_dcurrent_solution("winding") if reciprocity else None)
-        out = {"psi": sol.flux_linkage_Wb("winding"), "L": L, "force": mst.force_N,
-               "moment": mst.moment_Nm, "W": sol.energy_J(), "Wc": sol.coenergy_J(),
-               "dpsi": np.zeros(6), "iterations": sol.newton.iterations,
-               "residual": sol.newton.residuals[-1]}
+        out: dict[str, Any] = {
+            "psi": sol.flux_linkage_Wb("winding"), "L": L, "force": mst.force_N,
+            "moment": mst.moment_Nm, "W": sol.energy_J(), "Wc": sol.coenergy_J(),
+            "dpsi": np.zeros(6), "iterations": sol.newton.iterations,
+            "residual": sol.newton.residuals[-1]}
         if self.pose_derivatives == "difference" and current != 0.0:
             # ∂ψ/∂y by a one-sided difference (a second, chord-iterated solve); the step
             # scales with the gap and the residual must be far below the change it measures
@@ -340,6 +341,7 @@ class FemModel(ElectromagneticModel):
         elif self.pose_derivatives:
             # reciprocity ∂ψ/∂x = ∂(F, M)/∂i: linearised Maxwell stress along ∂A/∂i, which
             # the inductance solve already gave (one back-substitution, no second solve)
+            assert dF is not None  # reciprocity asked for the derivative
             out["dpsi"] = np.concatenate([dF.force_N, dF.moment_Nm])
         self._anchor = (current, pose, out)
         return out

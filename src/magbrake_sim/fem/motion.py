@@ -43,7 +43,7 @@ def check_pose_symmetry(mesh: HexMesh, pose: np.ndarray) -> None:
 
 
 def _axis_weight(c: np.ndarray, lo: float, hi: float, stop_lo: float | None,
-                 stop_hi: float | None) -> np.ndarray:
+                 stop_hi: float) -> np.ndarray:
     w = np.zeros_like(c)
     w[(c >= lo - _TOL_M) & (c <= hi + _TOL_M)] = 1.0
     if stop_lo is None:
@@ -71,9 +71,9 @@ def body_weights(mesh: HexMesh, geometry: Geometry, body: Body) -> np.ndarray:
     weights = []
     for a in range(3):
         coords = mesh.coords[a]
-        f = np.asarray(faces[a] + [coords[0], coords[-1]])
-        below = f[f < elo[a] - _TOL_M]
-        above = f[f > ehi[a] + _TOL_M]
+        planes = np.asarray(faces[a] + [coords[0], coords[-1]])
+        below = planes[planes < elo[a] - _TOL_M]
+        above = planes[planes > ehi[a] + _TOL_M]
         stop_lo = float(below.max()) if below.size else None
         if stop_lo is None and not any(s.axis == a for s in mesh.symmetry):
             raise ModelError(f"body {body.name}: enclosure touches the far boundary")

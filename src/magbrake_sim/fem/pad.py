@@ -99,8 +99,10 @@ class PadGeometry:
         if unknown:
             raise ConfigError(f"{where}: unknown keys {unknown}; known: {sorted(known)}")
         try:
-            return cls(**{k: (v if k in ("pad_bh_csv", "rail_bh_csv", "symmetry")
-                              or v is None else float(v)) for k, v in data.items()})
+            values: dict[str, Any] = {
+                k: (v if k in ("pad_bh_csv", "rail_bh_csv", "symmetry") or v is None
+                    else float(v)) for k, v in data.items()}
+            return cls(**values)
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"{where}: {exc}") from None
 

@@ -23,7 +23,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -143,10 +143,11 @@ def fit_alpha(gap_m: np.ndarray, inductance_H: np.ndarray, y2_m: float = Y2_M) -
     res = least_squares(lambda x: np.log(model(x)) - np.log(L), x0=[1.5, np.log(0.01)],
                         bounds=([0.2, np.log(1e-6)], [10.0, np.log(10.0)]))
     rel = model(res.x) / L - 1
-    out = {"alpha": float(res.x[0]), "l_m": float(np.exp(res.x[1])), "L0_H": L0,
-           "mu_N2_Ag_H_m": L0 * float(np.exp(res.x[1])), "y2_m": y2_m,
-           "rms_relative_residual": float(np.sqrt(np.mean(rel ** 2))),
-           "max_relative_residual": float(np.max(np.abs(rel)))}
+    out: dict[str, Any] = {
+        "alpha": float(res.x[0]), "l_m": float(np.exp(res.x[1])), "L0_H": L0,
+        "mu_N2_Ag_H_m": L0 * float(np.exp(res.x[1])), "y2_m": y2_m,
+        "rms_relative_residual": float(np.sqrt(np.mean(rel ** 2))),
+        "max_relative_residual": float(np.max(np.abs(rel)))}
     # Eq 15 plus a gap-independent leakage inductance (the winding's flux that does not
     # cross the gap), L = L_leak + (L0 - L_leak) l / (l + y2 (y/y2)^α): Eq 15 alone has no
     # floor, the FEM L(y) has one.
@@ -204,8 +205,8 @@ def write_tables(fmap: FluxForceMap, out_dir: Path, reference_current_A: float) 
     fit = fit_alpha(gaps, L)
     (out_dir / "alpha_fit.json").write_text(json.dumps(fit, indent=2) + "\n")
     fmap.save(out_dir / "flux_force_map.npz")
-    I, Y = np.meshgrid(fmap.current_A, fmap.gap_m, indexing="ij")
-    rows = np.column_stack([I.ravel(), Y.ravel(), fmap.flux_linkage_Wb.ravel(),
+    current_A, gap_m = np.meshgrid(fmap.current_A, fmap.gap_m, indexing="ij")
+    rows = np.column_stack([current_A.ravel(), gap_m.ravel(), fmap.flux_linkage_Wb.ravel(),
                             fmap.force_y_N.ravel(), fmap.coenergy_J.ravel()])
     np.savetxt(out_dir / "flux_force_map.csv", rows, delimiter=",", comments="", fmt="%.9g",
                header="current_A,gap_m,flux_linkage_Wb,force_y_N,coenergy_J")

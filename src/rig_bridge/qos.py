@@ -59,20 +59,28 @@ def to_bag_qos(profile: QoSProfile) -> Qos:
 
 
 def to_rclpy_qos(recorded: Sequence[Qos], *, default_depth: int = 10) -> QoSProfile:
-    """The profile a player offers for a topic: reliability and durability as recorded (the
-    first recorded publisher's), history keep-last with the recorded depth."""
+    """The profile a player offers for a topic recorded from ``recorded`` publishers' offers:
+    reliable if every one was (or did not say), else best effort (which every subscriber of
+    those publishers also accepted); transient-local likewise; keep-last with the deepest
+    recorded depth (``default_depth`` when none says)."""
     if not recorded:
         return QoSProfile(depth=default_depth)
-    q = recorded[0]
-    reliability = _by_name(ReliabilityPolicy, q.reliability, ReliabilityPolicy.RELIABLE)
-    durability = _by_name(DurabilityPolicy, q.durability, DurabilityPolicy.VOLATILE)
-    if reliability in (ReliabilityPolicy.UNKNOWN, ReliabilityPolicy.SYSTEM_DEFAULT):
-        reliability = ReliabilityPolicy.RELIABLE
-    if durability in (DurabilityPolicy.UNKNOWN, DurabilityPolicy.SYSTEM_DEFAULT):
-        durability = DurabilityPolicy.VOLATILE
-    depth = q.depth if q.depth > 0 else default_depth
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
-                      durability=durability)
+
+    def all_are(enum: type, field: str, value: object) -> bool:
+        unsaid = (enum.UNKNOWN, enum.SYSTEM_DEFAULT)
+        policies = [_by_name(enum, getattr(q, field), enum.UNKNOWN) for q in recorded]
+        return all(p == value or p in unsaid for p in policies)
+
+    reliable = all_are(ReliabilityPolicy, "reliability", ReliabilityPolicy.RELIABLE)
+    latched = all_are(DurabilityPolicy, "durability", DurabilityPolicy.TRANSIENT_LOCAL) and any(
+        _by_name(DurabilityPolicy, q.durability, None) == DurabilityPolicy.TRANSIENT_LOCAL
+        for q in recorded)
+    depth = max(q.depth for q in recorded)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth if depth > 0 else default_depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                    else DurabilityPolicy.VOLATILE))
 
 
 def subscription_qos(offered: Sequence[QoSProfile]) -> QoSProfile:

@@ -223,3 +223,19 @@ def test_service_events_are_played_only_when_asked(tmp_path, store, procs, domai
     log = procs.log(player)
     assert ("not playing service events on " + EVENT in log) is not include
     assert "Traceback" not in log
+
+
+def test_offered_qos_suits_every_recorded_publisher() -> None:
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+    from rig_bridge.qos import to_rclpy_qos
+    from rig_bridge.reader import _parse_qos
+    from test_foreign_bags import QOS_TWO, QOS_V4
+
+    one = to_rclpy_qos(_parse_qos(QOS_V4, "test"))  # reliable, volatile, depth 0 (unsaid)
+    assert (one.reliability, one.durability, one.depth) == (
+        ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 10)
+    # A reliable and a best-effort publisher: their subscribers accepted best effort.
+    two = to_rclpy_qos(_parse_qos(QOS_TWO, "test"))
+    assert (two.reliability, two.durability, two.depth) == (
+        ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.TRANSIENT_LOCAL, 2)

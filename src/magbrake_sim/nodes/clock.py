@@ -84,6 +84,10 @@ START_FAULT_S = 10.0
 # re-sent tick that is at least this old (a live one answers each re-sent tick at once).
 ANSWER_WAIT_S = 0.2
 SILENT_RESENDS = 2  # the participant timeout is at least this many re-send periods and one
+# The participant timeout counts the time the clock saw the ticks stalled: a gap between two
+# housekeeping runs counts at most this much (the clock itself was blocked, e.g. by a
+# participant's long computation in the same process, and saw nothing meanwhile).
+OBSERVED_GAP_S = 0.5
 OVERRUN_WINDOW_S = 1.0  # real time: overrun fraction and rate factor over this wall time
 SLOW_DOWN_MARGIN = 0.9  # overrun_policy slow_down: pace at this fraction of the rate achieved
 SPEED_UP_FACTOR = 1.25  # ... and, a window without overruns later, this much faster again
@@ -163,6 +167,7 @@ class ClockNode(Node):
         self.rate_factor = float(self.p["rate_factor"])  # paced at (slow_down lowers it)
         self.heard = {name: 0.0 for name in self.participants}  # wall time of the last StepDone
         self._progress_wall = 0.0  # wall time at which the completed tick last advanced
+        self._stalled_s = 0.0  # wall time seen stalled since (OBSERVED_GAP_S)
         self._window: deque[tuple[float, int, int, int]] = deque()  # wall, counted, overruns, tick
         self._real_time_error = ""  # real time: the thresholds are exceeded (diagnostics)
         self._last_housekeeping = 0.0
@@ -287,7 +292,7 @@ class ClockNode(Node):
             self.finish_tick = int(msg.tick)
         if self.completed > self._handled:
             self._handled = self.completed
-            self._progress_wall = now
+            self._progress_wall, self._stalled_s = now, 0.0
             self._complete()
 
     @property
@@ -385,6 +390,7 @@ class ClockNode(Node):
 
     def _housekeeping(self) -> None:
         now = time.monotonic()
+        gap = min(now - self._last_housekeeping, OBSERVED_GAP_S)
         self._last_housekeeping = now
         self._sync_pace_timer()  # the mode parameter may have changed
         if self.state == ClockStatus.STATE_IDLE and self.p["autostart"]:
@@ -392,6 +398,7 @@ class ClockNode(Node):
                 self._start()
         elif self.state in (ClockStatus.STATE_RUNNING, ClockStatus.STATE_PAUSED) and \
                 self.tick >= 0 and not self.complete:
+            self._stalled_s += gap
             if not self._check_progress(now) and \
                     now - self._opened_wall > self.p["resend_timeout_s"]:
                 self._resend(now)
@@ -444,7 +451,7 @@ class ClockNode(Node):
         timeout = max(timeout, (SILENT_RESENDS + 1) * self.p["resend_timeout_s"])
         if self.completed < 0:
             timeout = max(timeout, START_FAULT_S)
-        stalled_s = now - self._progress_wall
+        stalled_s = self._stalled_s
         if stalled_s <= timeout:
             return False
         silent = self._not_answering(now)
@@ -552,7 +559,7 @@ class ClockNode(Node):
             return False
         self._anchor(0)
         now = time.monotonic()
-        self._progress_wall = now
+        self._progress_wall, self._stalled_s = now, 0.0
         self.heard = {name: now for name in self.participants}
         self._set_state(ClockStatus.STATE_RUNNING, "started")
         self._open(0)  # tick 0 alone: the initial state, while endpoints are still discovered
@@ -572,7 +579,7 @@ class ClockNode(Node):
 
     def _resume(self, why: str) -> None:
         self._anchor(self.tick + 1)
-        self._progress_wall = time.monotonic()
+        self._progress_wall, self._stalled_s = time.monotonic(), 0.0
         self._set_state(ClockStatus.STATE_RUNNING, why)
         if self.complete:
             self._complete()

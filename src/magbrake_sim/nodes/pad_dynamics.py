@@ -18,6 +18,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from magbrake_msgs.msg import ActuatorCommand, MagneticState, PadState
 
+from ..em.base import MagneticState as CoreMagneticState
 from ..mechanics import PadMechanics
 from .commands import CommandGate
 from .common import (
@@ -32,7 +33,12 @@ from .common import (
 )
 from .messages import TFMessage, fill_pad_state, quaternion_of, transforms
 from .qos import qos_of
-from .supply_circuit import COMMAND_PARAMS, CommandInput, validate_command_params
+from .supply_circuit import (
+    COMMAND_PARAMS,
+    WARM_UP_DT_S,
+    CommandInput,
+    validate_command_params,
+)
 from .topics import ACTUATOR_COMMAND, MAGNETIC_STATE, MARKERS, PAD_STATE, RAIL_FRAME, TF, pad_frame
 
 __all__ = ["PadDynamicsNode", "main", "quaternion_of"]
@@ -84,7 +90,20 @@ class PadDynamicsNode(Participant):
         self.diagnostics = DiagnosticsReporter(self, "magbrake pad dynamics", self._diagnostics)
         if TFMessage is None:
             self.get_logger().warning("tf2_msgs is not installed: no /tf")
+        self._warm_up()
         self.join()
+
+    def _warm_up(self) -> None:
+        """One throw-away step (JIT compilation of the mechanics kernels) before joining the
+        exchange, so that the first tick takes as long as any other."""
+        zeros = np.zeros(self.n)
+        loads = CoreMagneticState(
+            flux_linkage_Wb=zeros, incremental_inductance_H=zeros,
+            dflux_dpose=np.zeros((self.n, 6)), force_N=np.zeros((self.n, 3)),
+            moment_Nm=np.zeros((self.n, 3)), energy_J=zeros, coenergy_J=zeros, stats={})
+        state = self.mechanics.step(WARM_UP_DT_S, self.state.copy(), loads, zeros)
+        self.mechanics.face_pose(state)
+        self.mechanics.contact_forces(state)
 
     def ready(self, tick: int) -> bool:
         return tick == 0 or (self.has("magnetic", tick - 1) and self.command.ready(tick))

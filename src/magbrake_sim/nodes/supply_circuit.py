@@ -54,6 +54,7 @@ from .topics import CIRCUIT_STATE, CLOCK_STATUS, MAGNETIC_STATE, RAIL_FRAME, SUP
 __all__ = ["SupplyCircuitNode", "main", "COMMAND_PARAMS", "CommandInput"]
 
 ERROR_LOG_THROTTLE_S = 2.0
+WARM_UP_DT_S = 1e-3  # [s] step of the throw-away warm-up steps (JIT compilation)
 
 COMMAND_PARAMS = [
     ParamSpec("command_mode", "lockstep", "lockstep: wait each tick for the command stamped "
@@ -249,6 +250,10 @@ class SupplyCircuitNode(LifecycleParticipant):
         self.pub = self.create_publisher(CircuitState, CIRCUIT_STATE.name, qos_of(CIRCUIT_STATE))
         self.messages = MessageRing(CircuitState)
         self.diagnostics = DiagnosticsReporter(self, "magbrake supply circuit", self._diagnostics)
+        # Warm up (JIT compilation of the circuit's kernels) before joining the exchange: the
+        # clock would otherwise see a first tick that takes as long as the compilation.
+        self.circuit.step(WARM_UP_DT_S, float(self.safe[0]), self.j.copy(),
+                          self.temperature_C.copy(), np.ones(self.n), np.zeros(self.n))
         self.join()
         if self.p["autostart"]:
             self.trigger_configure()

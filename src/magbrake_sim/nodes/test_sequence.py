@@ -73,6 +73,8 @@ class TestSequenceNode(Participant):
         self.supply_messages = MessageRing(SupplyCommand)
         self.actuator_messages = MessageRing(ActuatorCommand)
         self.diagnostics = DiagnosticsReporter(self, "magbrake test sequence", self._diagnostics)
+        # Warm up (JIT compilation of the actuator law) before joining the exchange.
+        self.sequence.actuator_force(0.0, np.zeros(self.n), np.zeros(self.n))
         self.join()
 
     def ready(self, tick: int) -> bool:

@@ -13,7 +13,17 @@ from bridge_helpers import READINGS
 from rig_bridge.topics import bag_qos
 from rig_bridge.writer import BagWriter
 from rosproc import MATCH_TIMEOUT_S, Processes, in_process_node, new_domain_id, ros_env, spin_until
-from test_foreign_bags import EVENT, STRING, _reading_bytes, write_mcap, write_split
+from test_foreign_bags import (
+    EVENT,
+    QOS_V4,
+    STRING,
+    _edit_metadata,
+    _reading_bytes,
+    as_version,
+    write_mcap,
+    write_split,
+    write_talker,
+)
 
 pytestmark = pytest.mark.ros
 FLOAT = "std_msgs/msg/Float64"
@@ -184,6 +194,27 @@ def test_split_bag_plays_every_message_from_the_first(tmp_path, store, procs,
     # Message i of file k is at 1000 + 3 i + k ns; topics alternate with i.
     assert got["AAA"] == [f"{k}-{i}" for i in range(0, 40, 2) for k in range(3)]
     assert len(got["BBB"]) == 60
+
+
+@pytest.mark.parametrize("storage", ["MCAP", "SQLITE3"])
+def test_a_version_4_bag_with_foreign_qos_strings_plays_every_message(
+        tmp_path, store, procs, domain_id, storage) -> None:
+    from rcl_interfaces.msg import Log
+    from rosbags.rosbag2 import StoragePlugin
+    from std_msgs.msg import String
+
+    bag = write_talker(tmp_path / "talker", store, StoragePlugin[storage])
+    _edit_metadata(bag, lambda info: as_version(info, 4, QOS_V4))
+    with in_process_node(domain_id, "talker_listener") as (node, executor):
+        got: list[str] = []
+        node.create_subscription(String, "/topic", lambda m: got.append(m.data), 10)
+        node.create_subscription(Log, "/rosout", lambda m: None, 10)  # so that both match
+        player = _play(procs, bag, "--rate", "20", "--wait-for-subscribers",
+                       str(MATCH_TIMEOUT_S))
+        spin_until(executor, lambda: len(got) == 10, what="ten strings")
+        assert player.wait(MATCH_TIMEOUT_S) == 0
+    assert got == [f"Hello {k}" for k in range(10)]
+    assert "played 20 messages" in procs.log(player)  # /topic and /rosout
 
 
 @pytest.mark.parametrize("include", [False, True])

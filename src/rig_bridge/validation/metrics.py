@@ -16,7 +16,7 @@ __all__ = ["ChannelMetrics", "Peak", "channel_metrics", "find_detachments", "pea
 WINDOW_BEFORE_S = 0.10  # [s] analysis window before a detachment ...
 WINDOW_AFTER_S = 0.25  # [s] ... and after it: 0.35 s in all, as the paper's
 MIN_SPACING_S = 0.2  # [s] two detachments are at least this far apart
-RAMP_FIT_BAND = (0.2, 0.8)  # [1] part of the pull ramp (start to detachment force) fitted
+RAMP_FIT_BAND = (0.1, 0.9)  # [1] part of the pull ramp (start to detachment force) fitted
 MIN_RAMP_SAMPLES = 5  # [1] fewer samples on the ramp: no pull start from the load cell
 
 
@@ -86,12 +86,15 @@ def peak_in(t_s: np.ndarray, values: np.ndarray, start_s: float, stop_s: float) 
 
 
 def pull_start_from_load_cell(t_s: np.ndarray, load_N: np.ndarray, first_detachment_s: float,
-                              *, pull_start_N: float, lag_s: float = 0.0) -> float | None:
-    """Start [s] of the first force-controlled pull, from the load cell's ramp before the first
-    detachment: a straight line fitted to the ramp between 20 % and 80 % of the way from the
-    pull's start force to the detachment force, extrapolated back to ``pull_start_N``, less
-    the load cell's lag ``lag_s`` [s] (a first-order low-pass delays a ramp by its time
-    constant). A fit over many samples is insensitive to the noise. None without a ramp."""
+                              *, pull_start_N: float, pull_rate_N_per_s: float,
+                              lag_s: float = 0.0) -> float | None:
+    """Start [s] of the first force-controlled pull: where the sequence's ramp
+    (``pull_start_N`` + ``pull_rate_N_per_s`` (t - start)) lies on the load cell's ramp before
+    the first detachment, by least squares over the ramp between 10 % and 90 % of the way
+    from the start force to the detachment force (with the slope known, the mean of
+    t - (F - F0) / rate), less the load cell's lag ``lag_s`` [s] (a first-order low-pass
+    delays a ramp by its time constant). Averaging over the ramp's samples makes it
+    insensitive to the noise. None without a ramp."""
     before = np.isfinite(load_N) & (t_s < first_detachment_s)
     if before.sum() < MIN_RAMP_SAMPLES:
         return None
@@ -109,7 +112,5 @@ def pull_start_from_load_cell(t_s: np.ndarray, load_N: np.ndarray, first_detachm
     sel = sel[load_N[sel] < hi]
     if len(sel) < MIN_RAMP_SAMPLES:
         return None
-    slope, intercept = np.polyfit(t_s[sel], load_N[sel], 1)
-    if slope <= 0:
-        return None
-    return float((pull_start_N - intercept) / slope - lag_s)
+    starts = t_s[sel] - (load_N[sel] - pull_start_N) / pull_rate_N_per_s
+    return float(np.mean(starts) - lag_s)

@@ -18,7 +18,8 @@ topic lists a ``pull`` phase), else ``commands`` when it has actuator commands, 
 position control (lift, lower), a replayed force does not keep a model's pad on the recorded
 path (the pad in the air is unstable under a given force), so the recording's own test
 sequence is the faithful drive when there is one.
-Without a supply command topic the measured supply voltage drives the circuit.
+Without a supply command topic the measured supply voltage drives the circuit, through a
+running median (:func:`measured_drive`) that keeps its steps but not its noise.
 
 The simulated signals pass through the instruments' low-pass (``magbrake_sim.nodes.
 instruments``) before the comparison, with the bandwidths of ``instruments`` (a ROS parameter
@@ -53,6 +54,7 @@ __all__ = ["validate", "compare", "base_metrics", "write_outputs", "channels_of"
 
 DRIVES = ("auto", "commands", "sequence")
 INSTRUMENT_STEP_S = 1.0e-4  # [s] output interval of a run whose signals are low-passed
+DRIVE_MEDIAN_S = 0.05  # [s] running median of a measured supply voltage that drives the run
 VALIDATION_RTOL = 1.0e-6  # [1] integrator tolerance of the compared runs (see run_config)
 # simulated column (without the pad prefix) -> instrument channel
 _CHANNEL_OF_COLUMN = {"ammeter_current_A": "ammeter", "supply_voltage_V": "supply_voltage",
@@ -70,14 +72,14 @@ def drive_functions(rec: Recording, drive: str) -> tuple[str, Callable[[float], 
     if drive == "commands" and rec.actuator_t_s is None:
         raise ValidationError(f"{rec.path}: drive 'commands' needs actuator commands; the bag "
                               "has none (use --drive sequence).")
-    if rec.supply_command_t_s is not None:
+    if rec.supply_command_t_s is not None and rec.supply_command_V is not None:
         tv, v = rec.supply_command_t_s, rec.supply_command_V
     else:
         ok = np.isfinite(rec.supply_voltage_V)
         if not ok.any():
             raise ValidationError(f"{rec.path}: neither supply commands nor a measured supply "
                                   "voltage: nothing to drive the circuit with.")
-        tv, v = rec.t_s[ok], rec.supply_voltage_V[ok]
+        tv, v = rec.t_s[ok], measured_drive(rec.t_s[ok], rec.supply_voltage_V[ok])
 
     voltage = command_signal(tv, v)
     if drive == "sequence":
@@ -96,6 +98,20 @@ def drive_functions(rec: Recording, drive: str) -> tuple[str, Callable[[float], 
         return (1.0 - w) * fa[k - 1] + w * fa[k]
 
     return drive, voltage, force
+
+
+def measured_drive(t_s: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """A measured signal made fit to drive the simulation: a running median over
+    ``DRIVE_MEDIAN_S``, which keeps steps and ramps of the supply but not the instrument's
+    noise (a noisy voltage moves the emulated detachments and landings by tens of
+    microseconds, far above the current's noise on its steep flanks)."""
+    from scipy.ndimage import median_filter
+
+    if len(t_s) < 3:
+        return values
+    dt = float(np.median(np.diff(t_s)))
+    size = max(1, int(round(DRIVE_MEDIAN_S / dt))) | 1  # odd: centred
+    return median_filter(values, size=size, mode="nearest")
 
 
 def command_signal(t_s: np.ndarray, values: np.ndarray) -> Callable[[float], float]:
@@ -127,7 +143,8 @@ def pull_start(rec: Recording, cfg, specs) -> tuple[float | None, str]:
     bandwidth = {s.name: s.bandwidth_hz for s in specs}.get("load_cell", 0.0)
     lag = 1.0 / (2.0 * math.pi * bandwidth) if bandwidth > 0 else 0.0
     t = pull_start_from_load_cell(rec.t_s, rec.load_cell_N[:, pad], first,
-                                  pull_start_N=cfg.sequence.pull_start_N, lag_s=lag)
+                                  pull_start_N=cfg.sequence.pull_start_N,
+                                  pull_rate_N_per_s=cfg.sequence.pull_rate_N_per_s, lag_s=lag)
     if t is None or t < 0:
         return None, "none (steady-current criterion)"
     return t, f"load cell ramp, pad {pad + 1}"
@@ -325,8 +342,9 @@ def validate(
     if resolved == "sequence":
         rec = rec.from_sequence_start()
     if preroll_s > 0 and resolved != "commands":
-        raise ValidationError("--preroll needs the commands drive (the test sequence would "
-                              "start pulling during the settling run).")
+        raise ValidationError(f"--preroll needs the commands drive (--drive commands; the "
+                              f"drive here is {resolved}: the test sequence would start "
+                              "pulling during the settling run).")
     try:
         cfg = load_config(str(config) if config else None)
     except MagbrakeError as exc:

@@ -88,8 +88,9 @@ class _Reliable:
     """Flow control of one reliable publisher: every half queue, wait until its subscribers
     acknowledged everything (a keep-last queue would otherwise drop what they have not)."""
 
-    def __init__(self, pub: Any, topic: str, warn: Callable[[str], None]) -> None:
-        self.pub, self.topic, self.warn = pub, topic, warn
+    def __init__(self, pub: Any, topic: str, warn: Callable[[str], None],
+                 stopping: Callable[[], bool]) -> None:
+        self.pub, self.topic, self.warn, self.stopping = pub, topic, warn, stopping
         self.every = max(1, pub.qos_profile.depth // 2)
         self.left = self.every
         self.warned = False
@@ -98,15 +99,15 @@ class _Reliable:
         self.left -= 1
         if self.left <= 0:
             self.left = self.every
-            self.drain(lambda: False)
+            self.drain()
 
-    def drain(self, stopping: Callable[[], bool]) -> None:
-        """Wait until every subscriber acknowledged all sent, or ``stopping()``; warns once
+    def drain(self) -> None:
+        """Wait until every subscriber acknowledged all sent, or a stop request; warns once
         when that takes longer than ACK_TIMEOUT_S (a slow or stuck subscriber)."""
         waited_s = 0.0
         while not self.pub.wait_for_all_acked(Duration(seconds=ACK_STEP_S)):
             waited_s += ACK_STEP_S
-            if stopping():
+            if self.stopping():
                 return
             if waited_s >= ACK_TIMEOUT_S and not self.warned:
                 self.warned = True
@@ -187,7 +188,8 @@ class Player(Node):
                                                         qos)
             self.publishers_by_topic[name] = pub
             if qos.reliability == ReliabilityPolicy.RELIABLE:
-                self._reliable[name] = _Reliable(pub, name, self._warn)
+                self._reliable[name] = _Reliable(pub, name, self._warn,
+                                                 lambda: self._stopping)
         self.total = sum(bag_topics[t].count for t in self.selected)  # [messages] one pass
         self.clock_pub = (self.create_publisher(Clock, "/clock", QoSProfile(depth=10))
                           if self.clock_period_ns else None)
@@ -287,7 +289,7 @@ class Player(Node):
         try:
             self._loop()
             for flow in self._reliable.values():  # played: let reliable subscribers catch up
-                flow.drain(lambda: self._stopping)
+                flow.drain()
         except Exception as exc:  # a publish or read failed: say how far it got
             if not self._stopping and self.context.ok():
                 where = f"{self.published} of {self.total} messages" + (

@@ -3,6 +3,7 @@ complete reliable topics, bags of other tools (split, service events). The playe
 process of its own on the test's isolated ROS domain."""
 from __future__ import annotations
 
+import re
 import signal
 import time
 from pathlib import Path
@@ -270,3 +271,42 @@ def test_offered_qos_suits_every_recorded_publisher() -> None:
     two = to_rclpy_qos(_parse_qos(QOS_TWO, "test"))
     assert (two.reliability, two.durability, two.depth) == (
         ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.TRANSIENT_LOCAL, 2)
+
+
+_STALLED_SUBSCRIBER = """
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64
+rclpy.init()
+node = rclpy.create_node("stalled_subscriber")
+node.create_subscription(Float64, %r, lambda m: None,
+                         QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+print("subscribed", flush=True)
+rclpy.spin(node)
+"""
+
+
+def test_a_stop_ends_the_wait_for_a_stalled_reliable_subscriber(tmp_path, store, procs) -> None:
+    from magbrake_sim.nodes.topics import RELIABLE_COMMAND
+
+    bag = float_bag(tmp_path / "rel", store, 200_000, period_ns=10_000, qos=RELIABLE_COMMAND)
+    sub = procs.start("subscriber", "-c", _STALLED_SUBSCRIBER % TOPIC)
+    procs.wait_for_line(sub, "subscribed")
+    player = _play(procs, bag, "--rate", "10", "--clock", "0", "--wait-for-subscribers",
+                   str(MATCH_TIMEOUT_S))
+    deadline = time.monotonic() + MATCH_TIMEOUT_S
+    while not re.search(r"published [1-9]", procs.log(player)):  # matched and playing
+        assert time.monotonic() < deadline and player.poll() is None, procs.log(player)
+        time.sleep(0.05)
+    procs.send(sub, signal.SIGSTOP)  # it acknowledges nothing any more
+    try:
+        procs.wait_for_line(player, "waiting for its subscribers' acknowledgements")
+        asked = time.monotonic()
+        assert procs.stop(player, signal.SIGINT) == 0
+        # At once, not when DDS gives the stalled participant up (its lease, 20 s by default).
+        assert time.monotonic() - asked < 5.0
+    finally:
+        procs.send(sub, signal.SIGCONT)
+    log = procs.log(player)
+    assert "Traceback" not in log
+    assert int(log.split("published ")[-1].split()[0]) < 200_000

@@ -104,9 +104,9 @@ def test_graph_converges_to_the_stiff_in_process_simulator_as_the_tick_shrinks(g
                      "--out", str(tmp_path / "fine"), "--no-plot")
     graph.wait(proc, RUN_TIMEOUT_S)
     fine = _summary(tmp_path / "fine")
-    # The in-process simulator with its default (adaptive, stiff) method.
-    reference = simulate(cfg, duration_s=SHORT_RUN_S).summary
-    assert reference["method"] != "fixed"
+    # The in-process simulator's stiff adaptive method (PEAK_LAG_S was measured against it).
+    reference = simulate(cfg, duration_s=SHORT_RUN_S, method="stiff").summary
+    assert reference["method"] == "stiff"
     assert fine["peak_current_A"] == pytest.approx(reference["peak_current_A"], rel=REL_TOL)
     assert abs(fine["t_peak_current_s"] - reference["t_peak_current_s"]) <= max(2 * tick,
                                                                               PEAK_LAG_S)

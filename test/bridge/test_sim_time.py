@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rosproc import Processes, in_process_node, new_domain_id, ros_env, spin_until
 
 from rig_bridge.reader import open_bag
 from rig_bridge.validation import validate
+from rosproc import Processes, in_process_node, new_domain_id, ros_env, spin_until
 
 pytestmark = pytest.mark.ros
 REPO = Path(__file__).resolve().parents[2]

@@ -5,14 +5,22 @@ import json
 import os
 import secrets
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import IO, TYPE_CHECKING, Any, NamedTuple, Sequence
 
 import numpy as np
 
 if TYPE_CHECKING:
     from .simulate import SimulationResult
 
-__all__ = ["write_outputs", "write_csv", "write_json", "plot_runs"]
+__all__ = ["write_outputs", "write_csv", "write_json", "plot_runs", "RunData"]
+
+
+class RunData(NamedTuple):
+    """A run's columns and summary, what the writers read (the ROS graph's recorder has them
+    without a SimulationResult)."""
+
+    timeseries: dict[str, np.ndarray]
+    summary: dict[str, Any]
 
 
 def _atomic_write(path: Path, write, binary: bool = False) -> None:
@@ -61,10 +69,14 @@ def _jsonable(value):
 
 
 def write_json(path: Path, data: dict) -> None:
-    _atomic_write(path, lambda h: (json.dump(_jsonable(data), h, indent=2), h.write("\n")))
+    def dump(h: IO[str]) -> None:
+        json.dump(_jsonable(data), h, indent=2)
+        h.write("\n")
+
+    _atomic_write(path, dump)
 
 
-def plot_runs(path: Path, runs: Sequence["SimulationResult"], title: str = "") -> None:
+def plot_runs(path: Path, runs: Sequence["SimulationResult | RunData"], title: str = "") -> None:
     """Ammeter current, load-cell force and gap (pad 1) against time, one line per run."""
     import matplotlib
     matplotlib.use("Agg")
@@ -96,7 +108,8 @@ def plot_runs(path: Path, runs: Sequence["SimulationResult"], title: str = "") -
         plt.close(fig)
 
 
-def write_outputs(result: "SimulationResult", out_dir, *, plot: bool = True) -> dict[str, str]:
+def write_outputs(result: "SimulationResult | RunData", out_dir, *,
+                  plot: bool = True) -> dict[str, str]:
     out = Path(out_dir)
     paths = {"timeseries": out / "timeseries.csv", "summary": out / "summary.json"}
     write_csv(paths["timeseries"], result.timeseries)

@@ -85,7 +85,7 @@ def _message_type(name: str) -> type:
     return getattr(importlib.import_module(f"{package}.msg"), cls)
 
 
-def _plan(msg_type: type) -> _Step | None:
+def _plan(msg_type: type[Any]) -> _Step | None:
     """The decoding step of a message type, or None if a field type is not supported."""
     steps: list[tuple[str, _Step]] = []
     for name, kind in msg_type.get_fields_and_field_types().items():
@@ -121,7 +121,7 @@ def _plan(msg_type: type) -> _Step | None:
 class CdrReader:
     """Decodes serialised messages of one type into namespaces (see the module docstring)."""
 
-    def __init__(self, msg_type: type) -> None:
+    def __init__(self, msg_type: type[Any]) -> None:
         self.msg_type = msg_type
         self._decode = _plan(msg_type)
 
@@ -183,7 +183,7 @@ def _write_string_sequence(buf: bytearray, value: Any) -> None:
         _write_string(buf, text)
 
 
-def _write_plan(msg_type: type) -> _WriteStep | None:
+def _write_plan(msg_type: type[Any]) -> _WriteStep | None:
     """The writing step of a message type, or None if a field type is not supported."""
     steps: list[tuple[str, _WriteStep]] = []
     for name, kind in msg_type.get_fields_and_field_types().items():
@@ -220,7 +220,7 @@ class CdrWriter:
     that ``Publisher.publish`` accepts in place of a message: no message object to fill, no
     conversion of the arrays."""
 
-    def __init__(self, msg_type: type) -> None:
+    def __init__(self, msg_type: type[Any]) -> None:
         self.msg_type = msg_type
         plan = _write_plan(msg_type)
         if plan is None:
@@ -233,7 +233,7 @@ class CdrWriter:
         return bytes(buf)
 
 
-def blank(msg_type: type) -> SimpleNamespace:
+def blank(msg_type: type[Any]) -> SimpleNamespace:
     """A namespace with the fields of a default ``msg_type`` message (nested messages as
     namespaces too): what :class:`CdrWriter` takes, refilled without rclpy's setters."""
     default = msg_type()

@@ -19,7 +19,7 @@ from __future__ import annotations
 import array
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -431,7 +431,13 @@ class DiagnosticsReporter:
         self._pub.publish(msg)
 
 
-class _Participating:
+if TYPE_CHECKING:
+    _NodeBase = Node  # the mixin is always combined with a Node (Participant and the lifecycle one)
+else:
+    _NodeBase = object
+
+
+class _Participating(_NodeBase):
     """Base of the nodes that take part in the lockstep exchange.
 
     Subclasses call :meth:`add_input` for each per-tick input, implement :meth:`ready` and
@@ -440,8 +446,8 @@ class _Participating:
     """
 
     def __init__(self, name: str, **kwargs: Any) -> None:
-        super().__init__(name, **kwargs)  # type: ignore[call-arg]
-        use_sim_time(self)  # type: ignore[arg-type]
+        super().__init__(name, **kwargs)
+        use_sim_time(self)
         self.opened_tick = -1  # newest tick the clock opened
         self.done_tick = -1  # newest tick this node completed
         self.window = 1  # largest number of ticks one Tick message opened

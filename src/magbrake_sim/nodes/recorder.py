@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 import time
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -66,7 +65,8 @@ class RecorderNode(Participant):
         self.interval_ns = int(round(cfg.simulation.output_interval_s * 1e9))
         self.next_ns = 0
         self.rows: list[tuple[int, np.ndarray]] = []  # (tick, row) on the output grid
-        self.recent: dict[int, tuple[np.ndarray, float]] = {}  # tick -> (row, wall time)
+        # tick -> (row, wall time [s], energy terms [J], magnetic energy [J])
+        self.recent: dict[int, tuple[np.ndarray, float, np.ndarray, float]] = {}
         self.model = ""
         self.peaks: list[tuple[int, float, float, float]] = []  # tick, t, ammeter, load cell 1
         self.sequence_status: SequenceStatus | None = None
@@ -265,7 +265,6 @@ class RecorderNode(Participant):
 
     def write(self, out_dir: str, *, plot: bool = True, final_tick: int | None = None,
               extra: dict[str, Any] | None = None) -> dict[str, str]:
-        from ..outputs import write_outputs
+        from ..outputs import RunData, write_outputs
         summary = {**self.summary(final_tick), **(extra or {})}
-        return write_outputs(SimpleNamespace(timeseries=self.timeseries(final_tick),
-                                             summary=summary), out_dir, plot=plot)
+        return write_outputs(RunData(self.timeseries(final_tick), summary), out_dir, plot=plot)

@@ -8,8 +8,9 @@ steps), an embedded third-order error estimate, first-same-as-last (two right-ha
 step) and a C1-accurate dense output. ∂f/∂t, which unlike the Jacobian is renewed at every
 step (the forcing moves with t, and a stale ∂f/∂t doubles the steps), is exact and costs no
 right-hand side: only the supply set-point and the actuator law depend on t.
-Per step it solves three linear systems with W = I − h d J, d = 1/(2 + √2). The Jacobian is the per-pad block (14 × 14: current,
-temperature, 12 mechanical states) by finite differences, every pad at once, plus the only
+Per step it solves three linear systems with W = I − h d J, d = 1/(2 + √2). The Jacobian is
+the per-pad block (14 × 14: current, temperature, 12 mechanical states) by finite
+differences, every pad at once, plus the only
 coupling between pads, the rank-1 common-resistance term −R_c/L_k of the parallel circuit,
 handled exactly by Sherman–Morrison: the cost is linear in the number of distinct pads
 (identical pads in parallel are integrated once with their multiplicity: _PadGroups).
@@ -63,8 +64,9 @@ _MAX_STEPS_PER_CALL = 200000
 _REJECTION_JACOBIAN_AGE = 4  # accepted steps before a rejection refreshes the Jacobian
 _CHAINED_TRANSITIONS = 8  # sequence transitions applied at one instant, at most
 _JACOBIAN_MAX_AGE = 40  # accepted steps before a fresh Jacobian (it is a W-method: any J works)
-_EM_CODES = {MagneticCircuitModel: (0, "magnetic_circuit"), LumpedModel: (1, "lumped"),
-             TableModel: (2, "table")}
+_EM_CODES: dict[type, tuple[int, str]] = {
+    MagneticCircuitModel: (0, "magnetic_circuit"), LumpedModel: (1, "lumped"),
+    TableModel: (2, "table")}
 _FLUX_MAP_CODE = 3  # FluxMapModel (its class lives in the FEM package, see compiled_em)
 # Statuses of a compiled segment.
 _REACHED, _EVENT, _CONTINUE = 0, 1, 2
@@ -108,11 +110,11 @@ def _em(code, current, pose, params, tables, guess, out):
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _g(n, k, l):
-    """Global index of pad k's local state l in Rig's packed layout (parallel: m = n)."""
-    if l < 2:
-        return l * n + k
-    return 2 * n + 3 * n * ((l - 2) // 3) + 3 * k + (l - 2) % 3
+def _g(n, k, ls):
+    """Global index of pad k's local state ls in Rig's packed layout (parallel: m = n)."""
+    if ls < 2:
+        return ls * n + k
+    return 2 * n + 3 * n * ((ls - 2) // 3) + 3 * k + (ls - 2) % 3
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
@@ -217,8 +219,8 @@ def _index_map(n):
     """Global index of every pad's local states (see _g), looked up in the solves."""
     index = np.empty((n, _NL), np.int64)
     for k in range(n):
-        for l in range(_NL):
-            index[k, l] = _g(n, k, l)
+        for ls in range(_NL):
+            index[k, ls] = _g(n, k, ls)
     return index
 
 
@@ -279,8 +281,8 @@ def _block_solve(lu, piv, index, b, local):
     n = lu.shape[0]
     x = local[_NL:]
     for k in range(n):
-        for l in range(_NL):
-            local[l] = b[index[k, l]]
+        for ls in range(_NL):
+            local[ls] = b[index[k, ls]]
         for a in range(8):
             v = local[_reduced(a)]
             for q in range(6):
@@ -370,8 +372,8 @@ def _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power
     thermal = False
     for k in range(n):
         thermal = thermal or model[15][k]
-    for l in range(_NL):
-        if l == 1 and not thermal:
+    for ls in range(_NL):
+        if ls == 1 and not thermal:
             # No pad heats: the temperatures are constants (their rows of J and of every
             # right-hand side of W's solves are zero), so their column never acts.
             for k in range(n):
@@ -380,16 +382,16 @@ def _jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power
             continue
         _copy1(scratch, y)
         for k in range(n):
-            i = _g(n, k, l)
+            i = _g(n, k, ls)
             step = eps * max(abs(y[i]), atol[i] * 1e3)
             scratch[i] = y[i] + step
         _rhs(t, scratch, supply, model, ws, fs, power)
         stats[_ST_RHS] += 1
         for k in range(n):
-            i = _g(n, k, l)
+            i = _g(n, k, ls)
             step = scratch[i] - y[i]  # the representable step
             for r in range(_NL):
-                jac[k, r, l] = (fs[_g(n, k, r)] - f0[_g(n, k, r)]) / step
+                jac[k, r, ls] = (fs[_g(n, k, r)] - f0[_g(n, k, r)]) / step
     slope = sc[0] + foldback(0.0, supply, sc[1])[1]
     # Base evaluation again: leaves ws (inductance, warm start) at (t, y).
     _rhs(t, y, np.nan, model, ws, f0, power)
@@ -650,8 +652,8 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
     multiplicity = model[16]
     state_weight = np.empty(m)
     for k in range(n):
-        for l in range(_NL):
-            state_weight[index[k, l]] = multiplicity[k]
+        for ls in range(_NL):
+            state_weight[index[k, ls]] = multiplicity[k]
     weight_total = 0.0
     for i in range(m):
         weight_total += state_weight[i]
@@ -775,8 +777,9 @@ def _segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_t
         if c1 != c2:
             s_max = (c1 - 2.0 * _D * c2) / (2.0 * (c1 - c2))
             if 0.0 < s_max < 1.0:
-                inside = supply0 + h * ((s_max - s_max * s_max) * c1
-                                        + (s_max * s_max - 2.0 * _D * s_max) * c2) / (1.0 - 2.0 * _D)
+                inside = (supply0
+                          + h * ((s_max - s_max * s_max) * c1
+                                 + (s_max * s_max - 2.0 * _D * s_max) * c2) / (1.0 - 2.0 * _D))
                 if inside > peaks[0]:
                     peaks[0], peaks[1] = inside, t + s_max * h
         if ws[10][0] > peaks[2]:
@@ -905,7 +908,8 @@ def _model_tuple(rig, em: tuple[int, np.ndarray, np.ndarray]):
     # table, 13-14 supply profile, 15 thermal flags, 16 multiplicity (pads per entry, see
     # _PadGroups).
     return (code, params, tables, np.ascontiguousarray(mech.com_offset, float),
-            np.ascontiguousarray(mech.contact_points, float), np.ascontiguousarray(mech.mass, float),
+            np.ascontiguousarray(mech.contact_points, float),
+            np.ascontiguousarray(mech.mass, float),
             np.ascontiguousarray(mech.gravity, float),
             np.ascontiguousarray(mech.generalized_mass, float), circ,
             seq.actuator_columns(), sc, np.ascontiguousarray(mech.friction_speed, float),

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import difflib
 import warnings
+from itertools import pairwise
 from pathlib import Path
 from typing import Annotated, Any, Literal, Optional
 
@@ -153,7 +154,7 @@ class SupplyConfig(Strict):
             if not self.steps:
                 raise ValueError("profile 'steps' expects a non-empty 'steps' list")
             times = [s.t_s for s in self.steps]
-            if any(b <= a for a, b in zip(times, times[1:])):
+            if any(b <= a for a, b in pairwise(times)):
                 raise ValueError(f"expected step times strictly increasing, found {times}")
         if self.profile == "ramp" and self.ramp_end_s <= self.ramp_start_s:
             raise ValueError(f"expected ramp_end_s > ramp_start_s, found {self.ramp_end_s} <= "
@@ -293,7 +294,7 @@ class FrictionConfig(Strict):
                              f"speeds and {len(f)} coefficients")
         if s[0] != 0.0 or f[0] != 0.0:
             raise ValueError("expected the table to start at (0, 0): no friction without sliding")
-        if any(b <= a for a, b in zip(s, s[1:])):
+        if any(b <= a for a, b in pairwise(s)):
             raise ValueError(f"expected sliding_speed_m_s strictly increasing, found {s}")
         if any(c < 0 for c in f):
             raise ValueError(f"expected coefficients >= 0, found {f}")

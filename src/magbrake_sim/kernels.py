@@ -200,9 +200,12 @@ def semi_implicit_step(dt, position, angles, velocity, omega, arms, point_veloci
             u[3 + i] = omega[p, i]
         for c in range(k):
             ax, ay, az = arms[p, c, 0], arms[p, c, 1], arms[p, c, 2]
-            jn[c, 0], jn[c, 1], jn[c, 2], jn[c, 3], jn[c, 4], jn[c, 5] = 0.0, -1.0, 0.0, az, 0.0, -ax
-            jx[c, 0], jx[c, 1], jx[c, 2], jx[c, 3], jx[c, 4], jx[c, 5] = 1.0, 0.0, 0.0, 0.0, az, -ay
-            jz[c, 0], jz[c, 1], jz[c, 2], jz[c, 3], jz[c, 4], jz[c, 5] = 0.0, 0.0, 1.0, ay, -ax, 0.0
+            jn[c, 0], jn[c, 1], jn[c, 2] = 0.0, -1.0, 0.0
+            jn[c, 3], jn[c, 4], jn[c, 5] = az, 0.0, -ax
+            jx[c, 0], jx[c, 1], jx[c, 2] = 1.0, 0.0, 0.0
+            jx[c, 3], jx[c, 4], jx[c, 5] = 0.0, az, -ay
+            jz[c, 0], jz[c, 1], jz[c, 2] = 0.0, 0.0, 1.0
+            jz[c, 3], jz[c, 4], jz[c, 5] = ay, -ax, 0.0
             penetration[c] = -(position[p, 1] + ay)
             rate = 0.0
             for i in range(6):

@@ -46,7 +46,8 @@ def _bh_scalar(b: float, nodes_b, nodes_h, slopes, energy_at_nodes):
     m0, m1 = slopes[k] * step, slopes[k + 1] * step
     t2 = t * t
     t3 = t2 * t
-    h = (2 * t3 - 3 * t2 + 1) * h0 + (t3 - 2 * t2 + t) * m0 + (-2 * t3 + 3 * t2) * h1 + (t3 - t2) * m1
+    h = ((2 * t3 - 3 * t2 + 1) * h0 + (t3 - 2 * t2 + t) * m0
+         + (-2 * t3 + 3 * t2) * h1 + (t3 - t2) * m1)
     dh = ((6 * t2 - 6 * t) * h0 + (3 * t2 - 4 * t + 1) * m0 + (-6 * t2 + 6 * t) * h1
           + (3 * t2 - 2 * t) * m1) / step
     t4 = t2 * t2
@@ -98,7 +99,8 @@ class BHCurve:
                 k = int(bad[0])
                 raise ConfigError(
                     f"{where}: expected {label} strictly increasing, found {label}[{k + 1}] = "
-                    f"{v[k + 1]} after {label}[{k}] = {v[k]} (line {k + 3} of a file with a header)")
+                    f"{v[k + 1]} after {label}[{k}] = {v[k]} (line {k + 3} of a file with a "
+                    "header)")
         # Monotone C1 slopes of H(B) (PCHIP); the end slope continues into the μ0 extension when
         # that keeps the last interval monotone (Fritsch-Carlson bound 3 × secant).
         slopes = PchipInterpolator(b, h).derivative()(b)

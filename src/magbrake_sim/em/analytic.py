@@ -114,7 +114,8 @@ def _table_scalar(gap_m, nodes, values, slopes):
     t2 = t * t
     t3 = t2 * t
     y0, y1, m0, m1 = values[k], values[k + 1], slopes[k] * step, slopes[k + 1] * step
-    value = (2 * t3 - 3 * t2 + 1) * y0 + (t3 - 2 * t2 + t) * m0 + (-2 * t3 + 3 * t2) * y1 + (t3 - t2) * m1
+    value = ((2 * t3 - 3 * t2 + 1) * y0 + (t3 - 2 * t2 + t) * m0
+             + (-2 * t3 + 3 * t2) * y1 + (t3 - t2) * m1)
     slope = ((6 * t2 - 6 * t) * y0 + (3 * t2 - 4 * t + 1) * m0 + (-6 * t2 + 6 * t) * y1
              + (3 * t2 - 2 * t) * m1) / step
     if gap_m < nodes[0]:
@@ -146,7 +147,13 @@ def table_packed(current, pose, params, tables, guess, out):
 class InductanceModel(ElectromagneticModel):
     """Shared evaluation of every L(y) model; subclasses supply ``inductance(gap)``."""
 
+    _packed: tuple[np.ndarray, np.ndarray] | None = None  # packed(), once evaluated through it
+
     def inductance(self, gap_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def packed(self) -> tuple[np.ndarray, np.ndarray]:
+        """(parameters, tables) of the model's compiled kernel, for the models that have one."""
         raise NotImplementedError
 
     def force_y(self, current_A: np.ndarray, gap_m: np.ndarray, dl_dy: np.ndarray) -> np.ndarray:
@@ -223,7 +230,7 @@ class LumpedModel(InductanceModel):
         self.mu_r = float(relative_permeability)
         self.alpha = float(alpha)
         self.dispersed_gap = float(dispersed_gap_m)
-        self._packed: tuple[np.ndarray, np.ndarray] | None = None
+        self._packed = None
 
     def evaluate(self, current_A, pose) -> MagneticState:
         return self._evaluate_packed(lumped_packed, current_A, pose)
@@ -272,7 +279,7 @@ class TableModel(InductanceModel):
         self.slope_table = PchipInterpolator(self.gap_table, self.inductance_table).derivative()(
             self.gap_table)
         self.scale = np.broadcast_to(np.asarray(scale, float), (pads,)).copy()
-        self._packed: tuple[np.ndarray, np.ndarray] | None = None
+        self._packed = None
 
     def evaluate(self, current_A, pose) -> MagneticState:
         return self._evaluate_packed(table_packed, current_A, pose)

@@ -139,11 +139,14 @@ def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width,
         dh_rail = 0.0
         w_rail = 0.0
         phi_c = 0.0
-        for it in range(_NEWTON_MAX_ITERATIONS):
-            h_rail, dh_rail, w_rail = _bh_scalar(phi / rail_area[p], rail_b, rail_h, rail_s, rail_w)
+        # it, after the loop: the last iteration's index (out[p, 16] counts iterations)
+        for it in range(_NEWTON_MAX_ITERATIONS):  # noqa: B007
+            h_rail, dh_rail, w_rail = _bh_scalar(phi / rail_area[p], rail_b, rail_h, rail_s,
+                                                 rail_w)
             u_outer = phi * r_gap + h_rail * rail_length[p]
             phi_c = phi + leakage[p] * u_outer
-            h_core, dh_core, w_core = _bh_scalar(phi_c / core_area[p], core_b, core_h, core_s, core_w)
+            h_core, dh_core, w_core = _bh_scalar(phi_c / core_area[p], core_b, core_h, core_s,
+                                                 core_w)
             residual = h_core * core_length[p] + u_outer - mmf
             du_outer = r_gap + dh_rail * rail_length[p] / rail_area[p]
             dphi_c = 1.0 + leakage[p] * du_outer
@@ -207,10 +210,10 @@ def circuit_packed(current, pose, params, tables, guess, out):
     _circuit_kernel(current, pose, params[:, 0], params[:, 1], params[:, 2], params[:, 3],
                     params[:, 4], params[0, 10], params[:, 5], params[:, 6], params[:, 7],
                     params[:, 8], params[:, 9],
-                    tables[c0:c0 + nc], tables[c0 + nc:c0 + 2 * nc], tables[c0 + 2 * nc:c0 + 3 * nc],
-                    tables[c0 + 3 * nc:c0 + 4 * nc],
-                    tables[r0:r0 + nr], tables[r0 + nr:r0 + 2 * nr], tables[r0 + 2 * nr:r0 + 3 * nr],
-                    tables[r0 + 3 * nr:r0 + 4 * nr], guess, out)
+                    tables[c0:c0 + nc], tables[c0 + nc:c0 + 2 * nc],
+                    tables[c0 + 2 * nc:c0 + 3 * nc], tables[c0 + 3 * nc:c0 + 4 * nc],
+                    tables[r0:r0 + nr], tables[r0 + nr:r0 + 2 * nr],
+                    tables[r0 + 2 * nr:r0 + 3 * nr], tables[r0 + 3 * nr:r0 + 4 * nr], guess, out)
 
 
 def state_from_packed(out: np.ndarray, stats: dict[str, Any] | None = None) -> MagneticState:

@@ -103,7 +103,7 @@ class _ModelNames(Sequence):
     """``MODEL_NAMES``: a read-only, live view of :func:`model_names` (``in``, iteration,
     ``len``, indexing and ``", ".join`` see the models registered since)."""
 
-    def __getitem__(self, index):  # type: ignore[override]
+    def __getitem__(self, index):
         return model_names()[index]
 
     def __len__(self) -> int:

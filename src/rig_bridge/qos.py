@@ -29,6 +29,7 @@ __all__ = ["to_bag_qos", "to_rclpy_qos", "subscription_qos", "RECORD_DEPTH"]
 RECORD_DEPTH = 10_000  # [messages] subscriber queue: 0.33 s of 30 kHz, absorbs write stalls
 _INFINITE_NS = 0x7FFF_FFFF_FFFF_FFFF  # rmw's RMW_DURATION_INFINITE
 _E = TypeVar("_E", bound=Enum)
+_D = TypeVar("_D")
 
 
 def _time(d: Duration) -> QosTime:
@@ -38,7 +39,7 @@ def _time(d: Duration) -> QosTime:
     return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
 
 
-def _by_name(enum: type[_E], value: object, default: _E) -> _E:
+def _by_name(enum: type[_E], value: object, default: _D) -> _E | _D:
     name = getattr(value, "name", str(value)).upper()
     return enum.__members__.get(name, default)
 
@@ -66,9 +67,9 @@ def to_rclpy_qos(recorded: Sequence[Qos], *, default_depth: int = 10) -> QoSProf
     if not recorded:
         return QoSProfile(depth=default_depth)
 
-    def all_are(enum: type, field: str, value: object) -> bool:
-        unsaid = (enum.UNKNOWN, enum.SYSTEM_DEFAULT)
-        policies = [_by_name(enum, getattr(q, field), enum.UNKNOWN) for q in recorded]
+    def all_are(enum: type[_E], field: str, value: _E) -> bool:
+        unsaid = (enum["UNKNOWN"], enum["SYSTEM_DEFAULT"])
+        policies = [_by_name(enum, getattr(q, field), enum["UNKNOWN"]) for q in recorded]
         return all(p == value or p in unsaid for p in policies)
 
     reliable = all_are(ReliabilityPolicy, "reliability", ReliabilityPolicy.RELIABLE)

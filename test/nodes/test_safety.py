@@ -237,3 +237,34 @@ def test_a_killed_participant_is_named_and_the_run_faults_in_its_safe_state(grap
     stamp_s = diag["clock"]["stamp_ns"] * 1e-9
     assert stamp_s == pytest.approx(status["msg"].tick * status["msg"].dt_s, abs=0.5)
     assert float(diag["clock"]["wall_time_s"]) > 1e9
+
+
+@pytest.mark.slow
+def test_a_restarted_participant_cannot_rejoin_and_faults_the_run_at_once(graph, probe,
+                                                                           tmp_path):
+    """A participant restarted during a run starts again at tick 0 (its state is gone): the
+    clock says so and faults the run at once instead of waiting for the timeout, and the
+    restarted supply circuit goes to its safe state on the fault."""
+    from magbrake_msgs.msg import ClockStatus
+    from magbrake_sim.nodes.topics import CLOCK_STATUS
+
+    timeout_s = 60.0  # far beyond the test: the fault must come from the restart
+    status = latest(probe, ClockStatus, CLOCK_STATUS)
+    diag = diagnostics(probe)
+    run = params_file(tmp_path, "run.params.yaml", clock={
+        "end_time_s": 100.0, "participant_timeout_s": timeout_s})
+    procs = start_nodes(graph, run)
+    probe.spin_until(lambda: status["msg"] is not None and status["msg"].tick > 100,
+                     DEADLINE_S * 2, "the separate-process graph ticking")
+    os.killpg(procs["supply_circuit"].pid, signal.SIGKILL)
+    procs["supply_circuit"].wait()
+    restarted = start_nodes(graph, run, names=["supply_circuit"])["supply_circuit"]
+    started = time.monotonic()
+    probe.spin_until(lambda: status["msg"].state == ClockStatus.STATE_FAULT, DEADLINE_S,
+                     "the clock's fault")
+    assert time.monotonic() - started < timeout_s
+    assert "supply_circuit restarted" in status["msg"].fault, status["msg"].fault
+    probe.spin_until(lambda: diag.get("supply_circuit", {}).get("clock_fault") and
+                     diag["supply_circuit"]["armed"] == "False", DEADLINE_S,
+                     "the restarted supply circuit de-energised on the fault")
+    assert "de-energised" in graph.log(restarted)

@@ -10,7 +10,7 @@ import pytest
 from bridge_helpers import READINGS, readings
 from rig_bridge.reader import open_bag
 from rig_bridge.recover import recover
-from rig_bridge.topics import SUPPLY_COMMAND
+from rig_bridge.topics import INSTRUMENTS, SUPPLY_COMMAND
 from rig_bridge.writer import BagWriter
 from rosproc import MATCH_TIMEOUT_S, Processes, in_process_node, new_domain_id, ros_env, spin_until
 
@@ -50,7 +50,8 @@ def test_recorder_keeps_every_message_at_full_rate_and_sigint_finalises(tmp_path
     with open_bag(out) as bag:
         topics = {t.name: t for t in bag.topics()}
         assert {name: t.count for name, t in topics.items()} == published
-        assert topics[READINGS].qos[0].reliability.name == "BEST_EFFORT"  # as offered
+        offered = INSTRUMENTS.qos.reliability.upper()  # the rig's readings' QoS
+        assert topics[READINGS].qos[0].reliability.name == offered  # as offered
         assert topics[SUPPLY_COMMAND.name].qos[0].reliability.name == "RELIABLE"
         seqs = [bag.deserialize(raw, c.msgtype).sequence
                 for c, _, raw in bag.messages(topics=[READINGS])]
@@ -175,7 +176,8 @@ def test_player_services_remap_qos_and_clock(small_bag, procs, listener_factory)
                and listener.node.count_publishers(SUPPLY_COMMAND.name) > 0,
                what="player's publishers")
     infos = listener.node.get_publishers_info_by_topic(remapped)
-    assert infos[0].qos_profile.reliability.name == "BEST_EFFORT"  # QoS as recorded
+    recorded = INSTRUMENTS.qos.reliability.upper()  # what small_bag was written with
+    assert infos[0].qos_profile.reliability.name == recorded  # QoS as recorded
     cmd_infos = listener.node.get_publishers_info_by_topic(SUPPLY_COMMAND.name)
     assert cmd_infos[0].qos_profile.reliability.name == "RELIABLE"
     spin_until(listener.executor, lambda: listener.node.count_subscribers(remapped) > 0,

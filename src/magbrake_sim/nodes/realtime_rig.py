@@ -37,15 +37,31 @@ from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
-from magbrake_msgs.msg import (ActuatorCommand, CircuitState, ClockStatus, InstrumentReadings,
-                               MagneticState, PadState, SequenceStatus, SupplyCommand)
+from magbrake_msgs.msg import (
+    ActuatorCommand,
+    CircuitState,
+    ClockStatus,
+    InstrumentReadings,
+    MagneticState,
+    PadState,
+    SequenceStatus,
+    SupplyCommand,
+)
 from magbrake_msgs.srv import Step
 
 from ..rig import Rig, RigState
 from .cdr import CdrWriter, blank
 from .commands import CommandGate, Watchdog
-from .common import (STEADY, ParamSpec, RuntimeStats, declare, load_rig_config, set_stamp,
-                     stamp_of, time_ns_of)
+from .common import (
+    STEADY,
+    ParamSpec,
+    RuntimeStats,
+    declare,
+    load_rig_config,
+    set_stamp,
+    stamp_of,
+    time_ns_of,
+)
 from .em_solver import to_msg as magnetic_msg
 from .instruments import Acquisition, Channel
 from .messages import TFMessage, fill_circuit_state, fill_pad_state, sequence_status, transforms
@@ -53,9 +69,24 @@ from .qos import qos_of
 from .rig_sensors import CHANNELS
 from .rig_sensors import PARAMS as INSTRUMENT_PARAMS
 from .schedule import OVERRUN_POLICIES, LatencyHistogram, TickSchedule
-from .topics import (ACTUATOR_COMMAND, CIRCUIT_STATE, CLOCK, CLOCK_STATUS, DIAGNOSTICS,
-                     INSTRUMENT_READINGS, MAGNETIC_STATE, PAD_STATE, RAIL_FRAME, SEQUENCE_STATUS,
-                     SRV_PAUSE, SRV_RESUME, SRV_START, SRV_STEP, SUPPLY_COMMAND, TF)
+from .topics import (
+    ACTUATOR_COMMAND,
+    CIRCUIT_STATE,
+    CLOCK,
+    CLOCK_STATUS,
+    DIAGNOSTICS,
+    INSTRUMENT_READINGS,
+    MAGNETIC_STATE,
+    PAD_STATE,
+    RAIL_FRAME,
+    SEQUENCE_STATUS,
+    SRV_PAUSE,
+    SRV_RESUME,
+    SRV_START,
+    SRV_STEP,
+    SUPPLY_COMMAND,
+    TF,
+)
 
 __all__ = ["RealtimeRigNode", "main", "PARAMS", "NODE_NAME"]
 
@@ -666,8 +697,14 @@ class RealtimeRigNode(LifecycleNode):
 
 def main(args: list[str] | None = None) -> None:
     """Run the node until Ctrl-C / SIGTERM, then leave the supply de-energised and exit 0."""
-    from .common import (SHUTDOWN, freeze_heap, init_without_signal_handlers, make_executor,
-                         single_thread_blas, spin_until_shutdown)
+    from .common import (
+        SHUTDOWN,
+        freeze_heap,
+        init_without_signal_handlers,
+        make_executor,
+        single_thread_blas,
+        spin_until_shutdown,
+    )
 
     with init_without_signal_handlers(args):
         single_thread_blas()

@@ -106,8 +106,8 @@ class CommandInput:
     whenever a parameter is set. The command in force falls back to the safe one when the
     watchdog trips (real time, latest mode) or the clock faults."""
 
-    def __init__(self, node: Participant, gate: CommandGate, params: dict[str, Any],
-                 values_of: Any, key: str,
+    def __init__(self, node: Participant | LifecycleParticipant, gate: CommandGate,
+                 params: dict[str, Any], values_of: Any, key: str,
                  limits: Callable[[dict[str, Any]], tuple[float, float]],
                  safe: Callable[[], np.ndarray]) -> None:
         self.node, self.gate, self.p, self.values_of, self.key = node, gate, params, values_of, key

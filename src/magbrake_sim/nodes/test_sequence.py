@@ -61,7 +61,7 @@ class TestSequenceNode(Participant):
         self.profile = SupplyProfile.from_config(cfg)
         self.enabled = bool(self.p["enabled"])
         self.previous_current_A = 0.0
-        self._reported = (None, -1)
+        self._reported: tuple[str | None, int] = (None, -1)  # (phase, detachments) published
         self.add_input("circuit", CircuitState, CIRCUIT_STATE)
         self.add_input("pads", PadState, PAD_STATE)
         self.supply_pub = self.create_publisher(SupplyCommand, SUPPLY_COMMAND.name,

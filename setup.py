@@ -36,7 +36,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", glob("config/*.yaml") + glob("config/*.csv") + glob("config/*.json")),
+        (f"share/{PACKAGE}/config",
+         glob("config/*.yaml") + glob("config/*.csv") + glob("config/*.json")),
     ],
     install_requires=["numpy", "scipy", "pyyaml", "pydantic", "matplotlib", "numba"],
     zip_safe=False,

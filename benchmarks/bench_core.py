@@ -6,9 +6,10 @@ window around a detachment, per EM model and integrator, and its growth with pad
         [--baseline-src DIR]
 
 ``--baseline-src DIR`` (DIR/src/magbrake_sim and DIR/config, e.g. from ``git archive REV
-src/magbrake_sim config | tar -x -C DIR``) also runs every case on that older source tree, imported as the package
-``magbrake_baseline``, alternating with the current one in this process (method names get a
-``@baseline`` suffix): speed-ups are measured side by side, not across runs.
+src/magbrake_sim config | tar -x -C DIR``) also runs every case on that older source tree,
+imported as the package ``magbrake_baseline``, alternating with the current one in this
+process (method names get a ``@baseline`` suffix): speed-ups are measured side by side, not
+across runs.
 
 Each case: the rig is first settled in contact at steady current (not timed), then the timed
 run starts a force ramp that detaches every pad about 0.1 s into the 0.35 s window (ramp from
@@ -32,6 +33,7 @@ import argparse
 import importlib
 import platform
 import time
+from itertools import pairwise
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -183,7 +185,7 @@ def _scaling(rows) -> dict[tuple[str, str], list[tuple[int, int, float]]]:
     for key, points in by_case.items():
         points.sort()
         out[key] = [(a, b, float(np.log(wb / wa) / np.log(b / a)))
-                    for (a, wa), (b, wb) in zip(points, points[1:])]
+                    for (a, wa), (b, wb) in pairwise(points)]
     return {k: v for k, v in out.items() if v}
 
 

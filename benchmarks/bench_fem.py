@@ -87,7 +87,7 @@ def section_growth(min_sizes: list[float]) -> None:
         print(f"| {ms} | {r['cells']} | {r['dofs']} | {r['newton']} | {r['setup_s']:.2f} | "
               f"{r['solve_s']:.2f} | {fac.factor_time_s:.2f} | {r['force_N']:.1f} | "
               f"{r['psi_Wb']:.5f} |", flush=True)
-    n, ts, tf, tsu = (np.array(c) for c in zip(*rows))
+    n, ts, tf, tsu = (np.array(c) for c in zip(*rows, strict=True))
     print(f"fitted exponents (time ∝ DOFs^k): nonlinear solve k = "
           f"{np.polyfit(np.log(n), np.log(ts), 1)[0]:.2f}, one factorisation k = "
           f"{np.polyfit(np.log(n), np.log(tf), 1)[0]:.2f}, setup k = "
@@ -221,7 +221,7 @@ def section_in_loop(p: PadGeometry, dt_s: float, label: str, configs, repeats: i
     best, best_cpu, runs = {}, {}, {}
     keys = [f"{name} {options or ''}".strip() for name, _, options in configs]
     for _ in range(repeats):
-        for key, (name, cls, options) in zip(keys, configs):
+        for key, (_, cls, options) in zip(keys, configs, strict=True):
             wall, model, out = run_window(cls, p, dt_s, trajectory, **options)
             if key not in best or wall < best[key]:
                 best[key] = wall

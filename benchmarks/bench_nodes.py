@@ -34,8 +34,8 @@ rclpy deserialises (what a subscription's conversion does) or, to a raw subscrip
 bytes themselves, one callback at a time;
 Ticks open 8 ticks at a time, as the clock does. CPU time per tick is the thread time of the
 callbacks, by the node whose callback ran (its publications included, the bus's own
-serialisation excluded). With ``--baseline-src`` the same bus drives the other tree's nodes, alternating, and
-the final circuit currents of both are compared (the bus is deterministic).
+serialisation excluded). With ``--baseline-src`` the same bus drives the other tree's nodes,
+alternating, and the final circuit currents of both are compared (the bus is deterministic).
 """
 from __future__ import annotations
 
@@ -324,7 +324,8 @@ def own_work(config: Path, rounds: int, baseline_src: Path | None) -> None:
         print(f"{name:9s} median {per_tick[len(per_tick) // 2]:.1f} µs/tick "
               f"(range {per_tick[0]:.1f}-{per_tick[-1]:.1f})")
     if "baseline" in runs:
-        same = runs["now"][0]["final_branch_currents"] == runs["baseline"][0]["final_branch_currents"]
+        same = (runs["now"][0]["final_branch_currents"]
+                == runs["baseline"][0]["final_branch_currents"])
         print(f"final circuit currents identical to the baseline's: {same}")
 
 
@@ -413,7 +414,8 @@ def _missing(res: dict) -> str:
     if "ticks_per_s" in res:
         return ""
     if res.get("timed_out"):
-        return "  (no figure: timed out, stopped with SIGINT; the clock's status says who it waited for)"
+        return ("  (no figure: timed out, stopped with SIGINT; the clock's status says who it "
+                "waited for)")
     return f"  (no figure: exit code {res['returncode']}, start or end not seen)"
 
 

@@ -288,7 +288,7 @@ class _McapFile:
         counts = s.statistics.channel_message_counts
         self.chunks = sorted(s.chunk_indexes, key=lambda c: (c.message_start_time,
                                                              c.chunk_start_offset))
-        self.chunk_compression = {c.compression or "none" for c in self.chunks}
+        self.chunk_compression: set[str] = {c.compression or "none" for c in self.chunks}
         self.start_ns = s.statistics.message_start_time
         self.end_ns = s.statistics.message_end_time
         self.channels = {}
@@ -333,7 +333,7 @@ class _McapFile:
         msgs.sort(key=_BY_TIME)
         self.scanned = msgs
         self.chunks = []
-        self.chunk_compression: set[str] = set()
+        self.chunk_compression = set()
         self.start_ns = msgs[0][1] if msgs else 0
         self.end_ns = msgs[-1][1] if msgs else 0
         counts: dict[int, int] = {}

@@ -67,7 +67,7 @@ class Recording:
         def moved(t: np.ndarray | None) -> np.ndarray | None:
             return None if t is None else t - shift
 
-        return replace(self, t0_ns=self.t0_ns + int(round(shift * 1e9)), t_s=moved(self.t_s),
+        return replace(self, t0_ns=self.t0_ns + int(round(shift * 1e9)), t_s=self.t_s - shift,
                        supply_command_t_s=moved(self.supply_command_t_s),
                        actuator_t_s=moved(self.actuator_t_s), sequence_start_s=0.0,
                        sequence_phases=[(t - shift, p) for t, p in self.sequence_phases or ()])

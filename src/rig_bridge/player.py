@@ -55,8 +55,9 @@ SWITCH_INTERVAL_S = 0.0005  # [s] GIL hand-over interval while playing
 SPIN_NS = 200_000  # [ns] wait until this close to a message's due time, then spin
 LATENESS_KEPT = 100_000  # [messages] publish lateness samples kept for the timing summary
 BATCH_MESSAGES = 2048  # [messages] most published between two looks at the playback state
-RATE_CHECK_NS = 1_000_000_000  # [ns] how often the player compares its progress with the rate
+RATE_CHECK_NS = 500_000_000  # [ns] how often the player compares its progress with the rate
 BEHIND_WARN_NS = 100_000_000  # [ns] behind schedule by more than this: warn with the rate
+WARN_EVERY_NS = 5_000_000_000  # [ns] at most one such warning this often
 RELIABLE_QUEUE_S = 1.0  # [s] of a reliable topic's messages (at the playback rate) queued
 RELIABLE_MAX_DEPTH = 10_000  # [messages] cap of that queue
 ACK_TIMEOUT_S = 5.0  # [s] waiting this long for reliable subscribers' acknowledgements: warn
@@ -378,7 +379,7 @@ class Player(Node):
         behind_ns = (wall_ns - self._anchor_wall_ns
                      - int((self._position_ns - self._anchor_bag_ns) / self.rate))
         span_ns = wall_ns - self._check_wall_ns
-        if behind_ns > BEHIND_WARN_NS and wall_ns - self._last_warning_ns > 5 * RATE_CHECK_NS:
+        if behind_ns > BEHIND_WARN_NS and wall_ns - self._last_warning_ns > WARN_EVERY_NS:
             factor = (self._position_ns - self._check_bag_ns) / span_ns
             msgs = (self.published - self._check_published) / (span_ns * 1e-9)
             self._warn(f"cannot keep rate {self.rate:g}: playing at rate {factor:.3g} "

@@ -49,7 +49,8 @@ class Processes:
     def log(proc: subprocess.Popen) -> str:
         return proc.log_path.read_text()  # type: ignore[attr-defined]
 
-    def wait_for_line(self, proc: subprocess.Popen, text: str, timeout_s: float = MATCH_TIMEOUT_S) -> None:
+    def wait_for_line(self, proc: subprocess.Popen, text: str,
+                      timeout_s: float = MATCH_TIMEOUT_S) -> None:
         deadline = time.monotonic() + timeout_s
         while text not in self.log(proc):
             if proc.poll() is not None:
@@ -74,7 +75,7 @@ class Processes:
             except subprocess.TimeoutExpired:
                 self.send(proc, signal.SIGKILL)
                 proc.wait()
-                raise AssertionError(f"did not stop on signal {sig}:\n" + self.log(proc))
+                raise AssertionError(f"did not stop on signal {sig}:\n" + self.log(proc)) from None
         return proc.returncode
 
     def cleanup(self) -> None:

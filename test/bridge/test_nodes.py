@@ -184,7 +184,8 @@ def test_player_services_remap_qos_and_clock(small_bag, procs, listener_factory)
                what="matching")
     listener.spin_for(0.5)  # let the match reach the player's side too
     # The first message at the bag's start is a reading, then the command at the same time.
-    assert listener.call("/magbrake_player/play_next") == (True, f"{READINGS} at 1700000000000000000 ns")
+    assert listener.call("/magbrake_player/play_next") == (
+        True, f"{READINGS} at 1700000000000000000 ns")
     assert listener.call("/magbrake_player/play_next")[0]
     assert listener.call("/magbrake_player/play_next")[0]
     spin_until(listener.executor, lambda: len(listener.seqs) == 2, what="two stepped readings")
@@ -251,7 +252,8 @@ def test_player_plays_a_sqlite3_bag_of_another_tool(tmp_path, procs, domain_id, 
     assert got == [f"hello {k}" for k in range(5)]
 
 
-def test_live_comparison_of_replayed_and_simulated_readings(tmp_path, procs, domain_id, store) -> None:
+def test_live_comparison_of_replayed_and_simulated_readings(tmp_path, procs, domain_id,
+                                                            store) -> None:
     import json
 
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -298,4 +300,5 @@ def test_live_comparison_of_replayed_and_simulated_readings(tmp_path, procs, dom
     cur = metrics["models"]["emulated"]["channels"]["ammeter_current"]
     assert metrics["drive"] == "live" and metrics["pads"] == 2
     assert cur["rmse"] == pytest.approx(offset_a, abs=1e-9)
-    assert metrics["models"]["emulated"]["channels"]["load_cell_force_pad1"]["rmse"] == pytest.approx(0.0, abs=1e-9)
+    emulated = metrics["models"]["emulated"]["channels"]
+    assert emulated["load_cell_force_pad1"]["rmse"] == pytest.approx(0.0, abs=1e-9)

@@ -11,7 +11,6 @@ from rclpy.serialization import deserialize_message
 
 from magbrake_msgs.msg import CircuitState, InstrumentReadings, PadState
 from magbrake_sim.nodes.cdr import CdrReader, CdrWriter
-
 from test_cdr import _messages
 
 

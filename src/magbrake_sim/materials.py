@@ -129,24 +129,6 @@ class BHCurve:
         b = np.ascontiguousarray(np.atleast_1d(np.asarray(b_T, dtype=float)).ravel())
         return bh_eval(b, self.nodes_b, self.nodes_h, self.slopes, self.energy_at_nodes)
 
-    def h_of_b(self, b_T) -> np.ndarray:
-        return self.evaluate(b_T)[0]
-
-    def b_of_h(self, h_A_per_m, tol_T: float = 1e-12) -> np.ndarray:
-        """Inverse of :meth:`h_of_b` by safeguarded Newton (monotone curve)."""
-        h = np.atleast_1d(np.asarray(h_A_per_m, dtype=float)).ravel()
-        target = np.abs(h)
-        b = np.interp(target, self.nodes_h, self.nodes_b, right=np.nan)
-        beyond = np.isnan(b)
-        b[beyond] = self.nodes_b[-1] + (target[beyond] - self.nodes_h[-1]) * MU0
-        for _ in range(50):
-            hh, dh, _ = self.evaluate(b)
-            step = (hh - target) / dh
-            b = np.maximum(b - step, 0.0)
-            if np.all(np.abs(step) < tol_T):
-                break
-        return np.sign(h) * b
-
     def tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The arrays compiled kernels take: (nodes_b, nodes_h, slopes, energy_at_nodes)."""
         return self.nodes_b, self.nodes_h, self.slopes, self.energy_at_nodes

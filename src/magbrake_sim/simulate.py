@@ -220,7 +220,6 @@ class _Tracker:
         self.steady_current_A: float | None = None
         self.peak_load_cell_N = -math.inf
         self.t_peak_load_s = 0.0
-        self.initial_magnetic_energy_J = 0.0
 
     def see(self, state: RigState, load_cell_N: float, phase_before: str) -> None:
         self.see_supply(state.t_s, self.rig.circuit.supply_current(state.branch_current_A),

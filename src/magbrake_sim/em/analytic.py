@@ -9,7 +9,7 @@ and do not depend on x, z or the angles (the paper's normal problem).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numba
 import numpy as np
@@ -299,6 +299,3 @@ class TableModel(InductanceModel):
 
     def describe(self) -> dict[str, Any]:
         return {"model": self.name, "file": str(self.file), "rows": int(self.gap_table.size)}
-
-
-InductanceFunction = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]

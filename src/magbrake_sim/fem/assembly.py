@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from ..materials import MU0, BHCurve
+from ..materials import BHCurve
 from .cell_kernels import VECTOR_ALL, VECTOR_NONE, cell_fields, scatter_tangent
 from .element import CellBasis
 from .geometry import Material
@@ -183,7 +183,3 @@ def scatter_tangent_data(basis: CellBasis, pattern: Pattern, cells: np.ndarray,
     :func:`assemble_tangent` then :meth:`Pattern.matrix`."""
     scatter_tangent(cells, basis.curls, basis.dx, nu, extra, B, pattern.positions, data)
     return data
-
-
-def air_reluctivity() -> float:
-    return 1.0 / MU0

@@ -61,17 +61,6 @@ def ref_curls(points: np.ndarray) -> np.ndarray:
     return out
 
 
-def ref_values(points: np.ndarray) -> np.ndarray:
-    """N̂ of the 12 edge functions at reference points: (q, 12, 3)."""
-    xi, eta, zeta = points[:, 0], points[:, 1], points[:, 2]
-    out = np.zeros((len(points), 12, 3))
-    for n, (b, c) in enumerate(((0, 0), (1, 0), (0, 1), (1, 1))):
-        out[:, n, 0] = _lin(eta, b) * _lin(zeta, c)
-        out[:, 4 + n, 1] = _lin(xi, b) * _lin(zeta, c)
-        out[:, 8 + n, 2] = _lin(xi, b) * _lin(eta, c)
-    return out
-
-
 def _shape(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Trilinear shape functions (q, 8) and their reference gradients (q, 8, 3)."""
     xi, eta, zeta = points[:, 0], points[:, 1], points[:, 2]

@@ -7,7 +7,7 @@ Coordinates are in metres in the rail frame (x along the rail, y up, z = x × y)
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -190,12 +190,6 @@ class Coil:
         tau = np.zeros(p.shape)
         tau[..., w] = np.where(inside, self.turns / height * np.clip(1.0 - depth, 0.0, 1.0), 0.0)
         return tau
-
-    def cross_section_m2(self) -> float:
-        """Area of one side's cross-section (for the current density)."""
-        (iu0, _), (iu1, _) = self.inner
-        (ou0, _), _ = self.outer
-        return float((iu0 - ou0) * (self.extent[1] - self.extent[0]))
 
 
 @dataclass(frozen=True)
@@ -396,23 +390,3 @@ class Geometry:
         coils = [replace(c, current_A=float(currents_A.get(c.name, c.current_A)))
                  for c in self.coils]
         return replace(self, coils=coils)
-
-    def without_symmetry(self) -> "Geometry":
-        return replace(self, symmetry=[])
-
-
-def material_from_spec(name: str, spec: Any, base_dir: Any = None) -> Material:
-    """``{kind: linear, mu_r: 1000}``, ``{kind: nonlinear, bh_csv: path}`` or ``{kind: air}``."""
-    from pathlib import Path
-    if not isinstance(spec, dict):
-        raise ConfigError(f"material {name}: expected a mapping, found {type(spec).__name__}")
-    kind = spec.get("kind", "air")
-    if kind == "nonlinear":
-        path = spec.get("bh_csv")
-        if path is None:
-            raise ConfigError(f"material {name}: nonlinear needs bh_csv")
-        p = Path(path)
-        if not p.is_absolute() and base_dir is not None:
-            p = Path(base_dir) / p
-        return Material(name, "nonlinear", bh=BHCurve.from_csv(p))
-    return Material(name, kind, mu_r=float(spec.get("mu_r", 1.0)))

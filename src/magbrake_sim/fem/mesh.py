@@ -183,9 +183,6 @@ class HexMesh:
         return HexMesh(self.coords, self.cell_material, self.materials, self.dirichlet_edges,
                        self.symmetry, np.ascontiguousarray(nodes, dtype=float))
 
-    def memory_estimate_bytes(self) -> int:
-        return estimate_memory_bytes(self.n_cells)
-
 
 def _numbering_mesh(shape: tuple[int, int, int]) -> HexMesh:
     """A mesh with only its grid coordinates (zeros): numbering depends on the shape alone."""

@@ -51,7 +51,8 @@ simulate: setup
 test: setup
 	$(PY) -m pytest $(PYTEST_ARGS)
 
-# ruff on the whole tree, mypy on the packages in src/ (rules and options in pyproject.toml).
+# ruff on the whole tree, mypy on src/, benchmarks/ and examples/ (both configured in
+# pyproject.toml).
 lint: setup
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy

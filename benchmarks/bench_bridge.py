@@ -191,15 +191,16 @@ def player_timing(domain: int, work: Path, rate_hz: float = 1000.0,
     log.close()
     timing = [ln for ln in (work / "player.log").read_text().splitlines()
               if ln.startswith("timing:")]
-    t = np.array([r[0] for r in recv], dtype=np.int64)
-    k = np.array([r[1] for r in recv])
-    consecutive = np.diff(k) == 1
-    err_us = (np.diff(t)[consecutive] - period_ns) * 1e-3
+    t_ns = np.array([r[0] for r in recv], dtype=np.int64)  # receive times
+    seq = np.array([r[1] for r in recv])  # the messages' numbers
+    consecutive = np.diff(seq) == 1
+    err_us = (np.diff(t_ns)[consecutive] - period_ns) * 1e-3
     return {"rate_hz": rate_hz, "messages": int(rate_hz * duration_s), "received": len(recv),
             "interval_error_p50_us": float(np.percentile(np.abs(err_us), 50)),
             "interval_error_p99_us": float(np.percentile(np.abs(err_us), 99)),
             "interval_error_max_us": float(np.max(np.abs(err_us))),
-            "total_drift_ms": float(((t[-1] - t[0]) - (k[-1] - k[0]) * period_ns) * 1e-6),
+            "total_drift_ms": float(((t_ns[-1] - t_ns[0]) - (seq[-1] - seq[0]) * period_ns)
+                                    * 1e-6),
             "player_side": timing[-1] if timing else ""}
 
 
@@ -244,6 +245,7 @@ def _child_cpu(args: list[str], env: dict[str, str] | None = None) -> tuple[floa
     t = time.perf_counter()
     proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, start_new_session=True)
+    assert proc.stdout is not None  # stdout=PIPE
     out = proc.stdout.read()
     _, status, usage = os.wait4(proc.pid, 0)
     proc.returncode = os.waitstatus_to_exitcode(status)

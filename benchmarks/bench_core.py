@@ -36,6 +36,7 @@ import time
 from itertools import pairwise
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 
@@ -142,7 +143,7 @@ def main() -> None:
                         continue  # the fixed-step scheme is the nodes' tick, not a batch tool
                     cases[method + suffix] = window_case(model, pads, method, pkg)
                     cases[method + suffix]()  # warm-up (compilation, caches)
-            timed = {method: [] for method in cases}
+            timed: dict[str, list[Any]] = {method: [] for method in cases}
             for _ in range(args.repeat):
                 for method, run in cases.items():
                     timed[method].append(run())

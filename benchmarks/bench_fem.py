@@ -18,6 +18,7 @@ import importlib
 import os
 import platform
 import time
+from typing import Any
 
 import numpy as np
 
@@ -34,13 +35,14 @@ CURRENT_A = 10.0
 
 def pad_for_cells(target: int) -> PadGeometry:
     """The coarse-mesh controls whose quarter model is closest to ``target`` cells."""
-    best = None
+    best: tuple[int, PadGeometry] | None = None  # (cells, pad)
     for ms in (0.006, 0.008, 0.01, 0.012):
         for g in (1.8, 2.2, 2.6, 3.0):
             p = PadGeometry(min_size_m=ms, max_size_m=0.06, growth_rate=g)
             n = build_mesh(pad_geometry(p, GAP_M), p.mesh_controls()).n_cells
             if best is None or abs(n - target) < abs(best[0] - target):
                 best = (n, p)
+    assert best is not None  # the grid above is not empty
     return best[1]
 
 
@@ -218,7 +220,9 @@ def section_in_loop(p: PadGeometry, dt_s: float, label: str, configs, repeats: i
     """``configs``: [(name, FemModel class, options)], run alternately ``repeats`` times in
     this process; best wall of the repeats; changes against cold solves and between configs."""
     refs = cold_references(p, dt_s, trajectory=trajectory)
-    best, best_cpu, runs = {}, {}, {}
+    best: dict[str, float] = {}
+    best_cpu: dict[str, float] = {}
+    runs: dict[str, Any] = {}
     keys = [f"{name} {options or ''}".strip() for name, _, options in configs]
     for _ in range(repeats):
         for key, (_, cls, options) in zip(keys, configs, strict=True):
@@ -318,7 +322,8 @@ def in_loop(baseline_src: str | None = None, repeats: int = 3, default_mesh: boo
           f"0.35 s detachment window)")
     traj = TRAJECTORIES[trajectory]
     coarse = pad_for_cells(1600)
-    base = [("baseline", load_baseline(baseline_src), {})] if baseline_src else []
+    base: list[tuple[str, Any, dict[str, Any]]] = (
+        [("baseline", load_baseline(baseline_src), {})] if baseline_src else [])
     for dt in steps:
         section_in_loop(coarse, dt, "paper-resolution mesh", base + [
             ("current", FemModel, {}),

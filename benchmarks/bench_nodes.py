@@ -92,6 +92,10 @@ def _group_cpu_s(pgid: int) -> float:
 class Listener:
     """Receives /magbrake/clock/tick and the clock status in a thread."""
 
+    arrivals: list[tuple[int, float]]  # (tick, monotonic time [s])
+    start: tuple | None  # (tick, time, group CPU) of the first timed tick
+    end: tuple | None  # (tick, time, group CPU, status) when the clock finished
+
     def __init__(self) -> None:
         import rclpy
         from rclpy.context import Context
@@ -133,9 +137,9 @@ class Listener:
             self.end = (int(msg.tick), time.monotonic(), _group_cpu_s(self.pgid), msg)
 
     def reset(self) -> None:
-        self.arrivals: list[tuple[int, float]] = []
-        self.start: tuple | None = None
-        self.end: tuple | None = None
+        self.arrivals = []
+        self.start = None
+        self.end = None
 
     def close(self) -> None:
         self.context.try_shutdown()  # wakes the spinning executor so its thread ends
@@ -227,7 +231,8 @@ def own_work_child(config: Path, ticks: int) -> dict:
 
     rclpy.init(domain_id=DOMAIN_ID)
     cfg = [Parameter("config_file", value=str(config))]
-    nodes = {"supply_circuit": SupplyCircuitNode(parameter_overrides=cfg),
+    circuit = SupplyCircuitNode(parameter_overrides=cfg)
+    nodes = {"supply_circuit": circuit,
              "em_solver": EmSolverNode(parameter_overrides=cfg),
              "pad_dynamics": PadDynamicsNode(parameter_overrides=cfg),
              "rig_sensors": RigSensorsNode(parameter_overrides=[]),
@@ -238,7 +243,7 @@ def own_work_child(config: Path, ticks: int) -> dict:
             receivers[sub.topic_name].append((name, None if sub.raw else sub.msg_type,
                                               sub.callback))
     queue: collections.deque = collections.deque()
-    cpu = collections.Counter()
+    cpu: collections.Counter[str] = collections.Counter()
     bus = [0]  # thread time of the bus's own serialisation, not the nodes' work
 
     for node in nodes.values():
@@ -251,7 +256,8 @@ def own_work_child(config: Path, ticks: int) -> dict:
                     start = time.thread_time_ns()
                     queue.append((_topic, serialize_message(msg)))
                     bus[0] += time.thread_time_ns() - start
-            pub.publish = publish
+            # the bus routes every publication (method-assign: the wrapper replaces publish)
+            pub.publish = publish  # type: ignore[method-assign]
 
     def deliver(topic: str, data: bytes) -> None:
         for name, msg_type, callback in receivers[topic]:
@@ -282,10 +288,9 @@ def own_work_child(config: Path, ticks: int) -> dict:
     typical = float(np.median([w for w, _ in windows]))
     kept = [(w, by) for w, by in windows if w <= OUTLIER_FACTOR * typical]
     n_ticks = OWN_WORK_OPEN * len(kept)
-    by_node = collections.Counter()
+    by_node: collections.Counter[str] = collections.Counter()
     for _, by in kept:
         by_node.update(by)
-    circuit = nodes["supply_circuit"]
     result = {"ticks": min(node.done_tick for node in nodes.values()),
               "cpu_us_per_tick": sum(w for w, _ in kept) / 1e3 / n_ticks,
               "windows_dropped": len(windows) - len(kept),

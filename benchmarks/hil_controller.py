@@ -18,6 +18,7 @@ import argparse
 import json
 import signal
 import time
+from typing import Any
 
 import numpy as np
 import rclpy
@@ -115,7 +116,7 @@ class Controller(Node):
                     self.anchor = (float(v["schedule_anchor_monotonic_s"]),
                                    int(v["schedule_anchor_tick"]), period)
 
-    def stats(self) -> dict[str, object]:
+    def stats(self) -> dict[str, Any]:
         wall = (self.last_reading_wall - self.first_reading_wall) if self.first_reading_wall \
             else 0.0
         v = self.rig_values
@@ -165,6 +166,7 @@ def main() -> None:
             break  # no rig answered
     stats = node.stats()
     if settled and ticks0[0] is not None and stats["rig_ticks"] is not None:
+        assert ticks0[1] is not None  # the rig reports its tick and overruns together
         stats["rig_ticks_measured"] = stats["rig_ticks"] - int(ticks0[0])
         stats["rig_overruns_measured"] = stats["rig_overruns"] - int(ticks0[1])
     with open(args.out, "w") as f:

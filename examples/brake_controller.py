@@ -21,11 +21,12 @@ from magbrake_msgs.msg import InstrumentReadings, SupplyCommand
 class BrakeController(Node):
     def __init__(self) -> None:
         super().__init__("brake_controller")
-        self.setpoint_a = self.declare_parameter("setpoint_a", 40.0).value  # [A]
-        self.kp_v_per_a = self.declare_parameter("kp_v_per_a", 0.2).value  # [V/A]
-        self.ki_v_per_a_s = self.declare_parameter("ki_v_per_a_s", 20.0).value  # [V/(A s)]
-        self.resistance_ohm = self.declare_parameter("feedforward_resistance_ohm", 0.575).value
-        self.max_voltage_v = self.declare_parameter("max_voltage_v", 48.0).value  # [V]
+        self.setpoint_a: float = self.declare_parameter("setpoint_a", 40.0).value  # [A]
+        self.kp_v_per_a: float = self.declare_parameter("kp_v_per_a", 0.2).value  # [V/A]
+        self.ki_v_per_a_s: float = self.declare_parameter("ki_v_per_a_s", 20.0).value  # [V/(A s)]
+        self.resistance_ohm: float = self.declare_parameter(
+            "feedforward_resistance_ohm", 0.575).value
+        self.max_voltage_v: float = self.declare_parameter("max_voltage_v", 48.0).value  # [V]
         self.integral_a_s = 0.0
         self.last_stamp_s = None
         self.command = self.create_publisher(SupplyCommand, "/magbrake/command/supply_voltage",

@@ -20,6 +20,10 @@ clock:
     resend_timeout_s: 0.5
     lookahead_ticks: 16             # ticks open beyond the newest one every participant finished (1 = strict barrier; same results; real time: none before its wall-clock time)
     participants: [supply_circuit, em_solver, pad_dynamics, rig_sensors, test_sequence]
+    participant_timeout_s: 5.0      # fault the run when no tick completes for this long (0: never)
+    overrun_error_fraction: 0.05    # realtime: ERROR past this fraction of overrun ticks in the last second
+    min_rate_fraction: 0.9          # realtime: ERROR below this fraction of the rate factor
+    overrun_policy: continue        # realtime: continue | slow_down | fault
 
 supply_circuit:
   ros__parameters:
@@ -53,8 +57,9 @@ realtime_rig:
     rate_factor: 1.0                # simulated s per wall-clock s
     end_time_s: -1.0                # -1: until stopped; 0: the rig configuration's duration
     sequence: false                 # true: the rig's own test sequence; false: external commands
-    overrun_policy: catch_up        # catch_up | slow_down | fault
+    overrun_policy: continue        # continue | slow_down | fault
     overrun_error_fraction: 0.01    # ERROR on /diagnostics above this fraction of overrun ticks
+    min_rate_fraction: 0.99         # ERROR below this fraction of the rate factor
     realtime_priority: 50           # SCHED_FIFO priority (a warning if not permitted); 0: normal
     magnetic_state_rate_hz: 100.0   # /magbrake/em/state (inspection only in this layout) [Hz]
     tf_rate_hz: 50.0

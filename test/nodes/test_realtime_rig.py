@@ -21,8 +21,8 @@ MS = 1_000_000
 
 
 # -- the schedule, without ROS ------------------------------------------------------------
-def test_catch_up_keeps_the_schedule_and_re_anchors_only_beyond_the_lag_limit():
-    s = TickSchedule(1e-3, 1.0, "catch_up", max_lag_ticks=10)
+def test_continue_keeps_the_schedule_and_re_anchors_only_beyond_the_lag_limit():
+    s = TickSchedule(1e-3, 1.0, "continue", max_lag_ticks=10)
     s.start(1, now_s=100.0)
     s.before_tick(1, 100.005)  # 5 ticks late: caught up by computing back to back
     assert s.due_s(2) == pytest.approx(100.001) and s.reanchors == 0
@@ -206,7 +206,7 @@ def test_leaving_active_de_energises_the_supply(graph, probe, transition):
 @pytest.mark.slow
 def test_under_a_cpu_hog_it_keeps_ticking_and_reports_overruns_at_error(graph, probe):
     # A tick of 0.1 ms at rate factor 1 cannot be kept on this machine, whatever the load:
-    # the rig must keep ticking late (catch_up re-anchors) and say so at ERROR.
+    # the rig must keep ticking late (continue re-anchors) and say so at ERROR.
     hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
     try:
         proc = _start(graph, "dt_s:=0.0001")

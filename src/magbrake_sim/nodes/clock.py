@@ -56,6 +56,7 @@ from .common import (
     stamp_of,
 )
 from .qos import qos_of
+from .schedule import OVERRUN_POLICIES
 from .topics import (
     CLOCK,
     CLOCK_STATUS,
@@ -91,7 +92,6 @@ OBSERVED_GAP_S = 0.5
 OVERRUN_WINDOW_S = 1.0  # real time: overrun fraction and rate factor over this wall time
 SLOW_DOWN_MARGIN = 0.9  # overrun_policy slow_down: pace at this fraction of the rate achieved
 SPEED_UP_FACTOR = 1.25  # ... and, a window without overruns later, this much faster again
-OVERRUN_POLICIES = ("continue", "slow_down", "fault")
 STATE_NAMES = {ClockStatus.STATE_IDLE: "idle", ClockStatus.STATE_RUNNING: "running",
                ClockStatus.STATE_PAUSED: "paused", ClockStatus.STATE_FINISHED: "finished",
                ClockStatus.STATE_FAULT: "fault"}

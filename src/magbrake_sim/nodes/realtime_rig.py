@@ -120,15 +120,15 @@ PARAMS = [
     ParamSpec("start_after_subscribers", [""], "autostart: first wait until these nodes (by "
               "name) subscribe to /magbrake/circuit/state, e.g. a recorder that needs tick 0",
               read_only=True),
-    ParamSpec("overrun_policy", "catch_up", "when behind schedule: catch_up (compute late ticks "
+    ParamSpec("overrun_policy", "continue", "when behind schedule: continue (compute late ticks "
               "back to back, re-anchor beyond max_lag_ticks), slow_down (re-anchor at once: "
-              "fresh readings, simulated time runs slow) or fault (catch_up, and fault the rig "
+              "fresh readings, simulated time runs slow) or fault (continue, and fault the rig "
               "into its safe state when the recent overruns pass overrun_error_fraction)"),
     ParamSpec("overrun_error_fraction", 0.01, "fraction of overrun ticks in the last "
               "diagnostics period above which /diagnostics reports ERROR [1]", 0.0, 1.0),
-    ParamSpec("rate_error_below", 0.99, "achieved / requested rate factor over the last "
+    ParamSpec("min_rate_fraction", 0.99, "achieved / requested rate factor over the last "
               "diagnostics period below which /diagnostics reports ERROR [1]", 0.0, 1.0),
-    ParamSpec("max_lag_ticks", 100, "catch_up: further behind than this, re-anchor the schedule",
+    ParamSpec("max_lag_ticks", 100, "continue: further behind than this, re-anchor the schedule",
               1, 100000, read_only=True),
     ParamSpec("realtime_priority", 0, "SCHED_FIFO priority of this process's threads (1-99; "
               "needs CAP_SYS_NICE or an rtprio limit, else a warning); 0 = normal scheduling",
@@ -676,7 +676,7 @@ class RealtimeRigNode(LifecycleNode):
         if running and window.overrun_fraction > self.p["overrun_error_fraction"]:
             return ERROR, (f"cannot keep real time: {window.overruns} of {window.ticks} ticks "
                            f"overran, rate factor {rate:.3f}"), values
-        if running and rate < self.p["rate_error_below"] * self.p["rate_factor"]:
+        if running and rate < self.p["min_rate_fraction"] * self.p["rate_factor"]:
             return ERROR, f"cannot keep real time: rate factor {rate:.3f}", values
         if not self.armed:
             return WARN, f"{state}, disarmed: supply in the safe state", values

@@ -139,6 +139,7 @@ def _overrides(args: argparse.Namespace, participants: list[str]) -> dict[str, d
     if args.out:  # the recorder needs tick 0 and the magnetic state of every tick
         realtime_rig["magnetic_state_rate_hz"] = 1e6
         realtime_rig["start_after_subscribers"] = ["recorder"]
+        nodes["clock"]["start_after_subscribers"] = ["recorder"]
     if args.lookahead is not None:
         nodes["clock"]["lookahead_ticks"] = int(args.lookahead)
     if args.keep_running:

@@ -6,11 +6,11 @@ Tick n is due at ``anchor_wall + (n - anchor_tick) * period`` with ``period = dt
 Its latency is the time from that instant to when its outputs were published; it overran when
 they were published after tick n+1 was due. Policies when behind (``OVERRUN_POLICIES``):
 
-- ``catch_up``: keep the schedule and compute late ticks back to back until on time again;
+- ``continue``: keep the schedule and compute late ticks back to back until on time again;
   more than ``max_lag_ticks`` behind, re-anchor (the rig then runs late, never stalls);
 - ``slow_down``: never compute ticks back to back: a late tick re-anchors the schedule at once,
   so readings stay fresh and simulated time runs slower than wall time;
-- ``fault``: as ``catch_up``, and the caller faults the rig into its safe state once the recent
+- ``fault``: as ``continue``, and the caller faults the rig into its safe state once the recent
   window's overruns pass the error fraction.
 
 Times are ``time.monotonic()`` seconds (CLOCK_MONOTONIC: one clock for every process of the
@@ -25,7 +25,7 @@ import numpy as np
 
 __all__ = ["OVERRUN_POLICIES", "LatencyHistogram", "TickSchedule", "WindowCounts"]
 
-OVERRUN_POLICIES = ("catch_up", "slow_down", "fault")
+OVERRUN_POLICIES = ("continue", "slow_down", "fault")
 
 
 class LatencyHistogram:
@@ -78,7 +78,7 @@ class TickSchedule:
 
     dt_s: float
     rate_factor: float = 1.0
-    policy: str = "catch_up"
+    policy: str = "continue"
     max_lag_ticks: int = 100
     anchor_wall_s: float = 0.0
     anchor_tick: int = 0

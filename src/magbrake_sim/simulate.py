@@ -363,8 +363,8 @@ def _run_stiff(rig, state, t_end, voltage, external, recorder, tracker, stop_whe
                 obs = _observe(rig, rhs, t_new, y_new)
             if external is None:
                 rig.sequence.update(obs)
-            load = float(rig.sequence.actuator_force(t_new, obs.gap_m, obs.gap_rate_m_s)[0]
-                         if external is None else force_fn(t_new)[0])
+            load = float(force_fn(t_new)[0] if force_fn is not None  # external commands
+                         else rig.sequence.actuator_force(t_new, obs.gap_m, obs.gap_rate_m_s)[0])
             tracker.see(rig.unpack(t_new, np.r_[y_new, energy]), load, phase)
             supply_vector, j_slice = rig.circuit.supply_vector, s["j"]
             tracker.see_peak_inside(

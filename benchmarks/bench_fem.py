@@ -105,7 +105,7 @@ def _tangent(sol):
 def section_solvers(min_sizes: list[float]) -> None:
     print("## 3. Sparse direct solvers on the same SPD tangent (one factorisation + solve)")
     try:
-        import pypardiso  # noqa: F401
+        import pypardiso  # noqa: F401  (only whether it is installed)
         backends = ["superlu", "pardiso", "superlu_mmd", "superlu_colamd"]
     except ImportError:
         backends = ["superlu", "superlu_mmd", "superlu_colamd"]

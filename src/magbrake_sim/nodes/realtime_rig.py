@@ -93,7 +93,9 @@ __all__ = ["RealtimeRigNode", "main", "PARAMS", "NODE_NAME"]
 NODE_NAME = "realtime_rig"
 STATUS_PERIOD_S = 0.5  # wall-clock period of the latched status
 DIAGNOSTICS_PERIOD_S = 1.0  # wall-clock period of /diagnostics (the recent window of levels)
-IDLE_WAIT_S = 0.05  # the tick thread's wait while not running
+IDLE_WAIT_S = 0.05  # the tick loop's wait while not running
+SPIN_MARGIN_S = 2e-4  # drive(): callbacks until this long before a tick, then a short sleep
+LATE_SPINS = 4  # drive(): callbacks taken after each tick (at least), however late the rig is
 ERROR_LOG_THROTTLE_S = 2.0
 PUBLISHED_RING = 4096  # ticks whose publication time is kept for the commands' round trip
 _PR_SET_TIMERSLACK = 29  # prctl: wake-up slack of the calling thread [ns]
@@ -314,8 +316,9 @@ class RealtimeRigNode(LifecycleNode):
         # Warm up (JIT compilation, first evaluations) before the schedule starts.
         self.rig.step(self.state.copy(), self.p["dt_s"], float(self.supply.gate.held[0]),
                       np.zeros(self.n) if not self.sequence_enabled else None)
+        # The ticks run in drive() when main() spins this node, else in a thread of their own.
+        self._inline = False
         self._thread = threading.Thread(target=self._run, name="realtime_rig_ticks", daemon=True)
-        self._thread.start()
         failed = apply_realtime_priority(self.p["realtime_priority"])
         if failed:
             self.get_logger().warning(f"realtime_priority {self.p['realtime_priority']}: "
@@ -426,30 +429,52 @@ class RealtimeRigNode(LifecycleNode):
 
     # -- the ticks -----------------------------------------------------------------------
     def _run(self) -> None:
+        """The tick thread (when another executor hosts this node): ticks on schedule."""
         _tight_wakeups()
-        schedule = self.schedule
         while not self._stop.is_set():
             if self.run_state != ClockStatus.STATE_RUNNING:
                 self._wake.wait(IDLE_WAIT_S)
                 self._wake.clear()
                 continue
-            tick = self.tick + 1
-            wait_s = schedule.due_s(tick) - time.monotonic()
+            wait_s = self._tick_if_due()
             if wait_s > 0:
                 self._stop.wait(wait_s) if wait_s > 2e-3 else time.sleep(wait_s)
-                continue
-            begin = time.monotonic()
-            schedule.before_tick(tick, begin)
-            try:
-                self._advance(tick)
-            except Exception as exc:  # a model failure: fault, never a silent dead thread
-                self.fault(f"tick {tick} failed: {type(exc).__name__}: {exc}")
-                continue
-            now = time.monotonic()
-            self.runtime.add(now - begin)
-            schedule.published(tick, now)
-            self._published_wall[tick % PUBLISHED_RING] = now
-            self._after_tick(tick)
+
+    def drive(self, executor: Any, stop: Callable[[], bool]) -> None:
+        """Tick on schedule and run ``executor``'s callbacks in this one thread, until
+        ``stop()``: no second thread to share the interpreter with (what main() does)."""
+        self._inline = True
+        _tight_wakeups()
+        while not stop():
+            wait_s = self._tick_if_due() if self.run_state == ClockStatus.STATE_RUNNING \
+                else IDLE_WAIT_S
+            if wait_s > SPIN_MARGIN_S:
+                executor.spin_once(timeout_sec=min(wait_s - SPIN_MARGIN_S, IDLE_WAIT_S))
+            elif wait_s > 0:
+                time.sleep(wait_s)
+            else:  # a tick was computed: behind schedule too, commands and services go on
+                for _ in range(LATE_SPINS):
+                    executor.spin_once(timeout_sec=0.0)
+
+    def _tick_if_due(self) -> float:
+        """Compute the next tick if it is due; returns the wait until it is due (0: computed)."""
+        schedule, tick = self.schedule, self.tick + 1
+        begin = time.monotonic()
+        wait_s = schedule.due_s(tick) - begin
+        if wait_s > 0:
+            return wait_s
+        schedule.before_tick(tick, begin)
+        try:
+            self._advance(tick)
+        except Exception as exc:  # a model failure: fault, never a silent dead loop
+            self.fault(f"tick {tick} failed: {type(exc).__name__}: {exc}")
+            return 0.0
+        now = time.monotonic()
+        self.runtime.add(now - begin)
+        schedule.published(tick, now)
+        self._published_wall[tick % PUBLISHED_RING] = now
+        self._after_tick(tick)
+        return 0.0
 
     def _advance(self, tick: int) -> None:
         """Step the rig from tick-1 to tick with the commands in force, and publish."""
@@ -561,6 +586,8 @@ class RealtimeRigNode(LifecycleNode):
         if self.run_state != ClockStatus.STATE_IDLE:
             return False
         self._publish_tick(self.state)
+        if not self._inline:
+            self._thread.start()
         self._resume("started")
         return True
 
@@ -697,25 +724,26 @@ class RealtimeRigNode(LifecycleNode):
 
 def main(args: list[str] | None = None) -> None:
     """Run the node until Ctrl-C / SIGTERM, then leave the supply de-energised and exit 0."""
+    import rclpy
+
     from .common import (
         SHUTDOWN,
         freeze_heap,
         init_without_signal_handlers,
         make_executor,
         single_thread_blas,
-        spin_until_shutdown,
     )
 
     with init_without_signal_handlers(args):
         single_thread_blas()
-        sys.setswitchinterval(5e-4)  # the tick thread waits at most this for the interpreter
+        sys.setswitchinterval(5e-4)  # a hosted tick thread waits at most this for the interpreter
         node = None if SHUTDOWN.requested else RealtimeRigNode()
         if node is not None:
             executor = make_executor()
             executor.add_node(node)
             freeze_heap()
             try:
-                spin_until_shutdown(executor)
+                node.drive(executor, lambda: SHUTDOWN.requested or not rclpy.ok())
             finally:
                 node.close("interrupted" if SHUTDOWN.requested else "stopped")
                 executor.shutdown()

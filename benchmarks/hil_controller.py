@@ -128,7 +128,11 @@ class Controller(Node):
                 "rig_ticks": int(v["tick"]) if "tick" in v else None,
                 "rig_achieved_rate_factor": float(v["achieved_rate_factor"])
                 if "achieved_rate_factor" in v else None,
-                "rig_level": self.rig_level}
+                "rig_level": self.rig_level,
+                "rig_step_time_mean_ms": 1e3 * float(v["step_time_mean_s"])
+                if "step_time_mean_s" in v else None,
+                "rig_step_time_max_ms": 1e3 * float(v["step_time_max_s"])
+                if "step_time_max_s" in v else None}
 
 
 def main() -> None:

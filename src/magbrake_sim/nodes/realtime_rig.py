@@ -50,7 +50,7 @@ from magbrake_msgs.msg import (
 from magbrake_msgs.srv import Step
 
 from ..rig import Rig, RigState
-from .cdr import CdrWriter, blank
+from .cdr import CdrReader, CdrWriter, blank
 from .commands import CommandGate, Watchdog
 from .common import (
     STEADY,
@@ -298,13 +298,20 @@ class RealtimeRigNode(LifecycleNode):
         self._messages = {"clock": ClockMsg(), "circuit": blank(CircuitState),
                           "magnetic": MagneticState(), "pads": blank(PadState),
                           "readings": blank(InstrumentReadings)}
+        # Which per-tick topics have subscribers (refreshed with the status, at start and twice
+        # a second): what nobody listens to is neither built nor published.
+        self._listened = dict.fromkeys(("circuit", "pads", "readings", "magnetic", "tf"), True)
         self._write = {name: CdrWriter(t) for name, t in (
             ("circuit", CircuitState), ("pads", PadState), ("readings", InstrumentReadings))}
         if not self.sequence_enabled:
-            self.create_subscription(SupplyCommand, SUPPLY_COMMAND.name, self._on_supply,
-                                     qos_of(SUPPLY_COMMAND))
-            self.create_subscription(ActuatorCommand, ACTUATOR_COMMAND.name, self._on_actuator,
-                                     qos_of(ACTUATOR_COMMAND))
+            # Raw subscriptions decoded by CdrReader: a third of rclpy's cost per command.
+            for msg_type, topic, callback in ((SupplyCommand, SUPPLY_COMMAND, self._on_supply),
+                                              (ActuatorCommand, ACTUATOR_COMMAND,
+                                               self._on_actuator)):
+                read = CdrReader(msg_type)
+                self.create_subscription(msg_type, topic.name,
+                                         lambda data, r=read, c=callback: c(r(data)),
+                                         qos_of(topic), raw=True)
         self.create_service(Trigger, SRV_START[0], self._srv_start)
         self.create_service(Trigger, SRV_PAUSE[0], self._srv_pause)
         self.create_service(Trigger, SRV_RESUME[0], self._srv_resume)
@@ -510,16 +517,20 @@ class RealtimeRigNode(LifecycleNode):
         clock = m["clock"]
         clock.clock = stamp_of(t_ns)
         self._clock_pub.publish(clock)
+        listened = self._listened
         circuit = fill_circuit_state(m["circuit"], rig.circuit, tick, t_ns, voltage,
                                      state.branch_current_A, state.temperature_C, v_stamp,
                                      np.asarray)
-        pads, pose, rate = fill_pad_state(m["pads"], rig.mechanics, tick, t_ns, state.mech, force,
-                                          f_stamp, np.asarray)
+        if listened["pads"]:
+            pads, pose, rate = fill_pad_state(m["pads"], rig.mechanics, tick, t_ns, state.mech,
+                                              force, f_stamp, np.asarray)
+        else:
+            pose, rate = rig.mechanics.face_pose(state.mech)
         supply = circuit.ammeter_current_a
         sample = self.acquisition.update(t_ns, self.dt_ns * 1e-9, {
             "ammeter": np.array([supply]), "supply_voltage": np.array([circuit.supply_voltage_v]),
             "load_cell": force, "displacement": pose[:, 1]})
-        if sample is not None:
+        if sample is not None and listened["readings"]:
             readings = m["readings"]
             readings.sequence = self.acquisition.sequence - 1
             readings.ammeter_current_a = float(sample["ammeter"][0])
@@ -529,16 +540,20 @@ class RealtimeRigNode(LifecycleNode):
             set_stamp(readings.header, t_ns)
             readings.header.frame_id = RAIL_FRAME
             self._readings_pub.publish(self._write["readings"](readings))
-        self._circuit_pub.publish(self._write["circuit"](circuit))
-        self._pads_pub.publish(self._write["pads"](pads))
+        if listened["circuit"]:
+            self._circuit_pub.publish(self._write["circuit"](circuit))
+        if listened["pads"]:
+            self._pads_pub.publish(self._write["pads"](pads))
         magnetic = state.magnetic
         rate_hz = self.p["magnetic_state_rate_hz"]
-        if magnetic is not None and rate_hz > 0 and t_ns >= self._next_magnetic_ns:
+        if magnetic is not None and rate_hz > 0 and t_ns >= self._next_magnetic_ns and \
+                listened["magnetic"]:
             self._next_magnetic_ns = t_ns + int(1e9 / rate_hz)
             current = rig.circuit.pad_currents(state.branch_current_A)
             self._magnetic_pub.publish(magnetic_msg(
                 magnetic, rig.em.name, tick, t_ns, current, rate, 0.0, m["magnetic"]))
-        if self._tf_pub is not None and self.p["tf_rate_hz"] > 0 and t_ns >= self._next_tf_ns:
+        if self._tf_pub is not None and self.p["tf_rate_hz"] > 0 and t_ns >= self._next_tf_ns \
+                and listened["tf"]:
             self._next_tf_ns = t_ns + int(1e9 / self.p["tf_rate_hz"])
             self._tf_pub.publish(transforms(pose, t_ns, self._pad_x_m))
 
@@ -585,6 +600,7 @@ class RealtimeRigNode(LifecycleNode):
         """Publish tick 0 (the initial state) and start ticking."""
         if self.run_state != ClockStatus.STATE_IDLE:
             return False
+        self._refresh_listened()
         self._publish_tick(self.state)
         if not self._inline:
             self._thread.start()
@@ -647,7 +663,15 @@ class RealtimeRigNode(LifecycleNode):
         self.get_logger().info(f"{why}: supply de-energised, {self.tick} ticks")
 
     # -- status and diagnostics ----------------------------------------------------------
+    def _refresh_listened(self) -> None:
+        pubs = {"circuit": self._circuit_pub, "pads": self._pads_pub,
+                "readings": self._readings_pub, "magnetic": self._magnetic_pub,
+                "tf": self._tf_pub}
+        self._listened = {name: pub is not None and pub.get_subscription_count() > 0
+                          for name, pub in pubs.items()}
+
     def publish_status(self) -> None:
+        self._refresh_listened()
         schedule = self.schedule
         # The achieved rate is the run's: it stops counting when the run ends.
         now = self._ended_wall if self._ended_wall is not None else time.monotonic()
@@ -734,6 +758,9 @@ def main(args: list[str] | None = None) -> None:
         single_thread_blas,
     )
 
+    # Publications handed to Fast DDS's own thread: a slow reliable subscriber (a controller
+    # that lags) must never block a tick (synchronous writes blocked ticks for tens of ms).
+    os.environ.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS")
     with init_without_signal_handlers(args):
         single_thread_blas()
         sys.setswitchinterval(5e-4)  # a hosted tick thread waits at most this for the interpreter

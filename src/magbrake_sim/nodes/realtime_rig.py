@@ -300,7 +300,8 @@ class RealtimeRigNode(LifecycleNode):
                           "readings": blank(InstrumentReadings)}
         # Which per-tick topics have subscribers (refreshed with the status, at start and twice
         # a second): what nobody listens to is neither built nor published.
-        self._listened = dict.fromkeys(("circuit", "pads", "readings", "magnetic", "tf"), True)
+        self._listened = dict.fromkeys(("clock", "circuit", "pads", "readings", "magnetic", "tf"),
+                                       True)
         self._write = {name: CdrWriter(t) for name, t in (
             ("circuit", CircuitState), ("pads", PadState), ("readings", InstrumentReadings))}
         if not self.sequence_enabled:
@@ -514,10 +515,11 @@ class RealtimeRigNode(LifecycleNode):
         t_ns = tick * self.dt_ns
         m = self._messages
         voltage, force, (v_stamp, f_stamp) = self._voltage, self._force, self._stamps
-        clock = m["clock"]
-        clock.clock = stamp_of(t_ns)
-        self._clock_pub.publish(clock)
         listened = self._listened
+        if listened["clock"]:
+            clock = m["clock"]
+            clock.clock = stamp_of(t_ns)
+            self._clock_pub.publish(clock)
         circuit = fill_circuit_state(m["circuit"], rig.circuit, tick, t_ns, voltage,
                                      state.branch_current_A, state.temperature_C, v_stamp,
                                      np.asarray)
@@ -664,7 +666,7 @@ class RealtimeRigNode(LifecycleNode):
 
     # -- status and diagnostics ----------------------------------------------------------
     def _refresh_listened(self) -> None:
-        pubs = {"circuit": self._circuit_pub, "pads": self._pads_pub,
+        pubs = {"clock": self._clock_pub, "circuit": self._circuit_pub, "pads": self._pads_pub,
                 "readings": self._readings_pub, "magnetic": self._magnetic_pub,
                 "tf": self._tf_pub}
         self._listened = {name: pub is not None and pub.get_subscription_count() > 0

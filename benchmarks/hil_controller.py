@@ -138,7 +138,7 @@ class Controller(Node):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--duration", type=float, default=20.0, help="wall time to run [s]")
-    parser.add_argument("--settle", type=float, default=2.0,
+    parser.add_argument("--settle", type=float, default=5.0,
                         help="wall time after the first reading before measuring [s]")
     parser.add_argument("--out", required=True, help="JSON file for the figures")
     args = parser.parse_args()

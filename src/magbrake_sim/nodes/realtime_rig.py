@@ -23,6 +23,7 @@ reacts to gets its loop's round trip measured (``command_round_trip`` on /diagno
 from __future__ import annotations
 
 import ctypes
+import gc
 import math
 import os
 import sys
@@ -96,6 +97,8 @@ DIAGNOSTICS_PERIOD_S = 1.0  # wall-clock period of /diagnostics (the recent wind
 IDLE_WAIT_S = 0.05  # the tick loop's wait while not running
 SPIN_MARGIN_S = 2e-4  # drive(): callbacks until this long before a tick, then a short sleep
 LATE_SPINS = 4  # drive(): callbacks taken after each tick (at least), however late the rig is
+GC_PERIOD_S = 1.0  # drive(): a young-generation collection this often, in a tick's slack
+GC_SLACK_S = 5e-4  # the slack before the next tick that such a collection needs
 ERROR_LOG_THROTTLE_S = 2.0
 PUBLISHED_RING = 4096  # ticks whose publication time is kept for the commands' round trip
 _PR_SET_TIMERSLACK = 29  # prctl: wake-up slack of the calling thread [ns]
@@ -453,9 +456,18 @@ class RealtimeRigNode(LifecycleNode):
         ``stop()``: no second thread to share the interpreter with (what main() does)."""
         self._inline = True
         _tight_wakeups()
+        # The cyclic garbage collector runs between ticks, when there is time, instead of at
+        # whatever allocation triggers it mid-tick (the per-tick objects are freed by reference
+        # counting; cycles wait at most GC_PERIOD_S).
+        gc.disable()
+        last_gc = time.monotonic()
         while not stop():
             wait_s = self._tick_if_due() if self.run_state == ClockStatus.STATE_RUNNING \
                 else IDLE_WAIT_S
+            if wait_s > GC_SLACK_S and time.monotonic() - last_gc > GC_PERIOD_S:
+                gc.collect(1)
+                last_gc = time.monotonic()
+                continue
             if wait_s > SPIN_MARGIN_S:
                 executor.spin_once(timeout_sec=min(wait_s - SPIN_MARGIN_S, IDLE_WAIT_S))
             elif wait_s > 0:

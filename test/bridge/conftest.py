@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from rig_bridge.typestore import magbrake_typestore
+from rosproc import Processes, new_domain_id, ros_env
 
 
 @pytest.fixture(autouse=True)
@@ -15,3 +16,19 @@ def _seed() -> None:
 @pytest.fixture(scope="session")
 def store():
     return magbrake_typestore()
+
+
+@pytest.fixture
+def domain_id() -> int:
+    """A ROS domain of the test's own (see rosproc.new_domain_id)."""
+    return new_domain_id()
+
+
+@pytest.fixture
+def procs(tmp_path, domain_id):
+    """Processes of the test, on its domain; none is left when it ends."""
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    p = Processes(ros_env(domain_id, logs), logs)
+    yield p
+    p.cleanup()

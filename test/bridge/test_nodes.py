@@ -12,24 +12,10 @@ from rig_bridge.reader import open_bag
 from rig_bridge.recover import recover
 from rig_bridge.topics import INSTRUMENTS, SUPPLY_COMMAND
 from rig_bridge.writer import BagWriter
-from rosproc import MATCH_TIMEOUT_S, Processes, in_process_node, new_domain_id, ros_env, spin_until
+from rosproc import MATCH_TIMEOUT_S, in_process_node, spin_until
 
 pytestmark = pytest.mark.ros
 HERE = __import__("pathlib").Path(__file__).parent
-
-
-@pytest.fixture
-def domain_id() -> int:
-    return new_domain_id()
-
-
-@pytest.fixture
-def procs(tmp_path, domain_id):
-    logs = tmp_path / "logs"
-    logs.mkdir()
-    p = Processes(ros_env(domain_id, logs), logs)
-    yield p
-    p.cleanup()
 
 
 def _published(log: str) -> dict[str, int]:

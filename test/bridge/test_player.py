@@ -13,7 +13,7 @@ import pytest
 from bridge_helpers import READINGS
 from rig_bridge.topics import bag_qos
 from rig_bridge.writer import BagWriter
-from rosproc import MATCH_TIMEOUT_S, Processes, in_process_node, new_domain_id, ros_env, spin_until
+from rosproc import MATCH_TIMEOUT_S, Processes, in_process_node, spin_until
 from test_foreign_bags import (
     EVENT,
     QOS_V4,
@@ -29,20 +29,6 @@ from test_foreign_bags import (
 pytestmark = pytest.mark.ros
 FLOAT = "std_msgs/msg/Float64"
 TOPIC = "/bench/samples"
-
-
-@pytest.fixture
-def domain_id() -> int:
-    return new_domain_id()
-
-
-@pytest.fixture
-def procs(tmp_path, domain_id):
-    logs = tmp_path / "logs"
-    logs.mkdir()
-    p = Processes(ros_env(domain_id, logs), logs)
-    yield p
-    p.cleanup()
 
 
 def float_bag(path: Path, store, count: int, *, period_ns: int, qos) -> Path:

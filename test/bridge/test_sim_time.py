@@ -4,6 +4,7 @@ recorded at wall time, however fast it ran, validates against its own model."""
 from __future__ import annotations
 
 import signal
+import time
 from pathlib import Path
 
 import numpy as np
@@ -11,9 +12,10 @@ import pytest
 
 from rig_bridge.reader import open_bag
 from rig_bridge.validation import validate
-from rosproc import Processes, in_process_node, new_domain_id, ros_env, spin_until
+from rosproc import in_process_node, spin_until
 
 pytestmark = pytest.mark.ros
+RECORDER_DRAIN_S = 2.0  # [s] for the recorders' queues after the graph exits
 REPO = Path(__file__).resolve().parents[2]
 PARAMS_FILE = REPO / "config" / "rig.params.yaml"
 READINGS = "/magbrake/instruments/readings"
@@ -23,20 +25,6 @@ RUN_TIMEOUT_S = 400.0  # [s] wall-clock bound of the graph run on a loaded 2-cor
 LOOKAHEAD_TICKS = 16  # the clock's window of open ticks: /clock runs ahead of a reading by so many
 START_TIMEOUT_S = 120.0  # [s] discovery on a loaded machine
 RMSE_IN_NOISE = 3.0  # [1] ammeter RMSE over its noise sigma (quantisation included)
-
-
-@pytest.fixture
-def domain_id() -> int:
-    return new_domain_id()
-
-
-@pytest.fixture
-def procs(tmp_path, domain_id):
-    logs = tmp_path / "logs"
-    logs.mkdir()
-    p = Processes(ros_env(domain_id, logs), logs)
-    yield p
-    p.cleanup()
 
 
 def _stamps(bag_path: Path) -> tuple[np.ndarray, np.ndarray, dict[str, str]]:
@@ -83,6 +71,10 @@ def test_lockstep_graph_recorded_at_wall_time_validates_against_its_own_model(tm
                    what="the clock's start service")
         spin_until(executor, client.call_async(Trigger.Request()).done, what="start")
     assert rig.wait(RUN_TIMEOUT_S) == 0, procs.log(rig)
+    # The recorders are passive subscribers: on a loaded machine the graph's last readings can
+    # still be in their queues when it exits (seen: 0.1 s of them), and SIGINT ends a recording
+    # with what it has taken.
+    time.sleep(RECORDER_DRAIN_S)
     for proc in (wall, flag, graph_default):
         assert procs.stop(proc, signal.SIGINT) == 0, procs.log(proc)
 

@@ -91,10 +91,13 @@ def test_one_instrument_model_for_the_node_the_synthesiser_and_validation() -> N
 
     import numpy as np
 
-    from magbrake_sim.nodes.rig_sensors import CHANNELS
+    from magbrake_sim.nodes.rig_sensors import PARAMS
 
     params_file = REFERENCE_BAG.parents[1] / "rig.params.yaml"
-    assert [tuple(c) for c in CHANNELS] == [tuple(c) for c in instruments.DEFAULT_CHANNELS]
+    declared = {spec.name: spec.default for spec in PARAMS}  # the node's parameter defaults
+    for c in instruments.DEFAULT_CHANNELS:
+        assert (declared[f"{c.name}.noise_std_{c.unit}"], declared[f"{c.name}.resolution_{c.unit}"],
+                declared[f"{c.name}.bandwidth_hz"]) == (c.noise_std, c.resolution, c.bandwidth_hz)
     specs, rate_hz = instruments.load_channel_specs(params_file)
     assert specs == list(instruments.DEFAULT_CHANNELS)
     assert rate_hz == instruments.DEFAULT_SAMPLE_RATE_HZ

@@ -64,11 +64,10 @@ from .common import (
     time_ns_of,
 )
 from .em_solver import to_msg as magnetic_msg
-from .instruments import Acquisition, Channel
 from .messages import TFMessage, fill_circuit_state, fill_pad_state, sequence_status, transforms
 from .qos import qos_of
-from .rig_sensors import CHANNELS
 from .rig_sensors import PARAMS as INSTRUMENT_PARAMS
+from .rig_sensors import acquisition_of
 from .schedule import OVERRUN_POLICIES, LatencyHistogram, TickSchedule
 from .topics import (
     ACTUATOR_COMMAND,
@@ -275,10 +274,7 @@ class RealtimeRigNode(LifecycleNode):
             "actuator_force", -limit, limit, held=np.zeros(self.n), length=self.n,
             frame=RAIL_FRAME), self.p["watchdog_timeout_s"],
             lambda: (-self.p["max_actuator_force_n"], self.p["max_actuator_force_n"]))
-        channels = [Channel(name, self.p[f"{name}.noise_std_{unit}"],
-                            self.p[f"{name}.resolution_{unit}"], self.p[f"{name}.bandwidth_hz"])
-                    for name, unit, *_ in CHANNELS]
-        self.acquisition = Acquisition(channels, self.p["sample_rate_hz"], self.p["seed"])
+        self.acquisition = acquisition_of(self.p)
 
         self._clock_pub = self.create_publisher(ClockMsg, CLOCK.name, qos_of(CLOCK))
         self._circuit_pub = self.create_publisher(CircuitState, CIRCUIT_STATE.name,

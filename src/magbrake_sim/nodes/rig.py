@@ -280,6 +280,8 @@ def run(args: argparse.Namespace) -> int:
                 while not watcher.finished and not watcher.fault and rclpy.ok() and \
                         not SHUTDOWN.requested:
                     executor.spin_once(timeout_sec=0.2)
+                    if SHUTDOWN.requested:
+                        break  # Ctrl-C reached the children too: their exits are expected
                     dead = [(name, c.returncode) for name, c in children.items()
                             if c.poll() is not None]
                     if dead:

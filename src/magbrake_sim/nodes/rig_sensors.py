@@ -19,27 +19,19 @@ from .common import (
     set_stamp,
     spin_node,
 )
-from .instruments import Acquisition, Channel
+from .instruments import DEFAULT_CHANNELS, DEFAULT_SAMPLE_RATE_HZ, Acquisition, Channel
 from .qos import qos_of
 from .topics import CIRCUIT_STATE, INSTRUMENT_READINGS, PAD_STATE, RAIL_FRAME
 
-__all__ = ["RigSensorsNode", "main"]
-
-# (channel, unit, noise std, resolution, bandwidth): defaults of a typical DC rig acquisition.
-CHANNELS = [
-    ("ammeter", "a", 0.01, 0.001, 1000.0),
-    ("supply_voltage", "v", 0.005, 0.001, 1000.0),
-    ("load_cell", "n", 2.0, 0.5, 500.0),
-    ("displacement", "m", 2e-6, 1e-6, 200.0),
-]
+__all__ = ["RigSensorsNode", "main", "PARAMS", "acquisition_of"]
 
 PARAMS = [
-    ParamSpec("sample_rate_hz", 1000.0, "acquisition sample rate in simulation time [Hz]",
-              1e-3, 1e6, read_only=True),
+    ParamSpec("sample_rate_hz", DEFAULT_SAMPLE_RATE_HZ, "acquisition sample rate in simulation "
+              "time [Hz]", 1e-3, 1e6, read_only=True),
     ParamSpec("seed", 1, "seed of the instrument noise (lockstep runs repeat exactly)", 0,
               2**31 - 1, read_only=True),
 ]
-for _name, _unit, _noise, _lsb, _bw in CHANNELS:
+for _name, _unit, _noise, _lsb, _bw in DEFAULT_CHANNELS:
     PARAMS += [
         ParamSpec(f"{_name}.noise_std_{_unit}", _noise, f"{_name}: standard deviation of the "
                   f"additive noise [{_unit.upper()}]", 0.0, 1e6, read_only=True),
@@ -50,16 +42,22 @@ for _name, _unit, _noise, _lsb, _bw in CHANNELS:
     ]
 
 
+def acquisition_of(p: dict[str, Any]) -> Acquisition:
+    """The emulated acquisition from the values of :data:`PARAMS` (this node's, or the
+    single-node real-time rig's, which declares the same ones)."""
+    channels = [Channel(spec.name, p[f"{spec.name}.noise_std_{spec.unit}"],
+                        p[f"{spec.name}.resolution_{spec.unit}"], p[f"{spec.name}.bandwidth_hz"])
+                for spec in DEFAULT_CHANNELS]
+    return Acquisition(channels, p["sample_rate_hz"], p["seed"])
+
+
 class RigSensorsNode(Participant):
     """Emulated acquisition over the circuit and pad state of each tick."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("rig_sensors", **kwargs)
         self.p = declare(self, PARAMS)
-        channels = [Channel(name, self.p[f"{name}.noise_std_{unit}"],
-                            self.p[f"{name}.resolution_{unit}"], self.p[f"{name}.bandwidth_hz"])
-                    for name, unit, *_ in CHANNELS]
-        self.acquisition = Acquisition(channels, self.p["sample_rate_hz"], self.p["seed"])
+        self.acquisition = acquisition_of(self.p)
         self.add_input("circuit", CircuitState, CIRCUIT_STATE)
         self.add_input("pads", PadState, PAD_STATE)
         self.pub = self.create_publisher(InstrumentReadings, INSTRUMENT_READINGS.name,

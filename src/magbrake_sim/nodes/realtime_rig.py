@@ -122,7 +122,8 @@ PARAMS = [
     ParamSpec("autostart", True, "configure, arm and start ticking at start-up (false: wait for "
               "the start or step service and the lifecycle transitions)", read_only=True),
     ParamSpec("start_after_subscribers", [""], "autostart: first wait until these nodes (by "
-              "name) subscribe to /magbrake/circuit/state, e.g. a recorder that needs tick 0",
+              "name) subscribe to the circuit, pad and magnetic state, e.g. a recorder that "
+              "needs tick 0",
               read_only=True),
     ParamSpec("overrun_policy", "continue", "when behind schedule: continue (compute late ticks "
               "back to back, re-anchor beyond max_lag_ticks), slow_down (re-anchor at once: "
@@ -347,10 +348,10 @@ class RealtimeRigNode(LifecycleNode):
         if self.run_state != ClockStatus.STATE_IDLE or self._autostart_timer.is_canceled():
             return  # an event of the timer queued before it was cancelled
         waited = {n for n in self.p["start_after_subscribers"] if n}
-        if waited:
-            names = {i.node_name for i in self.get_subscriptions_info_by_topic(
-                CIRCUIT_STATE.name)}
-            if not waited <= names:
+        if waited:  # subscribed to every per-tick state (a recorder needs tick 0 of each)
+            topics = (CIRCUIT_STATE, PAD_STATE, MAGNETIC_STATE)
+            if not all(waited <= {i.node_name for i in self.get_subscriptions_info_by_topic(
+                    topic.name)} for topic in topics):
                 self._autostart_timer.timer_period_ns = 50_000_000  # check again in 50 ms
                 return
         self._autostart_timer.cancel()

@@ -18,6 +18,7 @@ import time
 from typing import Any
 
 import numpy as np
+from rclpy.clock import Clock
 
 from magbrake_msgs.msg import (
     ActuatorCommand,
@@ -33,7 +34,7 @@ from ..config import RigConfig
 from ..em import create_model
 from ..rig import energy_balance, field_work_J, supply_power_and_loss_W
 from ..simulate import run_parameters
-from .common import Participant, nparray, time_ns_of
+from .common import STEADY, Participant, nparray, time_ns_of
 from .messages import KELVIN_OFFSET
 from .qos import profile, qos_of
 from .topics import (
@@ -48,6 +49,7 @@ from .topics import (
 __all__ = ["RecorderNode", "PASSIVE_QUEUE_S"]
 
 PASSIVE_QUEUE_S = 10.0  # [s] of wall-clock lag at 1 kHz that the input queues hold
+JOIN_CHECK_S = 0.05  # [s] period of the check for the inputs' publishers before joining
 
 
 class RecorderNode(Participant):
@@ -94,7 +96,20 @@ class RecorderNode(Participant):
                                        ACTUATOR_COMMAND.qos._replace(depth=deep.depth)))
         self.create_subscription(SequenceStatus, SEQUENCE_STATUS.name, self._on_status,
                                  qos_of(SEQUENCE_STATUS))
-        self.join()
+        # The clock starts once the recorder subscribed to the ticks: subscribe to them only
+        # when every input topic has a publisher, so that tick 0 is not published before the
+        # recorder's inputs are matched.
+        # (a steady-clock timer: this node runs on /clock, which starts only after the join)
+        self._join_timer = self.create_timer(JOIN_CHECK_S, self._join_when_discovered,
+                                             clock=Clock(clock_type=STEADY))
+
+    def _join_when_discovered(self) -> None:
+        if self._join_timer.is_canceled():
+            return
+        inputs = (CIRCUIT_STATE, PAD_STATE, MAGNETIC_STATE)
+        if all(self.count_publishers(topic.name) > 0 for topic in inputs):
+            self._join_timer.cancel()
+            self.join()
 
     def on_input(self, key: str, msg: Any) -> None:
         tick = int(msg.tick)

@@ -29,7 +29,7 @@ import numpy as np
 from .. import _numba_cache  # noqa: F401  (numba's cache directory, before any kernel)
 from ..errors import SolverError
 from ..kernels import cos_sin
-from ..materials import MU0, BHCurve, _bh_scalar
+from ..materials import MU0, BHCurve, bh_scalar
 from .base import ElectromagneticModel, MagneticState
 
 __all__ = ["MagneticCircuitModel"]
@@ -141,12 +141,12 @@ def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width,
         phi_c = 0.0
         # it, after the loop: the last iteration's index (out[p, 16] counts iterations)
         for it in range(_NEWTON_MAX_ITERATIONS):  # noqa: B007
-            h_rail, dh_rail, w_rail = _bh_scalar(phi / rail_area[p], rail_b, rail_h, rail_s,
-                                                 rail_w)
+            h_rail, dh_rail, w_rail = bh_scalar(phi / rail_area[p], rail_b, rail_h, rail_s,
+                                                rail_w)
             u_outer = phi * r_gap + h_rail * rail_length[p]
             phi_c = phi + leakage[p] * u_outer
-            h_core, dh_core, w_core = _bh_scalar(phi_c / core_area[p], core_b, core_h, core_s,
-                                                 core_w)
+            h_core, dh_core, w_core = bh_scalar(phi_c / core_area[p], core_b, core_h, core_s,
+                                                core_w)
             residual = h_core * core_length[p] + u_outer - mmf
             du_outer = r_gap + dh_rail * rail_length[p] / rail_area[p]
             dphi_c = 1.0 + leakage[p] * du_outer

@@ -4,7 +4,7 @@
 - :func:`cell_curls`: Jacobians, det J and the covariant Piola curls of a set of cells
   (numpy reference: ``element.physical_curls_reference``).
 - :func:`cell_fields`: per listed cell, B = curl A at its points, the material law (linear ν,
-  or the B-H curve through the same compiled :func:`magbrake_sim.materials._bh_scalar` that
+  or the B-H curve through the same compiled :func:`magbrake_sim.materials.bh_scalar` that
   ``BHCurve.evaluate`` runs), and the element vectors ∫ H · curl N dV subtracted from a
   free-DOF vector (numpy reference: ``CellBasis.curl``, ``MaterialLaw.evaluate``,
   ``assemble_vector``).
@@ -24,7 +24,7 @@ import numba
 import numpy as np
 
 from .. import _numba_cache  # noqa: F401  (numba's cache directory, before any kernel)
-from ..materials import _bh_scalar
+from ..materials import bh_scalar
 
 __all__ = ["cell_curls", "cell_fields", "scatter_tangent", "face_stress", "VECTOR_NONE",
            "VECTOR_ALL", "VECTOR_NONLINEAR"]
@@ -103,8 +103,8 @@ def cell_fields(cells, a_free, free_index, dofs, curls, dx, cell_nu, cell_curve,
             else:
                 lo, hi = curve_offsets[c], curve_offsets[c + 1]
                 bm = math.sqrt(bb)
-                h, dh, wq = _bh_scalar(bm, nodes_b[lo:hi], nodes_h[lo:hi], slopes[lo:hi],
-                                       energy_at_nodes[lo:hi])
+                h, dh, wq = bh_scalar(bm, nodes_b[lo:hi], nodes_h[lo:hi], slopes[lo:hi],
+                                      energy_at_nodes[lo:hi])
                 if bm < SMALL_B_T:
                     n = slopes[lo]
                     x = 0.0

@@ -21,6 +21,10 @@ AXES = ("x", "y", "z")
 # right-handed, so a positive current circulates counter-clockwise seen from +w.
 _TRANSVERSE = {0: (1, 2), 1: (2, 0), 2: (0, 1)}
 _OVERLAP_TOL_M3 = 1e-15  # overlap volumes below this are touching faces, not overlaps
+# default enclosure: largest face margin as a fraction of the body's largest extent, and how
+# often the margins are halved to clear obstacles beside the faces
+_DEFAULT_MARGIN_FRACTION = 0.1
+_DEFAULT_MARGIN_HALVINGS = 12
 
 
 def axis_index(axis: str | int, where: str = "axis") -> int:
@@ -195,7 +199,8 @@ class Coil:
 @dataclass(frozen=True)
 class Body:
     """Boxes (and coils, through ``Coil.body``) on which force and moment are computed, by the
-    Maxwell stress tensor on the faces of ``enclosure`` (a box in air around the body)."""
+    Maxwell stress tensor on the faces of ``enclosure`` (a box in air around the body; None:
+    :meth:`Geometry.default_enclosure`)."""
 
     name: str
     boxes: tuple[str, ...]
@@ -252,9 +257,59 @@ class Geometry:
         return np.min(los, axis=0), np.max(his, axis=0)
 
     def enclosure(self, body: Body) -> tuple[np.ndarray, np.ndarray]:
+        """The body's force enclosure: the one given, else :meth:`default_enclosure`."""
         if body.enclosure is not None:
             return np.array(body.enclosure[0], float), np.array(body.enclosure[1], float)
-        raise ConfigError(f"body {body.name}: no enclosure given")
+        return self.default_enclosure(body)
+
+    def _obstacles(self, body: Body) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Boxes (lo, hi) an enclosure of ``body`` must stay out of: the other magnetic boxes
+        and the windings of coils that do not move with it (a coil's hole is air)."""
+        out = [(np.array(b.lo), np.array(b.hi)) for b in self.boxes
+               if b.name not in body.boxes and self.materials[b.material].is_magnetic]
+        for c in self.coils:
+            if c.body != body.name:
+                out += c.side_boxes()
+        return out
+
+    def default_enclosure(self, body: Body) -> tuple[np.ndarray, np.ndarray]:
+        """An enclosure in the air around the body: each face of the body's bounds moved out
+        by half the clearance to the nearest obstacle in front of it (other magnetic boxes,
+        other coils' windings, the far boundary), at most ``_DEFAULT_MARGIN_FRACTION`` of the
+        body's largest extent, so that cells fit on both sides of the surface. Margins
+        that would make the enclosure reach an obstacle beside a face are halved until it
+        does not."""
+        blo, bhi = self.body_bounds(body)
+        dlo, dhi = np.array(self.domain[0], float), np.array(self.domain[1], float)
+        obstacles = self._obstacles(body)
+        cap = _DEFAULT_MARGIN_FRACTION * float(np.max(bhi - blo))
+        margin = np.empty((2, 3))  # [side, axis]: side 0 below lo, side 1 above hi
+        for a in range(3):
+            t = [k for k in range(3) if k != a]
+            below, above = [blo[a] - dlo[a]], [dhi[a] - bhi[a]]
+            for lo, hi in obstacles:
+                # obstacles whose cross-section overlaps the body's, in front of a face
+                if np.all(lo[t] < bhi[t]) and np.all(hi[t] > blo[t]):
+                    if hi[a] <= blo[a]:
+                        below.append(blo[a] - hi[a])
+                    elif lo[a] >= bhi[a]:
+                        above.append(lo[a] - bhi[a])
+            margin[0, a], margin[1, a] = min(0.5 * min(below), cap), min(0.5 * min(above), cap)
+        if np.any(margin <= 0):
+            raise ConfigError(f"body {body.name}: no air around it for a force enclosure (it "
+                              f"touches another magnetic part, a winding or the far boundary); "
+                              f"give bodies[].enclosure")
+        for _ in range(_DEFAULT_MARGIN_HALVINGS):
+            elo, ehi = blo - margin[0], bhi + margin[1]
+            hit = [(lo, hi) for lo, hi in obstacles
+                   if overlap_volume_m3(lo, hi, elo, ehi) > _OVERLAP_TOL_M3]
+            if not hit:
+                return elo, ehi
+            for lo, hi in hit:  # halve the margins of the faces the obstacle lies beyond
+                margin[0, hi <= blo] *= 0.5
+                margin[1, lo >= bhi] *= 0.5
+        raise ConfigError(f"body {body.name}: no force enclosure in the air around it found; "
+                          f"give bodies[].enclosure")
 
     def reference_point(self, body: Body) -> np.ndarray:
         if body.reference_point_m is not None:
@@ -353,10 +408,12 @@ class Geometry:
         for c in self.coils:
             if c.body == body.name:
                 continue
-            clo, chi = c.bounds()
-            if overlap_volume_m3(clo, chi, elo, ehi) > _OVERLAP_TOL_M3:
-                raise ConfigError(f"body {body.name}: coil {c.name} of another body reaches "
-                                  f"into its enclosure")
+            # the winding, not the hole: a body may sit inside another body's coil
+            if any(overlap_volume_m3(lo, hi, elo, ehi) > _OVERLAP_TOL_M3
+                   for lo, hi in c.side_boxes()):
+                raise ConfigError(f"body {body.name}: the winding of coil {c.name} (of "
+                                  f"{'no body' if c.body is None else 'body ' + c.body}) "
+                                  f"reaches into its enclosure {elo.tolist()}..{ehi.tolist()}")
 
     def _validate_symmetry(self) -> None:
         for s in self.symmetry_kinds():

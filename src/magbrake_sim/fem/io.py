@@ -7,6 +7,7 @@ A geometry file is either explicit::
     coils:   [{name, axis: z, inner: [[u0, v0], [u1, v1]], outer: [[...], [...]],
                extent: [w0, w1], turns, current_A, body}, ...]
     bodies:  [{name, boxes: [...], enclosure: {lo: [...], hi: [...]}, reference_point_m}, ...]
+             # enclosure optional: derived in the air around the body (Geometry.enclosure)
     domain:  {lo: [...], hi: [...]}             # far boundary, n × A = 0
     symmetry: [{axis: x}, {axis: z, kind: flux_normal}]   # kind inferred from coils if absent
     mesh:    {min_size_m, max_size_m, growth_rate}
@@ -131,10 +132,12 @@ def load_geometry_file(path: str | Path) -> GeometryFile:
     bodies = []
     for k, b in enumerate(data.get("bodies") or []):
         w = f"{path}: bodies[{k}]"
-        enc = _req(b, "enclosure", w)
+        enc = b.get("enclosure")
         ref = b.get("reference_point_m")
         bodies.append(Body(str(_req(b, "name", w)), tuple(_req(b, "boxes", w)),
-                           (_vec(_req(enc, "lo", w), 3, w), _vec(_req(enc, "hi", w), 3, w)),
+                           None if enc is None else
+                           (_vec(_req(enc, "lo", w + ".enclosure"), 3, w + ".enclosure.lo"),
+                            _vec(_req(enc, "hi", w + ".enclosure"), 3, w + ".enclosure.hi")),
                            None if ref is None else _vec(ref, 3, w + ".reference_point_m")))
     dom = _req(data, "domain", str(path))
     sym = [SymmetryPlane(axis_index(_req(s, "axis", f"{path}: symmetry"), f"{path}: symmetry"),

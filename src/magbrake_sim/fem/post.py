@@ -1,6 +1,14 @@
-"""Forces and moments: Maxwell stress tensor on each body's enclosure (a closed box of mesh
-faces in air), and virtual work (central difference of the co-energy at constant current with
-the body moved by mesh deformation) as an independent check.
+"""Forces and moments, by three methods (``FORCE_METHODS``):
+
+- ``mst``: the Maxwell stress tensor on each body's enclosure (a closed box of mesh faces in
+  air);
+- ``volume``: the weighted-volume Maxwell stress, F = -∫ T ∇g dV over the air around the body,
+  with g the body's motion weights (1 in the enclosure, falling linearly to 0 at the nearest
+  other part, :func:`motion.body_weights`): an average of the surface integral over the
+  nested surfaces g = const, and on one mesh the virtual work of a rigid displacement of the
+  body carried by that mesh deformation (Coulomb's method);
+- ``virtual-work``: central difference of the co-energy at constant current with the body moved
+  by mesh deformation (two nonlinear solves per component).
 
 In air T = (B Bᵀ - ½ |B|² I) / μ0; the traction on the enclosure with outward normal n is T n.
 B on a face is the average of the two cells that share it (exact for the normal component,
@@ -13,13 +21,22 @@ from dataclasses import field as dataclass_field
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..materials import MU0
 from .cell_kernels import face_stress
 from .element import gauss_points, jacobians, map_points, physical_curls
+from .motion import body_weights
 from .problem import MagnetostaticProblem, Solution
 
-__all__ = ["BodyForce", "maxwell_force", "maxwell_force_and_derivative", "virtual_work_force",
-           "body_forces"]
+__all__ = ["BodyForce", "FORCE_METHODS", "maxwell_force", "maxwell_force_and_derivative",
+           "volume_force", "virtual_work_force", "virtual_work_body_force", "body_forces"]
+
+FORCE_METHODS = ("mst", "volume", "virtual-work")
+# virtual work step: this fraction of the smallest cell edge at the enclosure (m), and rad per m
+# of the body's largest extent for rotations; small against the cells so the mesh stays valid,
+# large enough that the co-energy difference stands well above the solves' tolerance
+_VW_STEP_FRACTION = 1e-3
+_VW_RTOL = 1e-10  # Newton tolerance of the virtual-work solves
 
 _TANGENTS = {0: (1, 2), 1: (2, 0), 2: (0, 1)}  # (t1, t2) with t1 × t2 = +axis
 
@@ -179,7 +196,9 @@ def maxwell_force_and_derivative(sol: Solution, body_name: str,
     edges = [sol.edge_values()]
     if d_edges is not None:
         edges.append(prob._full(d_edges))
-    P, T, dT = [], [], []
+    P: list[np.ndarray] = []
+    T: list[np.ndarray] = []
+    dT: list[np.ndarray] = []
     for face in faces:
         B = face.field(edges[0])
         nda = face.nda
@@ -191,11 +210,56 @@ def maxwell_force_and_derivative(sol: Solution, body_name: str,
             dT.append((dB * bn[:, None] + B * dbn[:, None]
                        - np.einsum("ni,ni->n", B, dB)[:, None] * nda) / MU0)
         P.append(face.points)
-    result = []
-    for tr in (T, dT) if d_edges is not None else (T,):
-        pts, t = _mirror(np.concatenate(P), np.concatenate(tr), mesh.symmetry)
-        result.append(BodyForce(t.sum(axis=0), np.cross(pts - ref, t).sum(axis=0)))
+    result = [_resultant(np.concatenate(P), np.concatenate(tr), mesh.symmetry, ref)
+              for tr in ((T, dT) if d_edges is not None else (T,))]
     return result[0], (result[1] if d_edges is not None else None)
+
+
+def _resultant(points: np.ndarray, forces: np.ndarray, symmetry, ref: np.ndarray) -> BodyForce:
+    """Sum of point forces (n, 3) at ``points`` (n, 3) with their symmetry images: force and
+    moment about ``ref``."""
+    pts, t = _mirror(points, forces, symmetry)
+    return BodyForce(t.sum(axis=0), np.cross(pts - ref, t).sum(axis=0))
+
+
+def _weight_gradients(prob: MagnetostaticProblem, body_name: str
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """The cells where the body's weight g varies, and ∇g [1/m] at their Gauss points
+    (m, q, 3), on ``prob``'s mesh (cached on the problem)."""
+    cache = prob.__dict__.setdefault("_weight_gradients", {})
+    if body_name not in cache:
+        weights = prob.shared.weights.get(body_name)
+        if weights is None:
+            weights = body_weights(prob.reference_mesh, prob.geometry, prob.body(body_name))
+            prob.shared.weights[body_name] = weights
+        g_cells = weights[prob.mesh.cell_nodes()]
+        cells = np.nonzero(np.any(g_cells != g_cells[:, :1], axis=1))[0]
+        pts, _ = gauss_points()
+        J = jacobians(prob.basis.corners[cells], pts)  # (m, q, 3, 3), ∂x_i/∂ξ_j
+        # ∂g/∂ξ_j: the "Jacobian" of g interpolated as if it were a coordinate
+        as_coordinate = np.zeros((cells.size, 8, 3))
+        as_coordinate[..., 0] = g_cells[cells]
+        dg_ref = jacobians(as_coordinate, pts)[:, :, 0, :]
+        grad = np.linalg.solve(np.swapaxes(J, 2, 3), dg_ref[..., None])[..., 0]
+        cache[body_name] = (cells, grad)
+    return cache[body_name]
+
+
+def volume_force(sol: Solution, body_name: str) -> BodyForce:
+    """Force [N] and moment [N m] on a body from the weighted-volume Maxwell stress:
+    F = -∫ T ∇g dV, M = -∫ (r - r_ref) × T ∇g dV, T = (B Bᵀ - ½ |B|² I) / μ0, over the cells
+    where the body's motion weight g varies (air between its enclosure and the nearest other
+    part: :func:`motion.body_weights` refuses any other layout)."""
+    prob = sol.problem
+    ref = (prob.geometry.reference_point(prob.body(body_name))
+           + prob.pose.get(body_name, np.zeros(6))[:3])
+    cells, grad = _weight_gradients(prob, body_name)
+    B, dx = sol.B[cells], prob.basis.dx[cells]
+    bg = np.einsum("eqi,eqi->eq", B, grad)
+    bb = np.einsum("eqi,eqi->eq", B, B)
+    t = -(B * bg[..., None] - 0.5 * bb[..., None] * grad) * (dx / MU0)[..., None]
+    return _resultant(prob.basis.points[cells].reshape(-1, 3), t.reshape(-1, 3),
+                      prob.reference_mesh.symmetry, ref)
 
 
 def _images(symmetry) -> tuple[np.ndarray, np.ndarray]:
@@ -211,8 +275,36 @@ def _images(symmetry) -> tuple[np.ndarray, np.ndarray]:
     return np.array(signs), np.array(offsets)
 
 
-def body_forces(sol: Solution) -> dict[str, BodyForce]:
-    return {b.name: maxwell_force(sol, b.name) for b in sol.problem.geometry.bodies}
+def body_forces(sol: Solution, method: str = "mst") -> dict[str, BodyForce]:
+    """Force and moment on every body by ``method`` (one of ``FORCE_METHODS``)."""
+    if method == "mst":
+        return {b.name: maxwell_force(sol, b.name) for b in sol.problem.geometry.bodies}
+    if method == "volume":
+        return {b.name: volume_force(sol, b.name) for b in sol.problem.geometry.bodies}
+    if method == "virtual-work":
+        return {b.name: virtual_work_body_force(sol, b.name)
+                for b in sol.problem.geometry.bodies}
+    raise ConfigError(f"force method: expected one of {', '.join(FORCE_METHODS)}; "
+                      f"found {method!r}")
+
+
+def virtual_work_body_force(sol: Solution, body_name: str) -> BodyForce:
+    """Force and moment on a body by :func:`virtual_work_force`, component by component:
+    those a symmetry plane fixes (translation along its normal, rotation about another axis)
+    are zero by symmetry and not computed. Steps: ``_VW_STEP_FRACTION`` of the mesh's smallest
+    cell edge (m) and of that edge over the body's largest extent (rad)."""
+    prob = sol.problem
+    mesh = prob.reference_mesh
+    blo, bhi = prob.geometry.body_bounds(prob.body(body_name))
+    step = _VW_STEP_FRACTION * min(float(np.min(np.diff(c))) for c in mesh.coords)
+    steps = [step] * 3 + [step / float(np.max(bhi - blo))] * 3
+    normals = {s.axis for s in mesh.symmetry}
+    values = np.zeros(6)
+    for k in range(6):
+        fixed = (k < 3 and k in normals) or (k >= 3 and any(a != k - 3 for a in normals))
+        if not fixed:
+            values[k] = virtual_work_force(prob, sol, body_name, k, steps[k])
+    return BodyForce(values[:3], values[3:])
 
 
 def virtual_work_force(problem: MagnetostaticProblem, base: Solution, body_name: str,
@@ -225,6 +317,6 @@ def virtual_work_force(problem: MagnetostaticProblem, base: Solution, body_name:
         pose = np.zeros(6) if base_pose is None else np.array(base_pose, float)
         pose[component] += sign * delta
         moved = problem.moved(body_name, pose)
-        sol = moved.solve(base.currents_A, a0=base.a, rtol=1e-10)
+        sol = moved.solve(base.currents_A, a0=base.a, rtol=_VW_RTOL)
         values.append(sol.coenergy_J())
     return (values[0] - values[1]) / (2.0 * delta)

@@ -26,20 +26,21 @@ import scipy.sparse as sp
 from .assembly import MaterialLaw, Pattern, assemble_tangent, assemble_vector, scatter_tangent_data
 from .cell_kernels import VECTOR_NONLINEAR
 from .element import CellBasis
-from .gauge import free_dofs
 from .geometry import Body, Geometry
 from .mesh import HexMesh, MeshControls, build_mesh
 from .motion import body_weights, moved_nodes
-from .ordering import nested_dissection
 from .solver import (
     DEFAULT_RTOL,
     TANGENT_CG_MAX_ITERATIONS,
     TANGENT_CG_RTOL,
+    Backend,
     Factor,
     NewtonResult,
     factorize,
+    linear_backend,
     newton,
     pcg,
+    unknowns,
 )
 
 __all__ = ["MagnetostaticProblem", "Solution"]
@@ -75,17 +76,19 @@ class MagnetostaticProblem:
     body displaced; ``solve(currents)`` returns a :class:`Solution`."""
 
     def __init__(self, geometry: Geometry, controls: MeshControls | None = None, *,
-                 mesh: HexMesh | None = None, backend: str = "superlu",
+                 mesh: HexMesh | None = None, backend: Backend = "superlu",
                  shared: _Shared | None = None, pose: dict[str, np.ndarray] | None = None,
                  reference_mesh: HexMesh | None = None,
                  reference_basis: CellBasis | None = None,
                  changed_cells: np.ndarray | None = None,
-                 sources_from: "MagnetostaticProblem | None" = None) -> None:
+                 sources_from: "MagnetostaticProblem | None" = None,
+                 reuse_sources: frozenset[str] | None = None) -> None:
         self.geometry = geometry
         self.controls = controls or MeshControls()
-        self.mesh = mesh if mesh is not None else build_mesh(geometry, self.controls)
+        self.mesh = mesh if mesh is not None else build_mesh(geometry, self.controls,
+                                                             backend=backend)
         self.reference_mesh = reference_mesh if reference_mesh is not None else self.mesh
-        self.backend = backend
+        self.backend = linear_backend(backend, self.mesh)
         self.pose = pose or {}
         # the undeformed problem this one was moved from, and the cells the motion changed
         # (stretched or rotated): the others keep the reference's curls (see moved())
@@ -94,10 +97,8 @@ class MagnetostaticProblem:
         self.copies = 2 ** len(self.mesh.symmetry)
         self.basis = CellBasis.from_mesh(self.mesh, reference_basis, changed_cells)
         if shared is None:
-            free = free_dofs(self.mesh.edge_nodes(), self.mesh.dirichlet_edges,
-                             len(self.mesh.nodes))
+            free, order = unknowns(self.mesh, self.backend)
             materials = [geometry.materials[n] for n in self.mesh.materials]
-            order = nested_dissection(self.mesh.shape, np.nonzero(free)[0])
             shared = _Shared(free, Pattern.build(self.basis.dofs, free, order),
                              MaterialLaw(materials, self.mesh.cell_material,
                                          self.basis.dx.shape[1]))
@@ -106,10 +107,11 @@ class MagnetostaticProblem:
         self.law = shared.law
         self.tau: dict[str, np.ndarray]  # per coil
         self.source_unit: dict[str, np.ndarray]
-        if sources_from is not None:  # the same coil sources (see moved())
-            self.tau, self.source_unit = sources_from.tau, sources_from.source_unit
-        else:
-            self._sources()
+        # coils whose sources are those of ``sources_from`` (every coil when not listed; see
+        # moved()); the others are evaluated on this mesh
+        self._sources(sources_from, None if sources_from is None else
+                      frozenset(c.name for c in geometry.coils) if reuse_sources is None
+                      else reuse_sources)
 
     @property
     def dofs(self) -> int:
@@ -126,10 +128,19 @@ class MagnetostaticProblem:
         p = self.pose[coil_body]
         return rotation_matrix(*p[3:]), c, c + p[:3]
 
-    def _sources(self) -> None:
+    def _sources(self, sources_from: "MagnetostaticProblem | None" = None,
+                 reuse: frozenset[str] | None = None) -> None:
+        if sources_from is not None and reuse is not None and reuse >= {
+                c.name for c in self.geometry.coils}:
+            self.tau, self.source_unit = sources_from.tau, sources_from.source_unit
+            return
         self.tau = {}
         self.source_unit = {}
         for coil in self.geometry.coils:
+            if sources_from is not None and reuse is not None and coil.name in reuse:
+                self.tau[coil.name] = sources_from.tau[coil.name]
+                self.source_unit[coil.name] = sources_from.source_unit[coil.name]
+                continue
             R, c_ref, c_now = self._coil_frame(coil.body)
             # τ moves rigidly with its body: evaluate at the point's reference position
             ref_pts = (self.basis.points - c_now) @ R + c_ref
@@ -167,12 +178,18 @@ class MagnetostaticProblem:
         rotated = bool(np.any(pose[3:]))
         changed = np.nonzero(stretched | moving if rotated else stretched)[0]
         base = self if self.mesh is self.reference_mesh else None
-        # A translation leaves the sources as they are on the reference mesh when every cell
-        # a coil occupies moves rigidly with it (its body's coils) or stays (the others'):
-        # τ is evaluated at the points' reference positions and the curls there are equal.
-        same_sources = base is not None and not rotated and all(
-            not np.any(base._coil_cells(c.name) & ~(rigid if c.body == body_name else ~moving))
-            for c in self.geometry.coils)
+        # Sources kept from the reference mesh, coil by coil. A coil of the moving body: under
+        # a translation, when every cell where τ ≠ 0 moves rigidly (τ is evaluated at the
+        # points' reference positions and the curls there are equal). Any other coil stays
+        # put: its source ∫ τ · curl N dV = ∫ (J / i) · N dV is an integral over its winding,
+        # unchanged while no winding cell moves. Evaluating τ on the deformed cells of its
+        # hole instead would carry the ends of τ's region (mesh planes, tilted where the
+        # motion ramps) along with the body: spurious currents on those ends.
+        reuse = frozenset() if base is None else frozenset(
+            c.name for c in self.geometry.coils
+            if (c.body == body_name and not rotated
+                and not np.any(base._coil_cells(c.name) & ~rigid))
+            or (c.body != body_name and not np.any(base._winding_cells(c.name) & moving)))
         out = MagnetostaticProblem(self.geometry, self.controls,
                                    mesh=self.reference_mesh.with_nodes(nodes),
                                    backend=self.backend, shared=self.shared,
@@ -180,7 +197,7 @@ class MagnetostaticProblem:
                                    reference_mesh=self.reference_mesh,
                                    reference_basis=None if base is None else base.basis,
                                    changed_cells=changed,
-                                   sources_from=base if same_sources else None)
+                                   sources_from=base, reuse_sources=reuse)
         out.reference_problem = base
         return out
 
@@ -189,6 +206,16 @@ class MagnetostaticProblem:
         cache = self.__dict__.setdefault("_coil_cell_cache", {})
         if coil not in cache:
             cache[coil] = np.any(self.tau[coil] != 0.0, axis=(1, 2))
+        return cache[coil]
+
+    def _winding_cells(self, coil: str) -> np.ndarray:
+        """Cells of this mesh inside the coil's winding (where J ≠ 0; bool, (ne,))."""
+        cache = self.__dict__.setdefault("_winding_cell_cache", {})
+        if coil not in cache:
+            c = next(c for c in self.geometry.coils if c.name == coil)
+            centres = self.basis.corners.mean(axis=1)
+            cache[coil] = np.any([np.all((centres > lo) & (centres < hi), axis=1)
+                                  for lo, hi in c.side_boxes()], axis=0)
         return cache[coil]
 
     # --- the linear cells' constant tangent ------------------------------------------------
@@ -349,10 +376,9 @@ class Solution:
         return float(np.sum((hb - self.w) * self.problem.basis.dx)) * self.problem.copies
 
     def flux_linkage_Wb(self, coil: str) -> float:
-        """ψ = ∫ B · τ dV (= ∫ A · J/i dV)."""
-        tau = self.problem.tau[coil]
-        return float(np.sum(np.einsum("eqi,eqi->eq", self.B, tau) * self.problem.basis.dx)
-                     ) * self.problem.copies
+        """ψ = ∫ B · τ dV (= ∫ A · J/i dV) = fᵀ a with f the coil's unit source vector (the
+        same quadrature; on a moved mesh, the source the solve used)."""
+        return float(self.problem.source_unit[coil] @ self.a) * self.problem.copies
 
     def tangent_matrix(self) -> sp.csr_matrix:
         """The exact tangent K_t at this solution (CSR over the free DOFs)."""

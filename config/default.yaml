@@ -77,6 +77,10 @@ electromagnetic:
     leakage_permeance_H: 1.5e-6    # [assumed] gives L(0.35 m) ≈ 14 mH
     core_bh_file: shared:bh_m19_silicon_steel.csv   # 3 % Si steel, as the paper's Fig. 8
     rail_bh_file: shared:bh_1018_carbon_steel.csv   # stand-in for rail steel
+    # [derived] beyond the tables: mu0 = B_n + mu0 (H - H_n) from the last point (the bundled
+    # tables end in saturation, at 2.3 / 2.43 T); saturation = B = mu0 H + B_s, which needs
+    # core_saturation_polarization_T and rail_saturation_polarization_T (B_s [T]).
+    bh_extension: mu0
   flux_map: {}                     # takes no keys: the maps follow from fem.pad (cache key)
   # The complete model's pad (magbrake_sim.fem.pad.PadGeometry; models `flux_map` and `fem`).
   # Every value here enters the flux maps' cache key; the keys not listed keep their defaults

@@ -70,6 +70,7 @@ def resolve_data_path(value: str, base_dir: Path) -> Path:
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
 Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+OptionalPositive = Optional[Positive]
 
 
 class Strict(BaseModel):
@@ -191,9 +192,24 @@ class MagneticCircuitConfig(Strict):
     leakage_permeance_H: Positive = 1.5e-6  # pole-to-pole through air [Wb/A]
     core_bh_file: str = "shared:bh_m19_silicon_steel.csv"
     rail_bh_file: str = "shared:bh_1018_carbon_steel.csv"
+    # Beyond the tables (materials.EXTENSIONS): mu0 holds the last point's polarization;
+    # saturation approaches B = mu0 H + B_s with the B_s [T] given per curve.
+    bh_extension: Literal["mu0", "saturation"] = "mu0"
+    core_saturation_polarization_T: OptionalPositive = None
+    rail_saturation_polarization_T: OptionalPositive = None
+
+    @model_validator(mode="after")
+    def _saturation_given(self) -> "MagneticCircuitConfig":
+        given = [self.core_saturation_polarization_T, self.rail_saturation_polarization_T]
+        if self.bh_extension == "saturation" and None in given:
+            raise ValueError("bh_extension 'saturation' needs core_saturation_polarization_T "
+                             "and rail_saturation_polarization_T [T]")
+        if self.bh_extension == "mu0" and given != [None, None]:
+            raise ValueError("core/rail_saturation_polarization_T are used by bh_extension "
+                             "'saturation' only")
+        return self
 
 
-OptionalPositive = Optional[Positive]
 GrowthRate = Optional[Annotated[float, Field(gt=1.0)]]
 
 

@@ -1,10 +1,22 @@
-"""Saturating B-H curves: monotone C1 interpolation, μ0 extension, energy densities.
+"""Saturating B-H curves: monotone C1 interpolation, extension beyond the table, energy
+densities.
 
 One implementation serves the magnetic-circuit model (compiled kernels over pads) and the FEM
 engine (vectorised over quadrature points): both call :func:`bh_eval` through
 :class:`BHCurve`. The curve is stored as H(B) on the data's B nodes with monotone (Fritsch-
-Carlson / PCHIP) slopes; past the last point it continues with slope dB/dH = μ0, and it is odd
+Carlson / PCHIP) slopes; past its last node it continues with slope dB/dH = μ0, and it is odd
 in B.
+
+Beyond the table (``extension``):
+
+- ``"mu0"`` (the default): B = B_n + μ0 (H − H_n) from the last point (H_n, B_n), i.e.
+  B = μ0 H + J_n with the polarization J_n = B_n − μ0 H_n of the last point held. It needs
+  nothing the table does not give, and a table that reaches saturation (as the bundled ones,
+  up to 2.3 T) already ends with J close to its limit.
+- ``"saturation"``: B = μ0 H + B_s with a given saturation polarization B_s [T] (> J_n), for
+  a table that stops before saturation. One node on that line is added at
+  H_n + 2 (H* − H_n), H* being where the last interval's secant meets it, so the PCHIP
+  interpolation bends the curve from the table onto the asymptote, monotone and C1.
 """
 from __future__ import annotations
 
@@ -19,13 +31,14 @@ from . import _numba_cache  # noqa: F401  (numba's cache directory, before any k
 from .errors import ConfigError
 from .tables import search_right
 
-__all__ = ["MU0", "BHCurve", "bh_eval"]
+__all__ = ["MU0", "BHCurve", "bh_eval", "bh_scalar", "EXTENSIONS"]
 
 MU0 = 4e-7 * np.pi  # vacuum permeability [H/m]
+EXTENSIONS = ("mu0", "saturation")  # continuations of a curve beyond its table
 
 
 @numba.njit(cache=True, inline="always")
-def _bh_scalar(b: float, nodes_b, nodes_h, slopes, energy_at_nodes):
+def bh_scalar(b: float, nodes_b, nodes_h, slopes, energy_at_nodes):
     """H(B) [A/m], dH/dB [A/(m T)] and energy density ∫0^B H dB [J/m³] at one |B|."""
     sign = 1.0
     if b < 0.0:
@@ -59,14 +72,33 @@ def _bh_scalar(b: float, nodes_b, nodes_h, slopes, energy_at_nodes):
 
 @numba.njit(cache=True)
 def bh_eval(b, nodes_b, nodes_h, slopes, energy_at_nodes):
-    """Vectorised :func:`_bh_scalar` over a 1-D array of B [T]: returns H, dH/dB, w."""
+    """Vectorised :func:`bh_scalar` over a 1-D array of B [T]: returns H, dH/dB, w."""
     n = b.shape[0]
     h = np.empty(n)
     dh = np.empty(n)
     w = np.empty(n)
     for j in range(n):
-        h[j], dh[j], w[j] = _bh_scalar(b[j], nodes_b, nodes_h, slopes, energy_at_nodes)
+        h[j], dh[j], w[j] = bh_scalar(b[j], nodes_b, nodes_h, slopes, energy_at_nodes)
     return h, dh, w
+
+
+def _saturation_node(h: np.ndarray, b: np.ndarray, saturation_T: float | None,
+                     where: str) -> tuple[np.ndarray, np.ndarray]:
+    """The points with one node added on B = μ0 H + B_s (extension "saturation")."""
+    if saturation_T is None or not np.isfinite(saturation_T):
+        raise ConfigError(f"{where}: extension 'saturation' needs a finite saturation "
+                          f"polarization B_s [T], found {saturation_T}")
+    polarization = b[-1] - MU0 * h[-1]
+    secant = (b[-1] - b[-2]) / (h[-1] - h[-2])
+    if saturation_T <= polarization:
+        raise ConfigError(f"{where}: expected the saturation polarization above the last "
+                          f"point's B - mu0 H = {polarization:.6g} T, found {saturation_T} T")
+    if secant <= MU0:
+        raise ConfigError(f"{where}: the table already ends at slope mu0 or less "
+                          f"(dB/dH = {secant:.6g} H/m): use extension 'mu0'")
+    knee_H = h[-1] + (saturation_T - polarization) / (secant - MU0)
+    join_H = h[-1] + 2.0 * (knee_H - h[-1])
+    return np.append(h, join_H), np.append(b, MU0 * join_H + saturation_T)
 
 
 @dataclass(frozen=True)
@@ -83,7 +115,11 @@ class BHCurve:
     name: str = "bh"
 
     @classmethod
-    def from_points(cls, h_A_per_m, b_T, name: str = "bh", where: str = "B-H table") -> "BHCurve":
+    def from_points(cls, h_A_per_m, b_T, name: str = "bh", where: str = "B-H table", *,
+                    extension: str = "mu0",
+                    saturation_polarization_T: float | None = None) -> "BHCurve":
+        """The curve through the points (H [A/m], B [T]), continued beyond them by
+        ``extension`` (see the module docstring; ``saturation_polarization_T`` is its B_s)."""
         h = np.asarray(h_A_per_m, dtype=float)
         b = np.asarray(b_T, dtype=float)
         if h.ndim != 1 or h.shape != b.shape or h.size < 3:
@@ -99,8 +135,15 @@ class BHCurve:
                 k = int(bad[0])
                 raise ConfigError(
                     f"{where}: expected {label} strictly increasing, found {label}[{k + 1}] = "
-                    f"{v[k + 1]} after {label}[{k}] = {v[k]} (line {k + 3} of a file with a "
-                    "header)")
+                    f"{v[k + 1]} after {label}[{k}] = {v[k]}")
+        if extension == "saturation":
+            h, b = _saturation_node(h, b, saturation_polarization_T, where)
+        elif extension != "mu0":
+            raise ConfigError(f"{where}: expected extension one of {', '.join(EXTENSIONS)}, "
+                              f"found {extension!r}")
+        elif saturation_polarization_T is not None:
+            raise ConfigError(f"{where}: a saturation polarization is used by extension "
+                              f"'saturation' only, found extension {extension!r}")
         # Monotone C1 slopes of H(B) (PCHIP); the end slope continues into the μ0 extension when
         # that keeps the last interval monotone (Fritsch-Carlson bound 3 × secant).
         slopes = PchipInterpolator(b, h).derivative()(b)
@@ -117,12 +160,16 @@ class BHCurve:
         return curve
 
     @classmethod
-    def from_csv(cls, path: str | Path) -> "BHCurve":
+    def from_csv(cls, path: str | Path, *, extension: str = "mu0",
+                 saturation_polarization_T: float | None = None) -> "BHCurve":
+        """The curve of a CSV with columns H_A_per_m, B_T (``#`` lines are comments)."""
         from .tables import read_csv_table
         path = Path(path)
-        table = read_csv_table(path, ("H_A_per_m", "B_T"), "B-H table", increasing="H_A_per_m",
-                               min_rows=3)
-        return cls.from_points(table["H_A_per_m"], table["B_T"], name=path.stem, where=str(path))
+        table = read_csv_table(path, ("H_A_per_m", "B_T"), "B-H table",
+                               increasing=("H_A_per_m", "B_T"), min_rows=3)
+        return cls.from_points(table["H_A_per_m"], table["B_T"], name=path.stem, where=str(path),
+                               extension=extension,
+                               saturation_polarization_T=saturation_polarization_T)
 
     def evaluate(self, b_T) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """H [A/m], dH/dB [A/(m T)] and energy density ∫0^B H dB [J/m³] at B [T]."""

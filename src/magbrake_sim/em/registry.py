@@ -66,8 +66,10 @@ def _magnetic_circuit(cfg: RigConfig) -> ElectromagneticModel:
         fringing_factor=c.fringing_factor, core_length_m=c.core_length_m,
         core_area_m2=c.core_area_m2, rail_length_m=c.rail_length_m, rail_area_m2=c.rail_area_m2,
         leakage_permeance_H=c.leakage_permeance_H,
-        core_bh=BHCurve.from_csv(cfg.data_path(c.core_bh_file)),
-        rail_bh=BHCurve.from_csv(cfg.data_path(c.rail_bh_file)))
+        core_bh=BHCurve.from_csv(cfg.data_path(c.core_bh_file), extension=c.bh_extension,
+                                 saturation_polarization_T=c.core_saturation_polarization_T),
+        rail_bh=BHCurve.from_csv(cfg.data_path(c.rail_bh_file), extension=c.bh_extension,
+                                 saturation_polarization_T=c.rail_saturation_polarization_T))
 
 
 def _lazy(module: str, attr: str) -> Factory:

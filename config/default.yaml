@@ -75,8 +75,8 @@ electromagnetic:
     rail_length_m: 0.06            # [assumed] across the head between the poles
     rail_area_m2: 0.0037           # [assumed]
     leakage_permeance_H: 1.5e-6    # [assumed] gives L(0.35 m) ≈ 14 mH
-    core_bh_file: shared:bh_m19_silicon_steel.csv   # 3 % Si steel, as the paper's Fig. 8
-    rail_bh_file: shared:bh_1018_carbon_steel.csv   # stand-in for rail steel
+    core_bh_file: package:bh_m19_silicon_steel.csv  # 3 % Si steel, as the paper's Fig. 8
+    rail_bh_file: package:bh_1018_carbon_steel.csv  # stand-in for rail steel
     # [derived] beyond the tables: mu0 = B_n + mu0 (H - H_n) from the last point (the bundled
     # tables end in saturation, at 2.3 / 2.43 T); saturation = B = mu0 H + B_s, which needs
     # core_saturation_polarization_T and rail_saturation_polarization_T (B_s [T]).

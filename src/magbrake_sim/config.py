@@ -6,8 +6,8 @@ turns, NaN, non-monotonic tables) are rejected, and a warning is issued when a p
 inductance disagrees with μ0 μr N² A_g / l by more than 10 %.
 
 Paths inside a configuration (B-H tables, inductance tables, supply CSV) are resolved relative
-to the configuration file; ``shared:`` resolves into the project's ``../shared/data`` and
-``package:`` into magbrake_sim's bundled data.
+to the configuration file; ``package:<name>`` names magbrake_sim's bundled data (``shared:``
+is accepted for it with a DeprecatedKeyWarning).
 """
 from __future__ import annotations
 
@@ -24,15 +24,20 @@ from .errors import ConfigError
 from .materials import MU0
 
 __all__ = ["RigConfig", "PadParameters", "load_config", "config_from_dict", "default_config_path",
-           "paper_config_path", "InductanceWarning", "resolve_data_path"]
+           "paper_config_path", "InductanceWarning", "DeprecatedKeyWarning", "resolve_data_path"]
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 REPO_DIR = PACKAGE_DIR.parent.parent
 INDUCTANCE_TOLERANCE = 0.10  # relative disagreement that triggers InductanceWarning
+DEPRECATED_PREFIX = "shared:"  # the former spelling of package: in data paths
 
 
 class InductanceWarning(UserWarning):
     """A stated inductance disagrees with μ0 μr N² A_g / l."""
+
+
+class DeprecatedKeyWarning(FutureWarning):
+    """A configuration uses a spelling that still works but will be removed."""
 
 
 def _config_dir() -> Path:
@@ -54,15 +59,11 @@ def paper_config_path() -> Path:
 
 
 def resolve_data_path(value: str, base_dir: Path) -> Path:
-    """Resolve a data path: ``shared:<name>``, ``package:<name>`` or relative to base_dir."""
-    if value.startswith("shared:"):
-        name = value[len("shared:"):]
-        for root in (REPO_DIR.parent / "shared" / "data", PACKAGE_DIR / "data"):
-            if (root / name).exists():
-                return root / name
-        return REPO_DIR.parent / "shared" / "data" / name
-    if value.startswith("package:"):
-        return PACKAGE_DIR / "data" / value[len("package:"):]
+    """Resolve a data path: ``package:<name>`` (magbrake_sim's bundled data) or relative to
+    base_dir; ``shared:<name>`` is the deprecated spelling of ``package:<name>``."""
+    for prefix in ("package:", DEPRECATED_PREFIX):
+        if value.startswith(prefix):
+            return PACKAGE_DIR / "data" / value[len(prefix):]
     path = Path(value)
     return path if path.is_absolute() else (base_dir / path)
 
@@ -190,8 +191,8 @@ class MagneticCircuitConfig(Strict):
     rail_length_m: Positive = 0.06  # across the rail head between the poles
     rail_area_m2: Positive = 0.0037
     leakage_permeance_H: Positive = 1.5e-6  # pole-to-pole through air [Wb/A]
-    core_bh_file: str = "shared:bh_m19_silicon_steel.csv"
-    rail_bh_file: str = "shared:bh_1018_carbon_steel.csv"
+    core_bh_file: str = "package:bh_m19_silicon_steel.csv"
+    rail_bh_file: str = "package:bh_1018_carbon_steel.csv"
     # Beyond the tables (materials.EXTENSIONS): mu0 holds the last point's polarization;
     # saturation approaches B = mu0 H + B_s with the B_s [T] given per curve.
     bh_extension: Literal["mu0", "saturation"] = "mu0"
@@ -520,6 +521,11 @@ def _check_paths(cfg: RigConfig, where: str) -> None:
     if cfg.supply.profile == "csv" and cfg.supply.csv_file:
         checks.append(("supply.csv_file", cfg.supply.csv_file))
     for key, value in checks:
+        if value.startswith(DEPRECATED_PREFIX):
+            name = value[len(DEPRECATED_PREFIX):]
+            warnings.warn(f"{where}: {key}: '{value}' is deprecated, write 'package:{name}' "
+                          "(the package's bundled copy, which it reads)", DeprecatedKeyWarning,
+                          stacklevel=2)
         path = cfg.data_path(value)
         if not path.exists():
             raise ConfigError(f"{where}: {key}: expected an existing file, found '{value}' "

@@ -5,7 +5,13 @@ import warnings
 import pytest
 
 from magbrake_sim import ConfigError, load_config
-from magbrake_sim.config import InductanceWarning, config_from_dict, paper_config_path
+from magbrake_sim.config import (
+    PACKAGE_DIR,
+    DeprecatedKeyWarning,
+    InductanceWarning,
+    config_from_dict,
+    paper_config_path,
+)
 
 
 def _write(tmp_path, text, name="rig.yaml"):
@@ -85,6 +91,28 @@ def test_missing_data_file(tmp_path):
     with pytest.raises(ConfigError, match=r"electromagnetic\.table\.file: expected an existing "
                                           r"file, found 'nowhere\.csv'"):
         load_config(path)
+
+
+def test_bh_tables_are_named_from_inside_the_package():
+    cfg = load_config(None)
+    mc = cfg.electromagnetic.magnetic_circuit
+    for value in (mc.core_bh_file, mc.rail_bh_file):
+        assert value.startswith("package:")
+        assert cfg.data_path(value).parent == PACKAGE_DIR / "data"
+
+
+def test_shared_prefix_still_reads_the_package_copy_with_a_warning(tmp_path):
+    path = _write(tmp_path, """
+        electromagnetic:
+          magnetic_circuit: {core_bh_file: "shared:bh_m19_silicon_steel.csv"}
+    """)
+    with pytest.warns(DeprecatedKeyWarning,
+                      match=rf"{path}: electromagnetic\.magnetic_circuit\.core_bh_file: "
+                            r"'shared:bh_m19_silicon_steel\.csv' is deprecated, write "
+                            r"'package:bh_m19_silicon_steel\.csv'"):
+        cfg = load_config(path)
+    core = cfg.data_path(cfg.electromagnetic.magnetic_circuit.core_bh_file)
+    assert core == PACKAGE_DIR / "data" / "bh_m19_silicon_steel.csv"
 
 
 def test_override_of_a_pad_that_does_not_exist(tmp_path):

@@ -30,16 +30,12 @@ __all__ = ["PadGeometry", "air_gap_m", "pad_geometry", "data_path"]
 
 
 def data_path(name: str) -> Path:
-    """A B-H table by file name: the package's copy (``data/fem_<name>``), else ../shared/data."""
-    here = Path(__file__).resolve()
-    packaged = here.parent.parent / "data" / f"fem_{name}"
-    if packaged.is_file():
-        return packaged
-    for parent in here.parents:
-        cand = parent.parent / "shared" / "data" / name
-        if cand.is_file():
-            return cand
-    raise ConfigError(f"B-H table {name!r} not found in the package data or ../shared/data")
+    """A B-H table by file name in the package's data (``magbrake_sim/data/<name>``)."""
+    packaged = Path(__file__).resolve().parent.parent / "data" / name
+    if not packaged.is_file():
+        raise ConfigError(f"B-H table {name!r} not found in the package data "
+                          f"({packaged.parent})")
+    return packaged
 
 
 def air_gap_m(pad: "PadGeometry", gap_m: float) -> float:

@@ -5,12 +5,32 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from ..errors import ConfigError
 
+if TYPE_CHECKING:
+    from .mesh import MeshControls
+
 __all__ = ["register"]
+
+# post.FORCE_METHODS (not imported here, so that `magbrake --help` does not load the solver)
+_FORCE_METHODS = ("mst", "volume", "virtual-work")
+
+# MeshControls fields offered on the command line: (name, type, help)
+_MESH_OPTIONS = (
+    ("min_size_m", float, "smallest cells, at the faces of iron and windings [m]"),
+    ("max_size_m", float, "largest cells, far in the air [m]"),
+    ("growth_rate", float, "size ratio of neighbouring cells (> 1)"),
+    ("min_cells_per_interval", int, "at least this many cells between two mesh planes (e.g. "
+                                    "across an air gap; default 1)"),
+    ("memory_fraction", float, "share of the available memory the solve may plan to use "
+                               "(default 0.5); a mesh estimated above it is refused"),
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -18,10 +38,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = fem.add_subparsers(dest="fem_command", metavar="FEM_COMMAND")
     fem.set_defaults(func=lambda args: (fem.print_help(), 2)[1])
 
-    solve = sub.add_parser("solve", help="solve one geometry file and print forces and fluxes")
-    solve.add_argument("geometry", type=Path, help="geometry YAML (see config/fem/pad.yaml)")
+    solve = sub.add_parser(
+        "solve", help="solve one geometry file and print forces and fluxes",
+        description="Solve one geometry file. In a parametric pad file, pad.gap_m is the "
+                    "magnetic air gap between pole faces and rail head (at least the pad's "
+                    "contact_gap_m, 0.1 mm by default: a smaller value is raised to it with a "
+                    "warning); the simulation's mechanical gap y corresponds to the air gap "
+                    "contact_gap_m + max(y, 0).")
+    solve.add_argument("geometry", type=Path,
+                       help="geometry YAML (see config/fem/pad.yaml, config/fem/c_core.yaml)")
     solve.add_argument("--current", type=float, default=None,
                        help="current of every coil [A] (default: each coil's current_A)")
+    solve.add_argument("--force-method", choices=(*_FORCE_METHODS, "both"), default="mst",
+                       help="mst: Maxwell stress on each body's enclosure (default); volume: "
+                            "weighted-volume Maxwell stress over the air around the body; "
+                            "virtual-work: co-energy difference of the body moved by mesh "
+                            "deformation (2 solves per force or moment component); both: mst "
+                            "and virtual-work with their relative difference")
+    solve.add_argument("--mesh-only", action="store_true",
+                       help="build the mesh and print cells, DOFs and the memory estimate; "
+                            "no solve")
+    mesh = solve.add_argument_group("mesh settings (override the file's mesh: keys)")
+    for name, kind, text in _MESH_OPTIONS:
+        mesh.add_argument(f"--{name.replace('_', '-')}", dest=name, type=kind, default=None,
+                          help=text)
+    mesh.add_argument("--subdivide", type=int, default=1, metavar="N",
+                      help="split every cell into N³ (uniform refinement; default 1)")
     solve.add_argument("--json", action="store_true", help="print one JSON object")
     solve.add_argument("--vtk", type=Path, default=None, metavar="FILE",
                        help="write the mesh and cell fields (B [T], H [A/m], |B|, material) as "
@@ -42,26 +84,84 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     table.set_defaults(func=_table)
 
 
+def _controls(args: argparse.Namespace, controls: "MeshControls") -> "MeshControls":
+    """The file's mesh controls with the command line's overrides."""
+    from .io import checked_controls
+
+    changes = {name: getattr(args, name) for name, _, _ in _MESH_OPTIONS
+               if getattr(args, name) is not None}
+    return checked_controls(replace(controls, **changes), "command line") if changes \
+        else controls
+
+
+def _mesh_report(mesh, dofs: int, controls: "MeshControls") -> dict[str, Any]:
+    from .mesh import available_memory_bytes, estimate_memory_bytes
+
+    need = estimate_memory_bytes(mesh.n_cells)
+    allowed = available_memory_bytes() * controls.memory_fraction
+    return {"cells": mesh.n_cells, "shape": list(mesh.shape), "dofs": dofs,
+            "memory_estimate_bytes": need, "memory_allowed_bytes": int(allowed),
+            "memory_fraction": controls.memory_fraction}
+
+
 def _solve(args: argparse.Namespace) -> int:
+    from .gauge import free_dofs
     from .io import load_geometry_file
+    from .mesh import build_mesh
     from .post import body_forces
     from .problem import MagnetostaticProblem
 
+    if args.subdivide < 1:
+        raise ConfigError(f"--subdivide: expected an integer >= 1, found {args.subdivide}")
     spec = load_geometry_file(args.geometry)
+    for note in spec.warnings:
+        print(f"fem solve: warning: {note}", file=sys.stderr)
     geo = spec.geometry
     if args.current is not None:
         geo = geo.with_currents({c.name: args.current for c in geo.coils})
+    controls = _controls(args, spec.controls)
     t0 = time.perf_counter()
-    prob = MagnetostaticProblem(geo, spec.controls,
+    mesh = build_mesh(geo, controls, check_memory=not args.mesh_only, subdivide=args.subdivide)
+    if args.mesh_only:
+        dofs = int(np.count_nonzero(free_dofs(mesh.edge_nodes(), mesh.dirichlet_edges,
+                                              len(mesh.nodes))))
+        report = _mesh_report(mesh, dofs, controls)
+        if args.json:
+            print(json.dumps({"name": geo.name, **report}))
+            return 0
+        fits = "fits" if report["memory_estimate_bytes"] <= report["memory_allowed_bytes"] \
+            else "does NOT fit (raise memory_fraction or coarsen the mesh)"
+        print(f"{geo.name}: {report['cells']} cells "
+              f"({'x'.join(map(str, report['shape']))}), {dofs} DOFs, memory estimate "
+              f"{report['memory_estimate_bytes'] / 2**30:.2f} GiB of "
+              f"{report['memory_allowed_bytes'] / 2**30:.2f} GiB allowed (memory_fraction "
+              f"{controls.memory_fraction:g}): {fits}")
+        return 0
+    prob = MagnetostaticProblem(geo, controls, mesh=mesh,
                                 backend=str(spec.solver.get("backend", "superlu")))
     sol = prob.solve(rtol=float(spec.solver.get("rtol", 2.5e-6)),
                      max_iterations=int(spec.solver.get("max_iterations", 30)))
-    forces = body_forces(sol)
+    methods = ("mst", "virtual-work") if args.force_method == "both" else (args.force_method,)
+    forces = {m: body_forces(sol, m) for m in methods}
+    solve_time = time.perf_counter() - t0
+    t1 = time.perf_counter()
     L = sol.incremental_inductance_H()
-    elapsed = time.perf_counter() - t0
+    inductance_time = time.perf_counter() - t1
+    bodies: dict[str, Any] = {}
+    for b in geo.bodies:
+        first = forces[methods[0]][b.name]
+        entry: dict[str, Any] = {"force_N": first.force_N.tolist(),
+                                 "moment_Nm": first.moment_Nm.tolist(),
+                                 "force_method": methods[0]}
+        if len(methods) > 1:
+            entry["by_method"] = {m: {"force_N": forces[m][b.name].force_N.tolist(),
+                                      "moment_Nm": forces[m][b.name].moment_Nm.tolist()}
+                                  for m in methods}
+            entry["relative_difference"] = _relative_difference(
+                forces[methods[1]][b.name].force_N, first.force_N)
+        bodies[b.name] = entry
     out: dict[str, Any] = {
-        "bodies": {n: {"force_N": f.force_N.tolist(), "moment_Nm": f.moment_Nm.tolist()}
-                   for n, f in forces.items()},
+        "bodies": bodies,
         "coils": {c.name: {"flux_linkage_Wb": sol.flux_linkage_Wb(c.name),
                            "inductance_H": L[c.name][c.name], "current_A": c.current_A}
                   for c in geo.coils},
@@ -69,7 +169,8 @@ def _solve(args: argparse.Namespace) -> int:
         "newton_iterations": sol.newton.iterations,
         "newton_residuals": sol.newton.residuals,
         "energy_J": sol.energy_J(), "coenergy_J": sol.coenergy_J(),
-        "solve_time_s": elapsed,
+        "solve_time_s": solve_time, "inductance_time_s": inductance_time,
+        "warnings": spec.warnings,
     }
     if args.vtk or args.png:
         from .export import write_png, write_vtk
@@ -83,18 +184,31 @@ def _solve(args: argparse.Namespace) -> int:
         return 0
     print(f"{geo.name}: {prob.mesh.n_cells} cells, {prob.dofs} DOFs, "
           f"{sol.newton.iterations} Newton iterations, residuals "
-          f"{', '.join(f'{r:.2e}' for r in sol.newton.residuals)}, {elapsed:.2f} s")
-    for n, f in forces.items():
-        fx, fy, fz = f.force_N
-        mx, my, mz = f.moment_Nm
-        print(f"  body {n}: force [{fx:.4g}, {fy:.4g}, {fz:.4g}] N, "
-              f"moment [{mx:.4g}, {my:.4g}, {mz:.4g}] N m")
+          f"{', '.join(f'{r:.2e}' for r in sol.newton.residuals)}; field and force "
+          f"{solve_time:.2f} s, inductance {inductance_time:.2f} s")
+    for n, entry in bodies.items():
+        for m in methods:
+            f = forces[m][n]
+            fx, fy, fz = f.force_N
+            mx, my, mz = f.moment_Nm
+            print(f"  body {n} ({m}): force [{fx:.4g}, {fy:.4g}, {fz:.4g}] N, "
+                  f"moment [{mx:.4g}, {my:.4g}, {mz:.4g}] N m")
+        if "relative_difference" in entry:
+            print(f"  body {n}: virtual-work vs mst force, relative difference "
+                  f"{entry['relative_difference']:.3e}")
     for c in geo.coils:
         print(f"  coil {c.name}: {c.current_A:g} A, flux linkage "
               f"{out['coils'][c.name]['flux_linkage_Wb']:.6g} Wb, incremental inductance "
               f"{out['coils'][c.name]['inductance_H']:.6g} H")
     print(f"  energy {out['energy_J']:.6g} J, co-energy {out['coenergy_J']:.6g} J")
     return 0
+
+
+def _relative_difference(value: np.ndarray, reference: np.ndarray) -> float:
+    """|value - reference| / |reference| (0 when both are zero)."""
+    scale = float(np.linalg.norm(reference))
+    diff = float(np.linalg.norm(np.asarray(value) - np.asarray(reference)))
+    return diff / scale if scale > 0 else diff
 
 
 def _table(args: argparse.Namespace) -> int:

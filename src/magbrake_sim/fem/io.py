@@ -10,15 +10,18 @@ A geometry file is either explicit::
              # enclosure optional: derived in the air around the body (Geometry.enclosure)
     domain:  {lo: [...], hi: [...]}             # far boundary, n × A = 0
     symmetry: [{axis: x}, {axis: z, kind: flux_normal}]   # kind inferred from coils if absent
-    mesh:    {min_size_m, max_size_m, growth_rate}
+    mesh:    {min_size_m, max_size_m, growth_rate, min_cells_per_interval, memory_fraction}
     solver:  {backend: superlu, rtol: 2.5e-6, max_iterations: 30}
 
-or parametric, ``pad: {gap_m: 0.001, current_A: 5, <PadGeometry keys>}`` (see pad.py).
+or parametric, ``pad: {gap_m: 0.001, current_A: 5, <PadGeometry keys>}`` (see pad.py); there
+``gap_m`` is the magnetic air gap between the pole faces and the rail head (at least
+``contact_gap_m``; the simulation's mechanical gap y maps to ``contact_gap_m + max(y, 0)``,
+:func:`pad.air_gap_m`).
 B-H file names are looked up next to the YAML file, then in the package data / shared data.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Literal, overload
 
@@ -28,10 +31,10 @@ from ..errors import ConfigError
 from ..materials import BHCurve
 from .geometry import Body, Box, Coil, Geometry, Material, SymmetryPlane, axis_index
 from .mesh import MeshControls
-from .pad import PadGeometry, data_path, pad_geometry
+from .pad import PadGeometry, data_path, gap_warning, pad_geometry
 
-__all__ = ["GeometryFile", "load_geometry_file", "pad_from_config", "pad_from_rig_file",
-           "read_yaml"]
+__all__ = ["GeometryFile", "checked_controls", "load_geometry_file", "pad_from_config",
+           "pad_from_rig_file", "read_yaml"]
 
 
 @dataclass
@@ -40,6 +43,7 @@ class GeometryFile:
     controls: MeshControls
     solver: dict[str, Any] = field(default_factory=dict)
     pad: PadGeometry | None = None
+    warnings: list[str] = field(default_factory=list)  # for the user (e.g. a clamped gap)
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
@@ -96,8 +100,24 @@ def _controls(spec: Any, where: str, default: MeshControls) -> MeshControls:
     bad = sorted(set(spec) - known)
     if bad:
         raise ConfigError(f"{where}: unknown keys {bad}; known: {sorted(known)}")
-    return MeshControls(**{**default.__dict__, **{k: float(v) if k != "min_cells_per_interval"
-                                                  else int(v) for k, v in spec.items()}})
+    try:
+        values = {k: float(v) if k != "min_cells_per_interval" else int(v)
+                  for k, v in spec.items()}
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    return checked_controls(replace(default, **values), where)
+
+
+def checked_controls(controls: MeshControls, where: str) -> MeshControls:
+    """``controls`` after the checks MeshControls leaves to its readers (ConfigError naming
+    ``where``)."""
+    if controls.min_cells_per_interval < 1:
+        raise ConfigError(f"{where}: expected min_cells_per_interval >= 1, found "
+                          f"{controls.min_cells_per_interval}")
+    if not 0 < controls.memory_fraction <= 1:
+        raise ConfigError(f"{where}: expected 0 < memory_fraction <= 1, found "
+                          f"{controls.memory_fraction}")
+    return controls
 
 
 def load_geometry_file(path: str | Path) -> GeometryFile:
@@ -109,9 +129,10 @@ def load_geometry_file(path: str | Path) -> GeometryFile:
         gap = float(spec.pop("gap_m", 0.001))
         current = float(spec.pop("current_A", 0.0))
         pad = PadGeometry.from_dict(spec, where=f"{path}: pad")
+        note = gap_warning(pad, gap)
         return GeometryFile(pad_geometry(pad, gap, current),
                             _controls(data.get("mesh"), f"{path}: mesh", pad.mesh_controls()),
-                            solver, pad)
+                            solver, pad, [f"{path}: {note}"] if note else [])
     base = path.parent
     mats = {n: _material(n, s, base, f"{path}: materials.{n}")
             for n, s in (data.get("materials") or {}).items()}

@@ -26,7 +26,7 @@ from ..materials import BHCurve
 from .geometry import Body, Box, Coil, Geometry, Material, SymmetryPlane
 from .mesh import MeshControls
 
-__all__ = ["PadGeometry", "air_gap_m", "pad_geometry", "data_path"]
+__all__ = ["PadGeometry", "air_gap_m", "gap_warning", "pad_geometry", "data_path"]
 
 
 def data_path(name: str) -> Path:
@@ -115,9 +115,19 @@ def _material(name: str, csv: str, mu_r: float | None) -> Material:
     return Material(name, "nonlinear", bh=BHCurve.from_csv(path))
 
 
+def gap_warning(p: PadGeometry, gap_m: float) -> str | None:
+    """The message for a magnetic air gap below the pad's ``contact_gap_m`` (which
+    :func:`pad_geometry` uses instead), else None."""
+    if 0 <= gap_m < p.contact_gap_m:
+        return (f"pad gap_m {gap_m:g} m is below contact_gap_m {p.contact_gap_m:g} m (the "
+                f"residual air gap of touching faces); solving at {p.contact_gap_m:g} m")
+    return None
+
+
 def pad_geometry(p: PadGeometry, gap_m: float, current_A: float = 0.0) -> Geometry:
-    """Geometry of one pad at air gap ``gap_m`` (at least ``contact_gap_m``) over its rail;
-    the models call it with :func:`air_gap_m` of the mechanics' gap."""
+    """Geometry of one pad at magnetic air gap ``gap_m`` (at least ``contact_gap_m``:
+    :func:`gap_warning` says when it is raised) over its rail; the models call it with
+    :func:`air_gap_m` of the mechanics' gap."""
     if gap_m < 0:
         raise ConfigError(f"pad: expected gap_m >= 0, found {gap_m}")
     g = max(float(gap_m), p.contact_gap_m)

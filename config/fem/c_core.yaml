@@ -8,11 +8,22 @@
 #              y: (z, x)), extent [w0, w1] along the axis, turns, current_A (positive:
 #              counter-clockwise seen from +axis), body (the coil moves with it)
 #   bodies:    force/moment wanted: boxes, enclosure (a box in air around the body whose
-#              faces carry the Maxwell stress integral), reference_point_m for moments
+#              faces carry the Maxwell stress integral; optional: by default each face of the
+#              body's bounds is moved out by half the clearance to the nearest other magnetic
+#              box, other coil's winding or the far boundary, at most 10 % of the body's
+#              largest extent), reference_point_m for moments (default: centre of its bounds)
 #   domain:    far boundary (n x A = 0)
 #   symmetry:  mirror planes {axis, value, kind: flux_normal | flux_tangent}; kind inferred
 #              from the coils when omitted; the geometry must be symmetric
-#   mesh:      min_size_m, max_size_m, growth_rate
+#   mesh:      min_size_m (cells at the faces of iron and windings [m]), max_size_m (largest
+#              cells, far in the air [m]), growth_rate (size ratio of neighbouring cells),
+#              min_cells_per_interval (at least this many cells between two neighbouring mesh
+#              planes, e.g. across an air gap; default 1: 2 cells across a gap read the force
+#              low, 4 or more resolve it), memory_fraction (share of the available memory the
+#              solve may plan to use, default 0.5: a mesh whose estimate exceeds it is refused;
+#              `magbrake fem solve FILE --mesh-only` prints cells, DOFs and the estimate).
+#              Every key can be overridden on the command line: --min-size-m, --max-size-m,
+#              --growth-rate, --min-cells-per-interval, --memory-fraction
 name: c_core
 materials:
   iron: {kind: nonlinear, bh_csv: bh_m19_silicon_steel.csv}

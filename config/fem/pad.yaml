@@ -6,7 +6,9 @@
 # foot, 300 mm long. Pad iron M-19 (3 % Si), rail 1018 steel (B-H tables in ../shared/data).
 # Symmetry: quarter model (x = 0: B tangent to the plane; z = 0: B normal to it).
 pad:
-  gap_m: 0.001          # air gap y between pad face and rail head [m]
+  gap_m: 0.001          # magnetic air gap between pad face and rail head [m], >= contact_gap_m
+                        # (0.1 mm; smaller values are raised to it, with a warning); the
+                        # simulation's mechanical gap y is the air gap contact_gap_m + max(y, 0)
   current_A: 5.0        # winding current [A] (overridden by --current)
   symmetry: quarter     # quarter | half | full
   min_size_m: 0.004     # mesh: smallest cells at the faces of iron and winding [m]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from magbrake_sim.errors import ConfigError
-from magbrake_sim.fem import MagnetostaticProblem
+from magbrake_sim.fem import MagnetostaticProblem, PadGeometry, pad_geometry
 from magbrake_sim.fem.cli import _FORCE_METHODS
 from magbrake_sim.fem.io import load_geometry_file
 from magbrake_sim.fem.post import (
@@ -26,6 +26,10 @@ FORCE_METHODS_RTOL = 0.02  # surface vs volume Maxwell stress vs virtual work
 # (only air cells deform): equal up to the central difference's and the solves' errors
 COULOMB_RTOL = 1e-4
 ACTION_REACTION_RTOL = 2e-3
+# on a rotated pose the deformation's increment rotates the ramp nodes about their reference
+# positions, the volume form about their moved ones: virtual displacements that differ by
+# O(angle) in the ramp cells, so the two agree to O(angle) (10 mrad here), not to round-off
+ROTATED_COULOMB_RTOL = 2e-3
 ROUND_OFF_RTOL = 1e-10
 # recomputing a fixed coil's turn density on the deformed mesh moves the ends of its region
 # with the body; on this geometry that shifts the virtual-work force by more than this
@@ -85,3 +89,17 @@ def test_a_fixed_coil_keeps_its_source_when_the_body_in_its_hole_moves(pole_in_c
     w = [m.solve(sol.currents_A, a0=sol.a, rtol=1e-10).coenergy_J() for m in moved]
     dragged = (w[0] - w[1]) / (2 * step)
     assert abs(dragged - mst) > SOURCE_ARTEFACT_MIN * abs(mst)
+
+
+def test_volume_moment_of_a_pitched_pad_is_the_virtual_work(coarse) -> None:
+    """Half model, pad pitched by 10 mrad about z: the volume form's M_z (on the moved mesh,
+    about the moved reference point) matches ∂W'/∂γ and the surface integral's M_z."""
+    p = PadGeometry(pad_mu_r=1000.0, rail_mu_r=1000.0, symmetry="half", **coarse)
+    prob = MagnetostaticProblem(pad_geometry(p, 0.003), p.mesh_controls())
+    pose = np.array([0, 0, 0, 0, 0, 0.01])
+    sol = prob.moved("pad", pose).solve({"winding": 10.0})
+    vol = volume_force(sol, "pad").moment_Nm[2]
+    vw = virtual_work_force(prob, sol, "pad", 5, delta=1e-5, base_pose=pose)
+    assert vol > 0
+    assert vol == pytest.approx(vw, rel=ROTATED_COULOMB_RTOL)
+    assert vol == pytest.approx(maxwell_force(sol, "pad").moment_Nm[2], rel=FORCE_METHODS_RTOL)

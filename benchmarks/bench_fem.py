@@ -277,6 +277,71 @@ def coupled(steps: tuple[float, ...], repeats: int = 1) -> None:
                   f"{os.getloadavg()[0]:5.1f}", flush=True)
 
 
+# section 7: the maps' mesh (the default pad controls) and about 4x, 30x and 50x its DOFs,
+# by scaling its min and max element sizes
+SCALING_SIZES = {"maps": 1.0, "4x": 0.38, "30x": 0.13, "1M": 0.1}
+
+
+def scaling_pad(size: str) -> PadGeometry:
+    d = PadGeometry()
+    s = SCALING_SIZES[size]
+    return PadGeometry(min_size_m=d.min_size_m * s, max_size_m=d.max_size_m * s)
+
+
+def peak_rss_bytes() -> int:
+    """This process's peak resident set (VmHWM)."""
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) * 1024
+    return -1
+
+
+def one_scaling_solve(size: str, backend: str) -> dict:
+    """One nonlinear solve from zero (10 A, 1 mm) in this process: its figures and peak RSS."""
+    from magbrake_sim.fem.mesh import estimate_memory_bytes
+    p = scaling_pad(size)
+    t0 = time.perf_counter()
+    prob = MagnetostaticProblem(pad_geometry(p, GAP_M), p.mesh_controls(), backend=backend)
+    t_setup = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sol = prob.solve({"winding": CURRENT_A})
+    t_solve = time.perf_counter() - t0
+    f = maxwell_force(sol, "pad").force_N[1]
+    its = getattr(sol.newton.last_factor, "iterations", None)
+    return {"size": size, "backend": getattr(prob.backend, "name", prob.backend),
+            "cells": prob.mesh.n_cells, "unknowns": prob.dofs, "setup_s": t_setup,
+            "solve_s": t_solve, "newton": sol.newton.iterations,
+            "cg_last": its, "force_N": float(f), "psi_Wb": sol.flux_linkage_Wb("winding"),
+            "peak_rss_B": peak_rss_bytes(),
+            "estimate_B": estimate_memory_bytes(prob.mesh.n_cells, prob.backend),
+            "load": os.getloadavg()[0]}
+
+
+def section_scaling(sizes: list[str], backends: list[str]) -> None:
+    """Each solve in its own process (``--one-solve``), so that its peak RSS is its own."""
+    import json
+    import subprocess
+    import sys
+    print("## 7. Direct vs iterative: one nonlinear solve per process (10 A, 1 mm, from zero)")
+    print("| mesh | backend | cells | unknowns | Newton | CG its (last step) | setup [s] | "
+          "solve [s] | peak RSS [GiB] | estimate [GiB] | F_y [N] | psi [Wb] | load |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for size in sizes:
+        for backend in backends:
+            out = subprocess.run([sys.executable, __file__, "--one-solve", size, backend],
+                                 capture_output=True, text=True)
+            if out.returncode != 0:
+                print(f"| {size} | {backend} | failed: "
+                      f"{(out.stderr.strip().splitlines() or ['?'])[-1]} |", flush=True)
+                continue
+            r = json.loads(out.stdout.strip().splitlines()[-1])
+            print(f"| {size} | {r['backend']} | {r['cells']} | {r['unknowns']} | {r['newton']} "
+                  f"| {r['cg_last']} | {r['setup_s']:.2f} | {r['solve_s']:.2f} | "
+                  f"{r['peak_rss_B'] / 2**30:.2f} | {r['estimate_B'] / 2**30:.2f} | "
+                  f"{r['force_N']:.2f} | {r['psi_Wb']:.5f} | {r['load']:.1f} |", flush=True)
+    print()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="small sizes only")
@@ -296,7 +361,20 @@ def main() -> None:
     ap.add_argument("--trajectory", choices=sorted(TRAJECTORIES), default="real",
                     help="section 4: the default rig's simulated detachment (real) or the "
                          "synthetic one of earlier results")
+    ap.add_argument("--scaling", default=None, metavar="SIZES",
+                    help="section 7 only: direct vs iterative at these sizes, comma-separated "
+                         f"from {', '.join(SCALING_SIZES)}")
+    ap.add_argument("--backends", default="superlu,iterative",
+                    help="section 7: the solver backends")
+    ap.add_argument("--one-solve", nargs=2, metavar=("SIZE", "BACKEND"),
+                    help="section 7's single solve (JSON on stdout)")
     args = ap.parse_args()
+    if args.one_solve:
+        import json
+        print(json.dumps(one_scaling_solve(*args.one_solve)))
+        return
+    if args.scaling:
+        return section_scaling(args.scaling.split(","), args.backends.split(","))
     print(f"# bench_fem on {platform.processor() or platform.machine()}, "
           f"{platform.python_version()}, numpy {np.__version__}; load average at start "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")

@@ -14,6 +14,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -24,6 +25,13 @@ __all__ = ["MeshControls", "HexMesh", "grade_axis", "build_mesh", "estimate_memo
 
 _SAMPLES_PER_INTERVAL = 400  # resolution of the numerical ∫ ds / h(s) when placing nodes
 _FACE_TOL_M = 1e-9  # coordinates closer than this are one mesh plane
+# estimate_memory_bytes: gauged unknowns per cell, the interpreter and libraries, the bytes
+# per cell besides the linear solver's, and the constant of the direct factor's n^(4/3)
+_DOFS_PER_CELL = 2.0
+_BASE_BYTES = 250e6
+_DIRECT_BYTES_PER_CELL = 7000.0
+_ITERATIVE_BYTES_PER_CELL = 12000.0
+_DIRECT_FACTOR_BYTES = 720.0
 
 
 @dataclass(frozen=True)
@@ -74,16 +82,25 @@ def grade_axis(lo: float, hi: float, breaks, refine, controls: MeshControls) -> 
     return np.asarray(nodes)
 
 
-def estimate_memory_bytes(cells: int) -> int:
-    """Peak memory of assembling and factorising a mesh of ``cells`` bricks.
+def estimate_memory_bytes(cells: int, backend: Any = "superlu") -> int:
+    """Peak memory [B] of a nonlinear solve on a mesh of ``cells`` bricks (fitted to the
+    measured peak resident set, benchmarks/results_fem.md).
 
-    Per cell: curl basis at 8 points (2.3 kB), element matrices and COO indices (3.5 kB),
-    B, H, tangents at the points (1 kB). The sparse factor of ~2 free DOFs per cell grows like
-    n^(4/3) for 3D nested-dissection orderings; the constant is conservative: SuperLU's
-    factor in our ordering held 23.7 M entries (0.3 GB) at 55 k DOFs, the formula says 1.6 GB.
+    Per cell, whatever the solver: curl basis at 8 points, element-matrix positions, B, H and
+    tangents at the points, the CSR tangent. The direct factor of ~2 DOFs per cell grows like
+    n^(4/3) for 3D nested-dissection orderings; the iterative solver's ungauged matrix,
+    Krylov vectors and auxiliary AMG hierarchy grow linearly. ``backend``: a solver backend
+    name (``auto`` as it would choose) or an iterative :class:`solver.AuxiliarySpace`.
     """
-    dofs = 3.0 * cells
-    return int(cells * 7000 + 12.0 * 60.0 * dofs ** (4.0 / 3.0))
+    from .solver import AUTO_ITERATIVE_MIN_DOFS, AuxiliarySpace
+
+    dofs = _DOFS_PER_CELL * cells
+    if backend == "auto":
+        backend = "iterative" if dofs >= AUTO_ITERATIVE_MIN_DOFS else "superlu"
+    if backend == "iterative" or isinstance(backend, AuxiliarySpace):
+        return int(_BASE_BYTES + _ITERATIVE_BYTES_PER_CELL * cells)
+    return int(_BASE_BYTES + _DIRECT_BYTES_PER_CELL * cells
+               + _DIRECT_FACTOR_BYTES * dofs ** (4.0 / 3.0))
 
 
 def available_memory_bytes() -> int:
@@ -242,9 +259,11 @@ def subdivide_axis(coords: np.ndarray, m: int) -> np.ndarray:
 
 
 def build_mesh(geometry: Geometry, controls: MeshControls, check_memory: bool = True,
-               subdivide: int = 1) -> HexMesh:
+               subdivide: int = 1, backend: Any = "superlu") -> HexMesh:
     """Mesh the modelled part of ``geometry`` (the half or quarter for symmetry planes);
-    ``subdivide`` splits every cell into subdivide³ (convergence studies)."""
+    ``subdivide`` splits every cell into subdivide³ (convergence studies). ``check_memory``:
+    refuse a mesh whose solve with ``backend`` would need more than ``memory_fraction`` of
+    the available memory."""
     geometry.validate()
     symmetry = geometry.symmetry_kinds()
     lo = np.array(geometry.domain[0], float)
@@ -277,14 +296,20 @@ def build_mesh(geometry: Geometry, controls: MeshControls, check_memory: bool = 
     coords = (cx, cy, cz)
     cells = int(np.prod([len(c) - 1 for c in coords]))
     if check_memory:
-        need = estimate_memory_bytes(cells)
-        have = available_memory_bytes() * controls.memory_fraction
+        need = estimate_memory_bytes(cells, backend)
+        available = available_memory_bytes()
+        have = available * controls.memory_fraction
         if need > have:
+            solver = getattr(backend, "name", backend)
+            hint = "" if solver in ("iterative", "auto") else \
+                ", use the iterative solver (solver: backend: iterative)"
             raise ConfigError(
                 f"mesh of {geometry.name}: {cells} cells "
                 f"({'x'.join(str(len(c) - 1) for c in coords)}) would need about "
-                f"{need / 2**30:.1f} GiB, more than the {have / 2**30:.1f} GiB allowed; raise "
-                f"min_size_m/max_size_m or use symmetry")
+                f"{need / 2**30:.1f} GiB with the {solver} solver, more than the "
+                f"{have / 2**30:.1f} GiB allowed (mesh memory_fraction {controls.memory_fraction}"
+                f" of {available / 2**30:.1f} GiB available); raise min_size_m/max_size_m, "
+                f"raise memory_fraction{hint} or use symmetry")
     names = list(geometry.materials)
     centres = [0.5 * (c[1:] + c[:-1]) for c in coords]
     CX, CY, CZ = np.meshgrid(*centres, indexing="ij")

@@ -19,6 +19,7 @@ at the fixed steps the nodes use).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -26,12 +27,22 @@ from . import kernels
 from .config import RigConfig
 from .em.base import MagneticState
 
-__all__ = ["PadMechanics", "MechanicalState", "rotation_matrices"]
+__all__ = ["PadMechanics", "MechanicalState", "Kinematics", "rotation_matrices"]
 
 
 def rotation_matrices(theta: np.ndarray) -> np.ndarray:
     """R = Rz(γ) Ry(β) Rx(α) for each row of θ (n, 3) -> (n, 3, 3)."""
     return np.array([kernels._rotation(a, b, g) for a, b, g in np.asarray(theta, float)])
+
+
+class Kinematics(NamedTuple):
+    """One kinematics pass over the pads (see :func:`magbrake_sim.kernels.kinematics`)."""
+
+    pose: np.ndarray  # (n, 6) face centre x, y (the gap), z [m], angles about x, y, z [rad]
+    rate: np.ndarray  # (n, 6) its time derivative
+    arms: np.ndarray  # (n, k, 3) contact points relative to the CoM, in the rail frame [m]
+    point_velocity: np.ndarray  # (n, k, 3) the contact points' velocities [m/s]
+    rotation: np.ndarray  # (n, 3, 3) the pads' rotation matrices
 
 
 @dataclass
@@ -91,7 +102,8 @@ class PadMechanics:
         zeros = np.zeros((n, 3))
         return MechanicalState(position, zeros.copy(), zeros.copy(), zeros.copy())
 
-    def _kinematics(self, state: MechanicalState):
+    def kinematics(self, state: MechanicalState) -> Kinematics:
+        """Face pose and rate, contact-point arms and velocities, rotations (one pass)."""
         n, k = self.pads, self.contact_points.shape[1]
         pose, rate = np.empty((n, 6)), np.empty((n, 6))
         arms, point_velocity = np.empty((n, k, 3)), np.empty((n, k, 3))
@@ -99,20 +111,22 @@ class PadMechanics:
         kernels.kinematics(state.position_m, state.angles_rad, state.velocity_m_s,
                            state.angular_velocity_rad_s, self.com_offset, self.contact_points,
                            pose, rate, arms, point_velocity, rot)
-        return pose, rate, arms, point_velocity, rot
+        return Kinematics(pose, rate, arms, point_velocity, rot)
 
     def face_pose(self, state: MechanicalState) -> tuple[np.ndarray, np.ndarray]:
         """Pose (n, 6) of the face centre (the EM models' input) and its rate (n, 6)."""
-        pose, rate = self._kinematics(state)[:2]
+        pose, rate = self.kinematics(state)[:2]
         return pose, rate
 
     def contact_forces(self, state: MechanicalState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Contact force and moment about the CoM per pad (n, 3) each, and the normal force
         at each point (n, k)."""
-        arms, point_velocity = self._kinematics(state)[2:4]
-        return self._contact(state, arms, point_velocity)
+        arms, point_velocity = self.kinematics(state)[2:4]
+        return self.contact_loads(state, arms, point_velocity)
 
-    def _contact(self, state, arms, point_velocity):
+    def contact_loads(self, state: MechanicalState, arms: np.ndarray,
+                      point_velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`contact_forces` from a :meth:`kinematics` pass's arms and point velocities."""
         n, k = self.pads, arms.shape[1]
         force, moment, normal = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, k))
         kernels.contact_loads(state.position_m, arms, point_velocity, self.stiffness,
@@ -136,13 +150,13 @@ class PadMechanics:
 
     # -- dynamics ------------------------------------------------------------------------
     def derivatives(self, state: MechanicalState, magnetic: MagneticState,
-                    actuator_force_N: np.ndarray, kinematics=None):
+                    actuator_force_N: np.ndarray, kinematics: Kinematics | None = None):
         """(ṙ, θ̇, v̇, ω̇) for the stiff integrator."""
         if kinematics is None:
-            kinematics = self._kinematics(state)
+            kinematics = self.kinematics(state)
         _, _, arms, point_velocity, rot = kinematics
         load = self.applied_loads(state, magnetic, actuator_force_N, rot)
-        contact_force, contact_moment, _ = self._contact(state, arms, point_velocity)
+        contact_force, contact_moment, _ = self.contact_loads(state, arms, point_velocity)
         load[:, :3] += contact_force
         load[:, 3:] += contact_moment
         accel = load / self.generalized_mass
@@ -151,7 +165,7 @@ class PadMechanics:
     def step(self, dt_s: float, state: MechanicalState, magnetic: MagneticState,
              actuator_force_N: np.ndarray) -> MechanicalState:
         """Semi-implicit Euler (see :func:`kernels.semi_implicit_step`)."""
-        _, _, arms, point_velocity, rot = self._kinematics(state)
+        _, _, arms, point_velocity, rot = self.kinematics(state)
         load = self.applied_loads(state, magnetic, actuator_force_N, rot)
         n = self.pads
         out = MechanicalState(np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)),

@@ -291,7 +291,7 @@ class Rig:
                     actuator_force_N: np.ndarray | None = None) -> np.ndarray:
         """dy/dt of the packed state; the actuator force comes from the sequence when None."""
         j, temperature, mech = self._views(np.ascontiguousarray(y))
-        kinematics = self.mechanics._kinematics(mech)
+        kinematics = self.mechanics.kinematics(mech)
         pose, rate = kinematics[0], kinematics[1]
         i = self.circuit.pad_currents(j)
         magnetic = self.em.evaluate(i, pose)

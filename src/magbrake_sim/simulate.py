@@ -100,12 +100,12 @@ class _Recorder:
         rig = self.rig
         mechanics = rig.mechanics
         # One kinematics pass for both the EM model's pose and the contact loads.
-        pose, rate, arms, point_velocity, _ = mechanics._kinematics(state.mech)
+        pose, rate, arms, point_velocity, _ = mechanics.kinematics(state.mech)
         i = rig.circuit.pad_currents(state.branch_current_A)
         magnetic = rig.em.evaluate(i, pose)
         if actuator_N is None:
             actuator_N = rig.sequence.actuator_force(state.t_s, pose[:, 1], rate[:, 1])
-        contact = mechanics._contact(state.mech, arms, point_velocity)[0]
+        contact = mechanics.contact_loads(state.mech, arms, point_velocity)[0]
         supply = rig.circuit.supply_current(state.branch_current_A)
         n = rig.pads
         row = np.empty(len(self.columns))

@@ -3,18 +3,21 @@ weighted-volume Maxwell stress (volume) under mesh refinement; prints the tables
 benchmarks/results_fem.md.
 
     python benchmarks/bench_fem_force_methods.py [--gaps 0.0001 0.003] [--current 5]
-        [--min-sizes 0.004 0.003 0.002 0.0015 0.001]
+        [--meshes 0.004:1 0.003:1 0.002:1 0.0015:1 0.001:1]
 
-The pad of config/fem/pad.yaml (quarter model, nonlinear B-H) at each magnetic air gap, meshed
-with the default growth rate and largest cell and a decreasing smallest cell (the default
-is the first size). For each mesh: DOFs, the pad's F_y by both methods, each method's
-deviation from its own value on the finest mesh, and the change from the previous mesh.
+The pad of config/fem/pad.yaml (quarter model, nonlinear B-H) at each magnetic air gap, on
+meshes MIN_SIZE_M:MIN_CELLS_PER_INTERVAL (the default growth rate and largest cell; the
+pad's default mesh is 0.004:1): a smaller smallest cell refines near the iron and winding
+faces, more cells per interval refine everywhere between mesh planes, the air gap included.
+For each mesh: DOFs, the pad's F_y by both methods, each method's deviation from its own value
+on the last (finest) mesh, and the change from the previous mesh.
 Benchmarks only: nothing here is asserted by the tests.
 """
 from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 
 from magbrake_sim.fem import MagnetostaticProblem, PadGeometry, pad_geometry
 from magbrake_sim.fem.post import maxwell_force, volume_force
@@ -24,35 +27,38 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--gaps", type=float, nargs="+", default=[0.0001, 0.003])
     ap.add_argument("--current", type=float, default=5.0)
-    ap.add_argument("--min-sizes", type=float, nargs="+",
-                    default=[0.004, 0.003, 0.002, 0.0015, 0.001])
+    ap.add_argument("--meshes", nargs="+", default=["0.004:1", "0.003:1", "0.002:1",
+                                                    "0.0015:1", "0.001:1"],
+                    help="MIN_SIZE_M:MIN_CELLS_PER_INTERVAL per mesh, coarse to fine")
     args = ap.parse_args()
+    meshes = [(float(m.split(":")[0]), int(m.split(":")[1])) for m in args.meshes]
     for gap in args.gaps:
         rows = []
-        for h in args.min_sizes:
+        for h, k in meshes:
             pad = PadGeometry(min_size_m=h)
+            controls = replace(pad.mesh_controls(), min_cells_per_interval=k)
             t0 = time.perf_counter()
-            prob = MagnetostaticProblem(pad_geometry(pad, gap), pad.mesh_controls())
+            prob = MagnetostaticProblem(pad_geometry(pad, gap), controls)
             sol = prob.solve({"winding": args.current})
             t1 = time.perf_counter()
             mst = maxwell_force(sol, "pad").force_N[1]
             t2 = time.perf_counter()
             vol = volume_force(sol, "pad").force_N[1]
             t3 = time.perf_counter()
-            rows.append((h, prob.dofs, mst, vol, t1 - t0, t2 - t1, t3 - t2))
-            print(f"# gap {gap} m, min_size {h} m: {prob.dofs} DOFs, mst {mst:.2f} N, volume "
+            rows.append((f"{h:g}:{k}", prob.dofs, mst, vol, t1 - t0, t2 - t1, t3 - t2))
+            print(f"# gap {gap} m, mesh {h:g}:{k}: {prob.dofs} DOFs, mst {mst:.2f} N, volume "
                   f"{vol:.2f} N, solve {t1 - t0:.1f} s", flush=True)
         fm, fv = rows[-1][2], rows[-1][3]
         print(f"\nPad at air gap {gap * 1e3:g} mm, {args.current:g} A (F_y [N]; deviations from "
               f"each method's finest-mesh value, and the change from the previous mesh)\n")
-        print("| min_size_m | DOFs | mst F_y | volume F_y | mst − finest | volume − finest | "
-              "mst change | volume change | solve s | mst s | volume s |")
+        print("| min_size_m:min_cells | DOFs | mst F_y | volume F_y | mst − finest | "
+              "volume − finest | mst change | volume change | solve s | mst s | volume s |")
         print("|---|---|---|---|---|---|---|---|---|---|---|")
         prev = None
         for h, dofs, m, v, ts, tm, tv in rows:
             dm = f"{(m - prev[0]) / abs(prev[0]) * 100:+.2f} %" if prev else ""
             dv = f"{(v - prev[1]) / abs(prev[1]) * 100:+.2f} %" if prev else ""
-            print(f"| {h:g} | {dofs} | {m:.1f} | {v:.1f} | {(m - fm) / abs(fm) * 100:+.2f} % | "
+            print(f"| {h} | {dofs} | {m:.1f} | {v:.1f} | {(m - fm) / abs(fm) * 100:+.2f} % | "
                   f"{(v - fv) / abs(fv) * 100:+.2f} % | {dm} | {dv} | {ts:.1f} | {tm:.3f} | "
                   f"{tv:.3f} |")
             prev = (m, v)

@@ -21,15 +21,25 @@ __all__ = ["register"]
 # post.FORCE_METHODS (not imported here, so that `magbrake --help` does not load the solver)
 _FORCE_METHODS = ("mst", "volume", "virtual-work")
 
+
+
+def _ratio(text: str) -> float:
+    """A dimensionless number (argparse type; the physical options are ``float`` with units)."""
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, found {text!r}") from None
+
+
 # MeshControls fields offered on the command line: (name, type, help)
 _MESH_OPTIONS = (
     ("min_size_m", float, "smallest cells, at the faces of iron and windings [m]"),
     ("max_size_m", float, "largest cells, far in the air [m]"),
-    ("growth_rate", float, "size ratio of neighbouring cells (> 1)"),
+    ("growth_rate", _ratio, "size ratio of neighbouring cells (> 1)"),
     ("min_cells_per_interval", int, "at least this many cells between two mesh planes (e.g. "
                                     "across an air gap; default 1)"),
-    ("memory_fraction", float, "share of the available memory the solve may plan to use "
-                               "(default 0.5); a mesh estimated above it is refused"),
+    ("memory_fraction", _ratio, "share of the available memory the solve may plan to use "
+                                "(default 0.5); a mesh estimated above it is refused"),
 )
 
 

@@ -57,14 +57,18 @@ def _stop_group(proc: subprocess.Popen) -> None:
 
 
 def run_case(layout: str, duration_s: float, priority: int, controller_priority: int,
-             workdir: Path, model: str | None) -> dict:
+             workdir: Path, model: str | None, src: str | None = None) -> dict:
+    """One case; ``src``: a source tree (its ``src`` folder) to run the rig from instead of
+    this one (the baseline of a side-by-side comparison)."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    if src:
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, (src, env.get("PYTHONPATH"))))
     rig_args = [sys.executable, "-m", "magbrake_sim.nodes.rig", "--quiet", *LAYOUTS[layout],
                 "--realtime-priority", str(priority)]
     if model:
         rig_args += ["--model", model]
-    log = open(workdir / f"rig_{layout}.log", "w")
+    log = open(workdir / f"rig_{layout}{'_baseline' if src else ''}.log", "w")
     rig = subprocess.Popen(rig_args, env=env, cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
                            start_new_session=True)
     out = workdir / f"controller_{layout}.json"
@@ -105,6 +109,9 @@ def main() -> None:
                         "priority (0: normal)")
     parser.add_argument("--controller-priority", type=int, default=0)
     parser.add_argument("--model", default=None, help="EM model (default: the configuration's)")
+    parser.add_argument("--baseline-src", default=None, help="another tree's src folder (e.g. "
+                        "`git archive HEAD | tar -x -C /tmp/base`, then /tmp/base/src): "
+                        "each layout also runs from it, alternated, as '<layout>@baseline'")
     args = parser.parse_args()
     layouts = args.layouts.split(",")
     hogs = [_hog() for _ in range(args.hog)]
@@ -118,9 +125,10 @@ def main() -> None:
         with tempfile.TemporaryDirectory(prefix="bench_hil-") as tmp:
             for _ in range(args.rounds):
                 for layout in layouts:
-                    stats = run_case(layout, args.duration, args.priority,
-                                     args.controller_priority, Path(tmp), args.model)
-                    print(_row(layout, stats), flush=True)
+                    for src in ([None, args.baseline_src] if args.baseline_src else [None]):
+                        stats = run_case(layout, args.duration, args.priority,
+                                         args.controller_priority, Path(tmp), args.model, src)
+                        print(_row(layout + ("@baseline" if src else ""), stats), flush=True)
     finally:
         for hog in hogs:
             hog.kill()

@@ -95,7 +95,7 @@ STATUS_PERIOD_S = 0.5  # wall-clock period of the latched status
 DIAGNOSTICS_PERIOD_S = 1.0  # wall-clock period of /diagnostics (the recent window of levels)
 IDLE_WAIT_S = 0.05  # the tick loop's wait while not running
 SPIN_MARGIN_S = 2e-4  # drive(): callbacks until this long before a tick, then a short sleep
-LATE_SPINS = 4  # drive(): callbacks taken after each tick (at least), however late the rig is
+LATE_SPIN_TICKS = 10  # drive(): behind schedule, an executor turn after this many late ticks
 GC_PERIOD_S = 1.0  # drive(): a young-generation collection this often, in a tick's slack
 GC_SLACK_S = 5e-4  # the slack before the next tick that such a collection needs
 ERROR_LOG_THROTTLE_S = 2.0
@@ -304,15 +304,19 @@ class RealtimeRigNode(LifecycleNode):
                                        True)
         self._write = {name: CdrWriter(t) for name, t in (
             ("circuit", CircuitState), ("pads", PadState), ("readings", InstrumentReadings))}
+        # (subscription, decoder, handler) of each command topic, which drive() also takes
+        # from directly at the start of every tick.
+        self._command_subs: list[tuple[Any, CdrReader, Callable[[Any], None]]] = []
         if not self.sequence_enabled:
             # Raw subscriptions decoded by CdrReader: a third of rclpy's cost per command.
             for msg_type, topic, callback in ((SupplyCommand, SUPPLY_COMMAND, self._on_supply),
                                               (ActuatorCommand, ACTUATOR_COMMAND,
                                                self._on_actuator)):
                 read = CdrReader(msg_type)
-                self.create_subscription(msg_type, topic.name,
-                                         lambda data, r=read, c=callback: c(r(data)),
-                                         qos_of(topic), raw=True)
+                sub = self.create_subscription(msg_type, topic.name,
+                                               lambda data, r=read, c=callback: c(r(data)),
+                                               qos_of(topic), raw=True)
+                self._command_subs.append((sub, read, callback))
         self.create_service(Trigger, SRV_START[0], self._srv_start)
         self.create_service(Trigger, SRV_PAUSE[0], self._srv_pause)
         self.create_service(Trigger, SRV_RESUME[0], self._srv_resume)
@@ -450,7 +454,13 @@ class RealtimeRigNode(LifecycleNode):
 
     def drive(self, executor: Any, stop: Callable[[], bool]) -> None:
         """Tick on schedule and run ``executor``'s callbacks in this one thread, until
-        ``stop()``: no second thread to share the interpreter with (what main() does)."""
+        ``stop()``: no second thread to share the interpreter with (what main() does).
+
+        The executor runs in the slack between ticks only. Each tick first takes the commands
+        that arrived straight from their subscriptions (a poll costs a fraction of an
+        executor turn), so a command received just before a tick is in force during it, and
+        a rig behind schedule computes its late ticks back to back with one executor turn
+        every ``LATE_SPIN_TICKS`` for services and parameters."""
         self._inline = True
         _tight_wakeups()
         # The cyclic garbage collector runs between ticks, when there is time, instead of at
@@ -458,20 +468,33 @@ class RealtimeRigNode(LifecycleNode):
         # counting; cycles wait at most GC_PERIOD_S).
         gc.disable()
         last_gc = time.monotonic()
+        late_ticks = 0
         while not stop():
             wait_s = self._tick_if_due() if self.run_state == ClockStatus.STATE_RUNNING \
                 else IDLE_WAIT_S
+            if wait_s <= 0:  # a tick was computed: the next may be due already
+                late_ticks += 1
+                if late_ticks % LATE_SPIN_TICKS == 0:
+                    executor.spin_once(timeout_sec=0.0)
+                continue
+            late_ticks = 0
             if wait_s > GC_SLACK_S and time.monotonic() - last_gc > GC_PERIOD_S:
                 gc.collect(1)
                 last_gc = time.monotonic()
-                continue
-            if wait_s > SPIN_MARGIN_S:
+            elif wait_s > SPIN_MARGIN_S:
                 executor.spin_once(timeout_sec=min(wait_s - SPIN_MARGIN_S, IDLE_WAIT_S))
-            elif wait_s > 0:
+            else:
                 time.sleep(wait_s)
-            else:  # a tick was computed: behind schedule too, commands and services go on
-                for _ in range(LATE_SPINS):
-                    executor.spin_once(timeout_sec=0.0)
+
+    def _take_commands(self) -> None:
+        """Offer every command waiting in the command subscriptions (drive()'s thread only:
+        the executor takes from them too, in the same thread)."""
+        for sub, read, handle in self._command_subs:
+            while True:
+                taken = sub.handle.take_message(sub.msg_type, True)
+                if taken is None:
+                    break
+                handle(read(taken[0]))
 
     def _tick_if_due(self) -> float:
         """Compute the next tick if it is due; returns the wait until it is due (0: computed)."""
@@ -482,6 +505,8 @@ class RealtimeRigNode(LifecycleNode):
             return wait_s
         schedule.before_tick(tick, begin)
         try:
+            if self._inline:
+                self._take_commands()
             self._advance(tick)
         except Exception as exc:  # a model failure: fault, never a silent dead loop
             self.fault(f"tick {tick} failed: {type(exc).__name__}: {exc}")

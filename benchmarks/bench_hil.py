@@ -36,6 +36,27 @@ LAYOUTS = {
                           "--one-process"],
 }
 STOP_TIMEOUT_S = 20.0
+# The machine's own floor: a process at the rig's priority that only sleeps to each 1 ms
+# deadline (a cyclictest in Python) and counts its wake-ups later than one period.
+FLOOR_PROBE = """
+import json, os, sys, time
+priority, duration_s = int(sys.argv[1]), float(sys.argv[2])
+if priority:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+period, late = 1e-3, []
+start = time.monotonic()
+for k in range(1, int(duration_s / period) + 1):
+    due = start + k * period
+    wait = due - time.monotonic()
+    if wait > 0:
+        time.sleep(wait)
+    late.append(time.monotonic() - due)
+late.sort()
+n = len(late)
+print(json.dumps({"wakeups": n, "late_over_period": sum(x > period for x in late),
+                  "p50_ms": 1e3 * late[n // 2], "p99_ms": 1e3 * late[int(0.99 * n)],
+                  "max_ms": 1e3 * late[-1]}))
+"""
 
 
 def _hog() -> subprocess.Popen:
@@ -84,6 +105,19 @@ def run_case(layout: str, duration_s: float, priority: int, controller_priority:
     return json.loads(out.read_text())
 
 
+def run_floor(duration_s: float, priority: int) -> dict:
+    out = subprocess.run([sys.executable, "-c", FLOOR_PROBE, str(priority), str(duration_s)],
+                         capture_output=True, text=True, check=True,
+                         timeout=duration_s + 60).stdout
+    return json.loads(out)
+
+
+def _floor_row(s: dict) -> str:
+    return (f"| floor (sleep to 1 ms deadlines) | - | - | "
+            f"{1000 * s['late_over_period'] / s['wakeups']:.1f} | - | - | - | "
+            f"{s['p50_ms']:.3f} | {s['p99_ms']:.3f} |")
+
+
 def _row(layout: str, s: dict) -> str:
     c, r = s["command_to_reading"], s["reading_latency"]
     ticks = s.get("rig_ticks_measured") or 0
@@ -109,6 +143,10 @@ def main() -> None:
                         "priority (0: normal)")
     parser.add_argument("--controller-priority", type=int, default=0)
     parser.add_argument("--model", default=None, help="EM model (default: the configuration's)")
+    parser.add_argument("--floor", action="store_true", help="each round also measures the "
+                        "machine's floor: wake-ups of a bare 1 kHz loop at the rig's priority "
+                        "later than one period (the overruns column) and their lateness (the "
+                        "reading latency columns)")
     parser.add_argument("--baseline-src", default=None, help="another tree's src folder (e.g. "
                         "`git archive HEAD | tar -x -C /tmp/base`, then /tmp/base/src): "
                         "each layout also runs from it, alternated, as '<layout>@baseline'")
@@ -124,6 +162,8 @@ def main() -> None:
     try:
         with tempfile.TemporaryDirectory(prefix="bench_hil-") as tmp:
             for _ in range(args.rounds):
+                if args.floor:
+                    print(_floor_row(run_floor(args.duration, args.priority)), flush=True)
                 for layout in layouts:
                     for src in ([None, args.baseline_src] if args.baseline_src else [None]):
                         stats = run_case(layout, args.duration, args.priority,

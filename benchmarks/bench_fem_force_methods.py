@@ -58,7 +58,7 @@ def main() -> None:
         for h, dofs, m, v, ts, tm, tv in rows:
             dm = f"{(m - prev[0]) / abs(prev[0]) * 100:+.2f} %" if prev else ""
             dv = f"{(v - prev[1]) / abs(prev[1]) * 100:+.2f} %" if prev else ""
-            print(f"| {h} | {dofs} | {m:.1f} | {v:.1f} | {(m - fm) / abs(fm) * 100:+.2f} % | "
+            print(f"| {h} | {dofs} | {m:.5g} | {v:.5g} | {(m - fm) / abs(fm) * 100:+.2f} % | "
                   f"{(v - fv) / abs(fv) * 100:+.2f} % | {dm} | {dv} | {ts:.1f} | {tm:.3f} | "
                   f"{tv:.3f} |")
             prev = (m, v)

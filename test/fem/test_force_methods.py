@@ -31,6 +31,7 @@ ACTION_REACTION_RTOL = 2e-3
 # O(angle) in the ramp cells, so the two agree to O(angle) (10 mrad here), not to round-off
 ROTATED_COULOMB_RTOL = 2e-3
 ROUND_OFF_RTOL = 1e-10
+DERIVATIVE_RTOL = 1e-6  # linear solves to the solver's tolerance
 # recomputing a fixed coil's turn density on the deformed mesh moves the ends of its region
 # with the body; on this geometry that shifts the virtual-work force by more than this
 SOURCE_ARTEFACT_MIN = 0.05
@@ -103,3 +104,17 @@ def test_volume_moment_of_a_pitched_pad_is_the_virtual_work(coarse) -> None:
     assert vol > 0
     assert vol == pytest.approx(vw, rel=ROTATED_COULOMB_RTOL)
     assert vol == pytest.approx(maxwell_force(sol, "pad").moment_Nm[2], rel=FORCE_METHODS_RTOL)
+
+
+def test_volume_force_derivative_along_the_current_is_the_difference_quotient(coarse) -> None:
+    """∂F/∂i of the volume form along ∂A/∂i equals the central difference of F(i) (linear
+    iron: F is quadratic in i, the difference quotient is exact up to round-off)."""
+    p = PadGeometry(pad_mu_r=1000.0, rail_mu_r=1000.0, **coarse)
+    prob = MagnetostaticProblem(pad_geometry(p, 0.002), p.mesh_controls())
+    current, step = 10.0, 0.5
+    sol = prob.solve({"winding": current})
+    dF = volume_force(sol, "pad", sol.dflux_dcurrent_solution("winding")).force_N[1]
+    up, down = (volume_force(prob.solve({"winding": current + s}), "pad").force_N[1]
+                for s in (step, -step))
+    assert dF < 0
+    assert dF == pytest.approx((up - down) / (2 * step), rel=DERIVATIVE_RTOL)

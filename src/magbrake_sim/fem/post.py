@@ -245,19 +245,31 @@ def _weight_gradients(prob: MagnetostaticProblem, body_name: str
     return cache[body_name]
 
 
-def volume_force(sol: Solution, body_name: str) -> BodyForce:
+def volume_force(sol: Solution, body_name: str,
+                 d_edges: np.ndarray | None = None) -> BodyForce:
     """Force [N] and moment [N m] on a body from the weighted-volume Maxwell stress:
     F = -∫ T ∇g dV, M = -∫ (r - r_ref) × T ∇g dV, T = (B Bᵀ - ½ |B|² I) / μ0, over the cells
     where the body's motion weight g varies (air between its enclosure and the nearest other
-    part: :func:`motion.body_weights` refuses any other layout)."""
+    part: :func:`motion.body_weights` refuses any other layout).
+
+    With ``d_edges`` (a field increment δA on the free DOFs, e.g. ∂A/∂i), the derivative of
+    force and moment along it instead (T is quadratic in B: δT from B and δB)."""
     prob = sol.problem
     ref = (prob.geometry.reference_point(prob.body(body_name))
            + prob.pose.get(body_name, np.zeros(6))[:3])
     cells, grad = _weight_gradients(prob, body_name)
     B, dx = sol.B[cells], prob.basis.dx[cells]
     bg = np.einsum("eqi,eqi->eq", B, grad)
-    bb = np.einsum("eqi,eqi->eq", B, B)
-    t = -(B * bg[..., None] - 0.5 * bb[..., None] * grad) * (dx / MU0)[..., None]
+    if d_edges is None:
+        bb = np.einsum("eqi,eqi->eq", B, B)
+        t = B * bg[..., None] - 0.5 * bb[..., None] * grad
+    else:
+        d_full = prob._full(np.asarray(d_edges, float))
+        dB = np.einsum("eqai,ea->eqi", prob.basis.curls[cells], d_full[prob.basis.dofs[cells]])
+        dbg = np.einsum("eqi,eqi->eq", dB, grad)
+        bdb = np.einsum("eqi,eqi->eq", B, dB)
+        t = dB * bg[..., None] + B * dbg[..., None] - bdb[..., None] * grad
+    t = -t * (dx / MU0)[..., None]
     return _resultant(prob.basis.points[cells].reshape(-1, 3), t.reshape(-1, 3),
                       prob.reference_mesh.symmetry, ref)
 

@@ -66,8 +66,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                             "deformation (2 solves per force or moment component); both: mst "
                             "and virtual-work with their relative difference")
     solve.add_argument("--mesh-only", action="store_true",
-                       help="build the mesh and print cells, DOFs and the memory estimate; "
-                            "no solve")
+                       help="build the mesh and print cells, DOFs (the gauged unknowns of the "
+                            "direct solvers) and the memory estimate for the file's solver "
+                            "backend; no solve")
     mesh = solve.add_argument_group("mesh settings (override the file's mesh: keys)")
     for name, kind, text in _MESH_OPTIONS:
         mesh.add_argument(f"--{name.replace('_', '-')}", dest=name, type=kind, default=None,
@@ -91,6 +92,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     table.add_argument("--out", type=Path, required=True, help="output directory")
     table.add_argument("--reference-current", type=float, default=None,
                        help="current for L = Φ/i [A] (default 5 A)")
+    table.add_argument("--moments", action="store_true",
+                       help="also the moment map (pitch and roll; moment_map.npz/.csv), which "
+                            "the flux_map model then uses for this pad")
+    table.add_argument("--gaps", default=None, metavar="M,M,...",
+                       help="the maps' gaps [m] (default: the built-in grids)")
+    table.add_argument("--currents", default=None, metavar="A,A,...",
+                       help="the maps' currents [A], starting at 0 (default: the built-in grids)")
+    table.add_argument("--jobs", type=int, default=1, metavar="N",
+                       help="solve on N local worker processes (default 1: in this process)")
+    table.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="solve on the Dask cluster of this scheduler (e.g. "
+                            "tcp://host:8786; needs dask.distributed, and magbrake on the "
+                            "workers); the solves are cached here as they finish")
     table.set_defaults(func=_table)
 
 
@@ -104,14 +118,14 @@ def _controls(args: argparse.Namespace, controls: "MeshControls") -> "MeshContro
         else controls
 
 
-def _mesh_report(mesh, dofs: int, controls: "MeshControls") -> dict[str, Any]:
+def _mesh_report(mesh, dofs: int, controls: "MeshControls", backend: str) -> dict[str, Any]:
     from .mesh import available_memory_bytes, estimate_memory_bytes
 
-    need = estimate_memory_bytes(mesh.n_cells)
+    need = estimate_memory_bytes(mesh.n_cells, backend)
     allowed = available_memory_bytes() * controls.memory_fraction
     return {"cells": mesh.n_cells, "shape": list(mesh.shape), "dofs": dofs,
             "memory_estimate_bytes": need, "memory_allowed_bytes": int(allowed),
-            "memory_fraction": controls.memory_fraction}
+            "memory_fraction": controls.memory_fraction, "backend": backend}
 
 
 def _solve(args: argparse.Namespace) -> int:
@@ -130,12 +144,14 @@ def _solve(args: argparse.Namespace) -> int:
     if args.current is not None:
         geo = geo.with_currents({c.name: args.current for c in geo.coils})
     controls = _controls(args, spec.controls)
+    backend = str(spec.solver.get("backend", "superlu"))
     t0 = time.perf_counter()
-    mesh = build_mesh(geo, controls, check_memory=not args.mesh_only, subdivide=args.subdivide)
+    mesh = build_mesh(geo, controls, check_memory=not args.mesh_only, subdivide=args.subdivide,
+                      backend=backend)
     if args.mesh_only:
         dofs = int(np.count_nonzero(free_dofs(mesh.edge_nodes(), mesh.dirichlet_edges,
                                               len(mesh.nodes))))
-        report = _mesh_report(mesh, dofs, controls)
+        report = _mesh_report(mesh, dofs, controls, backend)
         if args.json:
             print(json.dumps({"name": geo.name, **report}))
             return 0
@@ -145,10 +161,9 @@ def _solve(args: argparse.Namespace) -> int:
               f"({'x'.join(map(str, report['shape']))}), {dofs} DOFs, memory estimate "
               f"{report['memory_estimate_bytes'] / 2**30:.2f} GiB of "
               f"{report['memory_allowed_bytes'] / 2**30:.2f} GiB allowed (memory_fraction "
-              f"{controls.memory_fraction:g}): {fits}")
+              f"{controls.memory_fraction:g}, {backend} solver): {fits}")
         return 0
-    prob = MagnetostaticProblem(geo, controls, mesh=mesh,
-                                backend=str(spec.solver.get("backend", "superlu")))
+    prob = MagnetostaticProblem(geo, controls, mesh=mesh, backend=backend)
     sol = prob.solve(rtol=float(spec.solver.get("rtol", 2.5e-6)),
                      max_iterations=int(spec.solver.get("max_iterations", 30)))
     methods = ("mst", "virtual-work") if args.force_method == "both" else (args.force_method,)
@@ -221,20 +236,56 @@ def _relative_difference(value: np.ndarray, reference: np.ndarray) -> float:
     return diff / scale if scale > 0 else diff
 
 
+def _floats(text: str | None, option: str) -> tuple[float, ...] | None:
+    if text is None:
+        return None
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(f"{option}: expected comma-separated numbers, found {text!r}") from None
+    if len(values) < 2 or any(b <= a for a, b in zip(values, values[1:], strict=False)) \
+            or values[0] < 0:
+        raise ConfigError(f"{option}: expected at least two increasing values >= 0, found {text}")
+    return values
+
+
 def _table(args: argparse.Namespace) -> int:
     from .io import pad_from_rig_file
-    from .tables import DEFAULT_GRID, TableGrid, cached_map, write_tables
+    from .tables import (
+        DEFAULT_GRID,
+        DEFAULT_MOMENT_GRID,
+        MomentGrid,
+        TableGrid,
+        cached_map,
+        cached_moment_map,
+        write_moment_map,
+        write_tables,
+    )
 
     pad = pad_from_rig_file(args.config)
     ref = DEFAULT_GRID.reference_current_A if args.reference_current is None \
         else args.reference_current
     if ref <= 0:
         raise ConfigError(f"--reference-current: expected > 0, found {ref}")
-    grid = TableGrid(DEFAULT_GRID.gaps_m, DEFAULT_GRID.currents_A, ref)
-    fmap = cached_map(pad, grid)
+    if args.jobs < 1:
+        raise ConfigError(f"--jobs: expected at least 1, found {args.jobs}")
+    gaps, currents = _floats(args.gaps, "--gaps"), _floats(args.currents, "--currents")
+    if currents is not None and currents[0] != 0.0:
+        raise ConfigError(f"--currents: expected the first current 0, found {currents[0]}")
+    grid = TableGrid(gaps or DEFAULT_GRID.gaps_m, currents or DEFAULT_GRID.currents_A, ref)
+    engine = {"jobs": args.jobs, "scheduler": args.scheduler}
+    fmap = cached_map(pad, grid, **engine)
     fit = write_tables(fmap, args.out, ref)
-    print(f"fem table: wrote {args.out}/inductance_table.csv, flux_force_map.npz/.csv, "
-          f"alpha_fit.json (key {fmap.meta.get('key')})", file=sys.stderr)
+    written = "inductance_table.csv, flux_force_map.npz/.csv, alpha_fit.json"
+    if args.moments:
+        mgrid = MomentGrid(gaps or DEFAULT_MOMENT_GRID.gaps_m,
+                           currents or DEFAULT_MOMENT_GRID.currents_A)
+        mmap = cached_moment_map(pad, mgrid, **engine)
+        assert mmap is not None  # computed when not cached
+        write_moment_map(mmap, args.out)
+        written += f", moment_map.npz/.csv (key {mmap.meta.get('key')})"
+    print(f"fem table: wrote {args.out}/{written} (flux map key {fmap.meta.get('key')})",
+          file=sys.stderr)
     print(f"Eq 15 fit: alpha = {fit['alpha']:.3f}, l = {fit['l_m']:.4g} m, "
           f"L(0) = {fit['L0_H']:.4g} H, RMS relative residual {fit['rms_relative_residual']:.3f}")
     lk = fit["with_leakage"]

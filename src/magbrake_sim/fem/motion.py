@@ -4,7 +4,9 @@ co-energy differences for virtual work are smooth).
 Nodes inside the body's enclosure move rigidly; the weight falls linearly to zero, axis by axis,
 from each enclosure face to the nearest face of another magnetic box or coil (or the far
 boundary). Every node of another magnetic part must end up with weight zero, else the motion
-is refused (remesh instead).
+is refused (remesh instead). A coil's winding is such a part unless the coil moves with the
+body; its hole is air and may deform (the coil keeps its source: ``MagnetostaticProblem.moved``).
+The same weights are the ramp of the weighted-volume force (``post.volume_force``).
 """
 from __future__ import annotations
 

@@ -2,8 +2,8 @@
 
 numba invalidates a cached function when *its own* source file changes, not when a kernel it
 calls (and inlines) from another module does: after an edit of kernels.py or
-em/flux_map_kernel.py alone, compiled.py's cached integrator would keep running the old
-mechanics or the old flux-map evaluation. Caching into a directory named by a digest of all
+em/flux_map_kernel.py alone, the compiled integrator's cached kernels would keep running the
+old mechanics or the old flux-map evaluation. Caching into a directory named by a digest of all
 kernel modules' sources makes any such edit start a fresh cache. A user's own
 ``NUMBA_CACHE_DIR`` is left alone.
 
@@ -59,7 +59,7 @@ _STALE_AGE_S = 600.0  # and none younger than this (a process of that version ma
 def prune_stale(current: Path, keep: int = _KEEP_STALE,
                 min_age_s: float = _STALE_AGE_S) -> list[Path]:
     """Remove the caches of earlier kernel sources beside ``current`` (each edit of a kernel
-    module starts a new one, ~10 MB): all but the ``keep`` most recently used, and only those
+    module starts a new one): all but the ``keep`` most recently used, and only those
     unused for ``min_age_s``. Returns what was removed."""
     others = [p for p in current.parent.glob("numba-*") if p.is_dir() and p != current]
     others.sort(key=lambda p: p.stat().st_mtime, reverse=True)

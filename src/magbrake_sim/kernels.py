@@ -26,7 +26,7 @@ def cos_sin(x):
     """(cos x, sin x). The pads' angles stay at milliradians or below (exactly 0 for a
     symmetric pad on the rail): there Taylor polynomials to x⁸ and x⁷ (truncation below
     x¹⁰/10! and x⁹/9!, 3e-37 and 3e-30 of the value at 1e-3 rad) cost a few multiplications
-    instead of two libm calls, ~15 % of a 10-pad right-hand side (five angles per pad)."""
+    instead of two libm calls (a right-hand side takes five angles per pad)."""
     if abs(x) < _SMALL_ANGLE_RAD:
         x2 = x * x
         return (1.0 + x2 * (-0.5 + x2 * (1.0 / 24.0 + x2 * (-1.0 / 720.0 + x2 * (1.0 / 40320.0)))),
@@ -36,7 +36,7 @@ def cos_sin(x):
 
 # The kernels index (pad, ...) arrays in full instead of taking per-pad views (rot[p],
 # arms[p, c]) or allocating scratch: in numba every view and allocation is a reference-count
-# pair (atomic operations) per pad and call, measured as a third of a window run's time.
+# pair (atomic operations) per pad and call, a large share of a right-hand side's cost.
 @numba.njit(cache=True, inline="always")
 def _rotation_into(a, b, g, r, p):
     """R = Rz(γ) Ry(β) Rx(α), written into r[p] (r: (n, 3, 3))."""

@@ -7,8 +7,8 @@ Two ways to advance the coupled system share every sub-model:
   step) and (2) mechanics (semi-implicit, contact implicit, with the magnetic force and moment
   of the start of the step), independent of each other, then (3) electromagnetics at the new
   currents and pose, the next step's start: one EM evaluation per step. Its splitting error
-  is first order in the step (docs/nodes.md compares it with the two-evaluation variant it
-  replaced: more accurate at every step measured, and half the model evaluations).
+  is first order in the step (docs/nodes.md compares it with a variant that evaluates the EM
+  model twice per step).
 """
 from __future__ import annotations
 

@@ -351,7 +351,7 @@ class Player(Node):
                             status = _WAIT
                             break
                         while now_ns() < due:
-                            pass  # the last stretch: a timed wait wakes up ~0.1 ms late
+                            pass  # the last stretch: a timed wait wakes up late
                         wall = now_ns()
                     self.lateness_ns.append(wall - anchor_wall
                                             - int((t_ns_next - anchor_bag) / rate))

@@ -67,9 +67,9 @@ def _circuit_kernel(current, pose, turns, residual_gap, pole_length, pole_width,
     17 residual, 18 B_core, 19 B_gap, 20 Φ_g (|MMF| convention). ``guess`` (n,
     GUESS_COLUMNS): each pad's last evaluation (Φ_g, |i|, y, α, γ, ∂Φ_g/∂|i|, ∂Φ_g/∂(y, α, γ);
     Φ_g <= 0 for none), updated here: Newton starts from its first-order prediction at this
-    current and pose (a step's change of current moves Φ_g by ~1e-3, which costs a Newton
-    iteration from Φ_g itself; the prediction is ~1e-6 off), or from Φ_g if the prediction
-    leaves the bracket, instead of a dozen iterations from the bracket's middle."""
+    current and pose (closer than Φ_g itself by the step's first-order change, which saves
+    Newton iterations), or from Φ_g if the prediction leaves the bracket, instead of many
+    iterations from the bracket's middle."""
     n = current.shape[0]
     for p in range(n):
         i = current[p]

@@ -118,7 +118,7 @@ def make_executor(kind: str | None = None) -> Any:
     ``events`` (default): rclpy's events executor, which dispatches from C++ queues filled by
     the middleware's listeners. ``default``: rclpy's SingleThreadedExecutor, which rebuilds its
     wait set (every subscription, service, timer and QoS event of every node) in Python on each
-    spin: about 0.3-0.5 ms of CPU per callback (benchmarks/results_nodes.md). ``kind`` None reads
+    spin (its CPU time per callback: benchmarks/results_nodes.md). ``kind`` None reads
     the environment variable MAGBRAKE_EXECUTOR, so that ``rig`` chooses it for its children.
     """
     import os
@@ -208,8 +208,8 @@ def spin_until_shutdown(executor: Any, done: Callable[[], bool] = lambda: False)
 def freeze_heap() -> None:
     """Move everything allocated so far (modules, numba, scipy, the configuration: hundreds of
     thousands of objects) out of the garbage collector's reach, so that the collections that the
-    per-tick messages trigger do not traverse it again and again (about 10 % of a node's CPU
-    time at 1 ms ticks, benchmarks/results_nodes.md). Call once, after start-up."""
+    per-tick messages trigger do not traverse it again and again (their share of a node's CPU
+    time: benchmarks/results_nodes.md). Call once, after start-up."""
     import gc
 
     gc.collect()
@@ -224,8 +224,8 @@ def single_thread_blas() -> list[str]:
     """Limit the OpenBLAS libraries loaded in this process (numpy's and scipy's) to one thread,
     unless OPENBLAS_NUM_THREADS is set. A node's linear algebra is small (n x n for n pads)
     and the graph's parallelism is its processes: on a shared 2-core machine OpenBLAS' worker
-    threads spin against the other processes (measured: the supply circuit's 100 x 100 solve
-    took 4-25 ms instead of 0.6-0.8 ms). Returns the libraries changed."""
+    threads spin against the other processes and slow such a solve many times over. Returns
+    the libraries changed."""
     import ctypes
     import os
 

@@ -240,7 +240,7 @@ def test_cached_map_computes_once_per_pad_and_grid(tmp_path, monkeypatch) -> Non
 
     calls = []
 
-    def compute(pad, grid, progress=None):
+    def compute(pad, grid, progress=None, **engine):
         calls.append(tables.table_key(pad, grid))
         i, y = np.array(grid.currents_A), np.array(grid.gaps_m)
         psi = np.outer(i, 1.0 / (1.0 + 100.0 * y))

@@ -4,8 +4,13 @@ every call).
 ``FluxMapModel`` interpolates the co-energy W'(i, y) with a bicubic spline (C², in i and in
 s = log(y + y_s)) and takes ψ = ∂W'/∂i, F_y = ∂W'/∂y, L_inc = ∂²W'/∂i², ∂ψ/∂y = ∂²W'/∂i∂y,
 so force and flux linkage stay energy-consistent by construction (reciprocity holds exactly
-for the interpolant). The grid is mirrored to negative currents (W' is even in i).
-Normal problem only: x, z, and the angles do not enter; force x, z and moments are zero.
+for the interpolant). The grid is mirrored to negative currents (W' is even in i). With a
+moment map (:class:`magbrake_sim.fem.tables.MomentMap`) the co-energy gets the pitch (γ) and
+roll (α) terms A(i, s) φ2(u) + B(i, s) φ4(u) of each axis, u = θ / θ_max(y) (the map's tilt
+range), A and B bicubic splines fitted through the map's two tilt nodes, so the moments are
+M = ∂W'/∂θ and ∂ψ/∂θ = ∂M/∂i (the formulas: :mod:`magbrake_sim.em.flux_map_kernel`).
+Without one, the angles do not enter and the moments are zero; x and z never enter (force x,
+z zero).
 
 Both models take the mechanics' gap y (0 at contact) and solve the pad at the air gap
 y + ``contact_gap_m`` (:func:`magbrake_sim.fem.pad.air_gap_m`: the residual air of the
@@ -38,15 +43,24 @@ import numpy as np
 from scipy.interpolate import RectBivariateSpline
 
 from ..em.base import ElectromagneticModel, MagneticState
-from ..em.flux_map_kernel import flux_map_packed, power_basis_tables
+from ..em.flux_map_kernel import combine, flux_map_packed, pack_tables, power_basis_tables
 from ..em.magnetic_circuit import OUT_COLUMNS, state_from_packed
+from ..errors import ModelError
 from .io import pad_from_config
 from .mesh import build_mesh
 from .pad import PadGeometry, air_gap_m, pad_geometry
 from .post import maxwell_force_and_derivative
 from .problem import MagnetostaticProblem, Solution
 from .solver import TANGENT_CG_RTOL
-from .tables import DEFAULT_GRID, FluxForceMap, TableGrid, cached_map
+from .tables import (
+    DEFAULT_GRID,
+    TILT_AXES,
+    FluxForceMap,
+    MomentMap,
+    TableGrid,
+    cached_map,
+    cached_moment_map,
+)
 
 __all__ = ["FluxMapModel", "FemModel", "flux_map_from_config", "fem_from_config"]
 
@@ -70,40 +84,79 @@ class FluxMapModel(ElectromagneticModel):
 
     def __init__(self, pads: int, pad: PadGeometry | None = None,
                  grid: TableGrid = DEFAULT_GRID, fmap: FluxForceMap | None = None,
-                 progress=None) -> None:
+                 progress=None, moments: MomentMap | None = None) -> None:
         super().__init__(pads)
         self.pad = pad or PadGeometry()
         self.fmap = fmap if fmap is not None else cached_map(self.pad, grid, progress)
+        self.moments = moments
         i = self.fmap.current_A
         y = self.fmap.gap_m
-        W = self.fmap.coenergy_J
         if i[0] != 0.0:
-            raise ValueError("flux map must start at zero current")
-        ii = np.concatenate([-i[:0:-1], i])
-        WW = np.concatenate([W[:0:-1], W], axis=0)
+            raise ModelError("flux map must start at zero current")
         self._s = np.log(y + _LOG_SHIFT_M)
-        self._spline = RectBivariateSpline(ii, self._s, WW, kx=3, ky=3, s=0)
+        self._splines = [self._spline(i, y, self.fmap.coenergy_J)]
+        if moments is not None:
+            self._splines += self._tilt_splines(moments)
         self.i_max = float(i[-1])
         self.y_range = (float(y[0]), float(y[-1]))
         self._packed = self.packed()  # the compiled kernel's inputs
 
+    @staticmethod
+    def _spline(i: np.ndarray, y: np.ndarray, W: np.ndarray) -> RectBivariateSpline:
+        """Bicubic interpolating spline of W(i, s) over the grid mirrored to negative currents."""
+        ii = np.concatenate([-i[:0:-1], i])
+        WW = np.concatenate([W[:0:-1], W], axis=0)
+        return RectBivariateSpline(ii, np.log(y + _LOG_SHIFT_M), WW, kx=3, ky=3, s=0)
+
+    def _tilt_splines(self, m: MomentMap) -> list[RectBivariateSpline]:
+        """A and B of pitch, then of roll: ΔW'(u) = A u² + B u⁴ through the tilt nodes."""
+        f = self.fmap
+        if m.current_A[0] != 0.0 or m.current_A[-1] != f.current_A[-1] or \
+                m.gap_m[0] != f.gap_m[0] or m.gap_m[-1] != f.gap_m[-1]:
+            raise ModelError(f"moment map {m.meta.get('key')}: expected the flux map's current "
+                             f"range 0-{f.current_A[-1]} A and gap range {f.gap_m[0]}-"
+                             f"{f.gap_m[-1]} m, found {m.current_A[0]}-{m.current_A[-1]} A, "
+                             f"{m.gap_m[0]}-{m.gap_m[-1]} m")
+        if m.meta.get("pad") != self.pad.to_dict():
+            raise ModelError(f"moment map {m.meta.get('key')}: computed for another pad")
+        u1 = float(m.fractions[1])
+        out = []
+        for a in range(len(TILT_AXES)):
+            d1 = m.coenergy_J[a, :, :, 1] - m.coenergy_J[a, :, :, 0]
+            d2 = m.coenergy_J[a, :, :, 2] - m.coenergy_J[a, :, :, 0]
+            B = (d1 - d2 * u1 ** 2) / (u1 ** 4 - u1 ** 2)
+            out += [self._spline(m.current_A, m.gap_m, d2 - B),
+                    self._spline(m.current_A, m.gap_m, B)]
+        return out
+
     def describe(self) -> dict[str, Any]:
         return {"model": self.name, "key": self.fmap.meta.get("key"),
+                "moments": None if self.moments is None else self.moments.meta.get("key"),
                 "currents_A": [float(self.fmap.current_A[0]), self.i_max],
                 "gaps_m": list(self.y_range)}
+
+    def _tilt_params(self) -> tuple[float, float, float, float, float] | None:
+        if self.moments is None:
+            return None
+        meta = self.moments.meta
+        r_pitch, r_roll = meta["tilt_radius_m"]
+        return (r_pitch, r_roll, meta["tilt_fraction"], meta["tilt_cap_rad"],
+                self.pad.contact_gap_m)
 
     def packed(self) -> tuple[np.ndarray, np.ndarray]:
         """(parameters (n, 1), tables) as the compiled kernel
         :func:`magbrake_sim.em.flux_map_kernel.flux_map_packed` takes them."""
-        knots_i, knots_s, coefficients = self._spline.tck
-        if tuple(self._spline.degrees) != (3, 3):
-            raise ValueError("the compiled flux-map kernel evaluates bicubic splines only")
-        tables = power_basis_tables(knots_i, knots_s, coefficients, self.i_max, self.y_range,
-                                    _LOG_SHIFT_M)
-        return np.zeros((self.pads, 1)), tables
+        tables = []
+        for spline in self._splines:
+            knots_i, knots_s, coefficients = spline.tck
+            if tuple(spline.degrees) != (3, 3):
+                raise ValueError("the compiled flux-map kernel evaluates bicubic splines only")
+            tables.append(power_basis_tables(knots_i, knots_s, coefficients, self.i_max,
+                                             self.y_range, _LOG_SHIFT_M))
+        return np.zeros((self.pads, 1)), pack_tables(tables, self._tilt_params())
 
     def evaluate(self, current_A, pose) -> MagneticState:
-        """The compiled kernel (em/flux_map_kernel.py): the same spline and continuation as
+        """The compiled kernel (em/flux_map_kernel.py): the same splines and continuation as
         :meth:`evaluate_reference`, equal to it to 1e-10 (test), ~6× cheaper per call."""
         i, x = self._as_inputs(current_A, pose, self.pads)
         out = np.empty((self.pads, OUT_COLUMNS))
@@ -112,32 +165,23 @@ class FluxMapModel(ElectromagneticModel):
         return state_from_packed(out, {"model": self.name})
 
     def evaluate_reference(self, current_A, pose) -> MagneticState:
-        """The model evaluated with scipy's spline (the reference the kernel is tested against)."""
+        """The model with scipy's splines (the reference the kernel's power basis and interval
+        search are tested against; the derivatives are combined by the kernel's
+        :func:`~magbrake_sim.em.flux_map_kernel.combine`)."""
         i, x = self._as_inputs(current_A, pose, self.pads)
         ic = np.clip(i, -self.i_max, self.i_max)
-        y = np.clip(x[:, 1], *self.y_range)
-        s = np.log(y + _LOG_SHIFT_M)
-        ds_dy = 1.0 / (y + _LOG_SHIFT_M)
-        ev = self._spline.ev
-        coenergy = ev(ic, s)
-        psi = ev(ic, s, dx=1)
-        L = ev(ic, s, dx=2)
-        fy = ev(ic, s, dy=1) * ds_dy
-        dpsi_dy = ev(ic, s, dx=1, dy=1) * ds_dy
-        # Below the map (contact penetration) W' continues linearly in y with the edge force,
-        # so F = ∂W'/∂y and ψ = ∂W'/∂i still hold there (clipping alone would keep F and
-        # freeze W', and the energy balance would leak).
-        below = np.minimum(x[:, 1] - self.y_range[0], 0.0)
-        coenergy = coenergy + fy * below
-        psi = psi + dpsi_dy * below
-        L = L + ev(ic, s, dx=2, dy=1) * ds_dy * below
-        n = self.pads
-        force = np.zeros((n, 3))
-        force[:, 1] = fy
-        dflux = np.zeros((n, 6))
-        dflux[:, 1] = dpsi_dy
-        return MagneticState(psi, L, dflux, force, np.zeros((n, 3)), i * psi - coenergy,
-                             coenergy, {"model": self.name})
+        s = np.log(np.clip(x[:, 1], *self.y_range) + _LOG_SHIFT_M)
+        orders = ((0, 0), (1, 0), (2, 0), (0, 1), (1, 1), (2, 1))
+        jets = np.array([[spline.ev(ic, s, dx=a, dy=b) for a, b in orders]
+                         for spline in self._splines])  # (splines, 6, n)
+        out = np.empty((self.pads, OUT_COLUMNS))
+        tables = self._packed[1]
+        for p in range(self.pads):
+            jet = [tuple(float(v) for v in jets[k, :, p]) for k in range(len(self._splines))]
+            jet += [jet[0]] * (5 - len(jet))  # not read without moments
+            combine(float(i[p]), float(x[p, 1]), float(x[p, 3]), float(x[p, 5]), *jet, tables,
+                    p, out)
+        return state_from_packed(out, {"model": self.name})
 
 
 class FemModel(ElectromagneticModel):
@@ -374,10 +418,13 @@ class FemModel(ElectromagneticModel):
 
 def flux_map_from_config(cfg) -> FluxMapModel:
     """The ``flux_map`` model for a rig configuration (the registry's factory): the pad built
-    from the configuration, its maps from the cache or the shipped tables (computed, with
-    progress on stderr, on first use for another pad)."""
+    from the configuration, its flux map from the cache or the shipped tables (computed, with
+    progress on stderr, on first use for another pad) and its moment map if one is shipped or
+    cached (``magbrake fem table --moments`` computes it; without one, no moments)."""
     from .tables import _progress  # the maps are computed with progress on stderr
-    return FluxMapModel(cfg.pads.count, pad_from_config(cfg), progress=_progress)
+    pad = pad_from_config(cfg)
+    return FluxMapModel(cfg.pads.count, pad, progress=_progress,
+                        moments=cached_moment_map(pad, progress=None, compute=False))
 
 
 def fem_from_config(cfg) -> FemModel:

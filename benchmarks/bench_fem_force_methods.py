@@ -6,9 +6,10 @@ benchmarks/results_fem.md.
         [--meshes 0.004:1 0.003:1 0.002:1 0.0015:1 0.001:1]
 
 The pad of config/fem/pad.yaml (quarter model, nonlinear B-H) at each magnetic air gap, on
-meshes MIN_SIZE_M:MIN_CELLS_PER_INTERVAL (the default growth rate and largest cell; the
-pad's default mesh is 0.004:1): a smaller smallest cell refines near the iron and winding
-faces, more cells per interval refine everywhere between mesh planes, the air gap included.
+meshes MIN_SIZE_M:MIN_CELLS_PER_INTERVAL[:MAX_SIZE_M:GROWTH_RATE] (default largest cell and
+growth rate 0.04 and 1.6; the pad's default mesh is 0.004:1, the in-loop `fem` model's
+0.01:1:0.06:3): a smaller smallest cell refines near the iron and winding faces, more cells
+per interval refine everywhere between mesh planes, the air gap included.
 For each mesh: DOFs, the pad's F_y by both methods, each method's deviation from its own value
 on the last (finest) mesh, and the change from the previous mesh.
 Benchmarks only: nothing here is asserted by the tests.
@@ -29,13 +30,17 @@ def main() -> None:
     ap.add_argument("--current", type=float, default=5.0)
     ap.add_argument("--meshes", nargs="+", default=["0.004:1", "0.003:1", "0.002:1",
                                                     "0.0015:1", "0.001:1"],
-                    help="MIN_SIZE_M:MIN_CELLS_PER_INTERVAL per mesh, coarse to fine")
+                    help="MIN_SIZE_M:MIN_CELLS_PER_INTERVAL[:MAX_SIZE_M:GROWTH_RATE] per "
+                         "mesh, coarse to fine")
     args = ap.parse_args()
-    meshes = [(float(m.split(":")[0]), int(m.split(":")[1])) for m in args.meshes]
     for gap in args.gaps:
         rows = []
-        for h, k in meshes:
-            pad = PadGeometry(min_size_m=h)
+        for spec in args.meshes:
+            parts = spec.split(":")
+            h, k = float(parts[0]), int(parts[1])
+            extra = dict(max_size_m=float(parts[2]), growth_rate=float(parts[3])) \
+                if len(parts) == 4 else {}
+            pad = PadGeometry(min_size_m=h, **extra)
             controls = replace(pad.mesh_controls(), min_cells_per_interval=k)
             t0 = time.perf_counter()
             prob = MagnetostaticProblem(pad_geometry(pad, gap), controls)
@@ -45,8 +50,8 @@ def main() -> None:
             t2 = time.perf_counter()
             vol = volume_force(sol, "pad").force_N[1]
             t3 = time.perf_counter()
-            rows.append((f"{h:g}:{k}", prob.dofs, mst, vol, t1 - t0, t2 - t1, t3 - t2))
-            print(f"# gap {gap} m, mesh {h:g}:{k}: {prob.dofs} DOFs, mst {mst:.2f} N, volume "
+            rows.append((spec, prob.dofs, mst, vol, t1 - t0, t2 - t1, t3 - t2))
+            print(f"# gap {gap} m, mesh {spec}: {prob.dofs} DOFs, mst {mst:.2f} N, volume "
                   f"{vol:.2f} N, solve {t1 - t0:.1f} s", flush=True)
         fm, fv = rows[-1][2], rows[-1][3]
         print(f"\nPad at air gap {gap * 1e3:g} mm, {args.current:g} A (F_y [N]; deviations from "

@@ -8,6 +8,10 @@
 4. In the loop: FemModel for 10 pads over the 0.35 s detachment window (default: the real
    one, pad current and gap of the default rig's simulated test), time ratio
    wall/simulated, and the change that the reuses make against cold solves.
+8. ``--scaling maps,4x,30x,1M``: direct vs iterative backend, one nonlinear solve per
+   process (its peak RSS and CPU time), at the maps' mesh and about 4x, 30x, 45x its DOFs.
+9. ``--ngsolve /tmp/ngs/bin/python``: NGSolve (its own venv, benchmarks/ngsolve_pad.py) on
+   the same pad.
 Benchmarks only: nothing here is asserted by the tests.
 """
 from __future__ import annotations
@@ -277,14 +281,15 @@ def coupled(steps: tuple[float, ...], repeats: int = 1) -> None:
                   f"{os.getloadavg()[0]:5.1f}", flush=True)
 
 
-# section 7: the maps' mesh (the default pad controls) and about 4x, 30x and 50x its DOFs,
-# by scaling its min and max element sizes
-SCALING_SIZES = {"maps": 1.0, "4x": 0.38, "30x": 0.13, "1M": 0.1}
+# section 8: the maps' mesh (the default pad controls) and about 4x, 30x and 45x its gauged
+# DOFs, by scaling its min and max element sizes
+SCALING_SIZES = {"maps": 1.0, "4x": 0.38, "30x": 0.13, "1M": 0.11}
 
 
 def scaling_pad(size: str) -> PadGeometry:
+    """The pad of a named size, or of a number: the factor on the default element sizes."""
     d = PadGeometry()
-    s = SCALING_SIZES[size]
+    s = SCALING_SIZES[size] if size in SCALING_SIZES else float(size)
     return PadGeometry(min_size_m=d.min_size_m * s, max_size_m=d.max_size_m * s)
 
 
@@ -303,14 +308,14 @@ def one_scaling_solve(size: str, backend: str) -> dict:
     t0 = time.perf_counter()
     prob = MagnetostaticProblem(pad_geometry(p, GAP_M), p.mesh_controls(), backend=backend)
     t_setup = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     sol = prob.solve({"winding": CURRENT_A})
-    t_solve = time.perf_counter() - t0
+    t_solve, c_solve = time.perf_counter() - t0, time.process_time() - c0
     f = maxwell_force(sol, "pad").force_N[1]
     its = getattr(sol.newton.last_factor, "iterations", None)
     return {"size": size, "backend": getattr(prob.backend, "name", prob.backend),
             "cells": prob.mesh.n_cells, "unknowns": prob.dofs, "setup_s": t_setup,
-            "solve_s": t_solve, "newton": sol.newton.iterations,
+            "solve_s": t_solve, "solve_cpu_s": c_solve, "newton": sol.newton.iterations,
             "cg_last": its, "force_N": float(f), "psi_Wb": sol.flux_linkage_Wb("winding"),
             "peak_rss_B": peak_rss_bytes(),
             "estimate_B": estimate_memory_bytes(prob.mesh.n_cells, prob.backend),
@@ -322,10 +327,11 @@ def section_scaling(sizes: list[str], backends: list[str]) -> None:
     import json
     import subprocess
     import sys
-    print("## 7. Direct vs iterative: one nonlinear solve per process (10 A, 1 mm, from zero)")
+    print("## 8. Direct vs iterative: one nonlinear solve per process (10 A, 1 mm, from zero)")
     print("| mesh | backend | cells | unknowns | Newton | CG its (last step) | setup [s] | "
-          "solve [s] | peak RSS [GiB] | estimate [GiB] | F_y [N] | psi [Wb] | load |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "solve wall [s] | solve CPU [s] | peak RSS [GiB] | estimate [GiB] | F_y [N] | psi [Wb] | "
+          "load |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for size in sizes:
         for backend in backends:
             out = subprocess.run([sys.executable, __file__, "--one-solve", size, backend],
@@ -337,8 +343,84 @@ def section_scaling(sizes: list[str], backends: list[str]) -> None:
             r = json.loads(out.stdout.strip().splitlines()[-1])
             print(f"| {size} | {r['backend']} | {r['cells']} | {r['unknowns']} | {r['newton']} "
                   f"| {r['cg_last']} | {r['setup_s']:.2f} | {r['solve_s']:.2f} | "
+                  f"{r['solve_cpu_s']:.2f} | "
                   f"{r['peak_rss_B'] / 2**30:.2f} | {r['estimate_B'] / 2**30:.2f} | "
                   f"{r['force_N']:.2f} | {r['psi_Wb']:.5f} | {r['load']:.1f} |", flush=True)
+    print()
+
+
+def export_pad(p: PadGeometry, path: str) -> None:
+    """The pad at GAP_M and CURRENT_A as benchmarks/ngsolve_pad.py reads it (JSON): the
+    modelled part's domain, boxes, the winding's rectangles and turn density, the pad's
+    enclosure, the symmetry planes and the B-H curves sampled from the project's own."""
+    import json
+    geo = pad_geometry(p, GAP_M)
+    lo, hi = (np.array(v, float) for v in geo.domain)
+    planes = geo.symmetry_kinds()
+    for s in planes:
+        lo[s.axis] = s.value
+    body_of = {name: b.name for b in geo.bodies for name in b.boxes}
+    coil = geo.coils[0]
+    (iu0, iv0), (iu1, iv1) = coil.inner
+    (ou0, ov0), (ou1, ov1) = coil.outer
+    u, v, w = coil.uvw
+
+    def coil_box(r0, r1):
+        blo, bhi = np.zeros(3), np.zeros(3)
+        blo[[u, v, w]] = r0[0], r0[1], coil.extent[0]
+        bhi[[u, v, w]] = r1[0], r1[1], coil.extent[1]
+        return [blo.tolist(), bhi.tolist()]
+
+    bh = {}
+    for name, m in geo.materials.items():
+        if m.kind == "nonlinear" and m.bh is not None:
+            b_pts = np.concatenate([np.linspace(0.0, float(m.bh.nodes_b[-1]) * 1.2, 400),
+                                    [float(m.bh.nodes_b[-1]) * 1.2 + 1.0, 10.0]])
+            h_pts = m.bh.evaluate(b_pts)[0]
+            bh[name] = {"b": b_pts.tolist(), "h": h_pts.tolist()}
+    enc_lo, enc_hi = geo.enclosure(next(b for b in geo.bodies if b.name == "pad"))
+    spec = {"domain": [lo.tolist(), hi.tolist()],
+            "symmetry": [{"axis": s.axis, "kind": s.kind} for s in planes],
+            "boxes": [{"lo": list(b.lo), "hi": list(b.hi), "material": b.material,
+                       "body": body_of.get(b.name)} for b in geo.boxes],
+            "coil": {"uvw": [u, v, w], "inner": coil.inner, "outer": coil.outer,
+                     "extent": coil.extent, "turns": coil.turns},
+            "winding_outer": coil_box((ou0, ov0), (ou1, ov1)),
+            "winding_inner": coil_box((iu0, iv0), (iu1, iv1)),
+            "pad_enclosure_box": [list(map(float, enc_lo)), list(map(float, enc_hi))],
+            "gap_box": [[float(enc_lo[0]), 0.0, float(enc_lo[2])],
+                        [float(enc_hi[0]), float(enc_lo[1]), float(enc_hi[2])]],
+            "bh": bh, "current_A": CURRENT_A}
+    with open(path, "w") as fh:
+        json.dump(spec, fh)
+
+
+def section_ngsolve(python: str, runs: list[tuple[float, float, int]]) -> None:
+    """NGSolve on the same pad, one process per run (MAXH, FINE_H, ORDER)."""
+    import json
+    import subprocess
+    import tempfile
+    here = os.path.dirname(os.path.abspath(__file__))
+    with tempfile.TemporaryDirectory() as tmp:
+        spec = os.path.join(tmp, "pad.json")
+        export_pad(PadGeometry(), spec)
+        print("## 9. NGSolve on the same pad (10 A, 1 mm; one thread, sparse Cholesky)")
+        print("| maxh [m] | fine h [m] | order | elements | DOFs | Newton | solve wall [s] | "
+              "solve CPU [s] | peak RSS [GiB] | F_y [N] | psi [Wb] | load |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+        for maxh, fine, order in runs:
+            out = subprocess.run([python, os.path.join(here, "ngsolve_pad.py"), spec, str(maxh),
+                                  str(fine), str(order)], capture_output=True, text=True,
+                                 env={**os.environ, "OMP_NUM_THREADS": "1"})
+            if out.returncode != 0:
+                print(f"| {maxh} | {fine} | {order} | failed: "
+                      f"{(out.stderr.strip().splitlines() or ['?'])[-1]} |", flush=True)
+                continue
+            r = json.loads(out.stdout.strip().splitlines()[-1])
+            print(f"| {maxh} | {fine} | {order} | {r['elements']} | {r['dofs']} | "
+                  f"{r['newton']} | {r['solve_s']:.2f} | {r['solve_cpu_s']:.2f} | "
+                  f"{r['peak_rss_B'] / 2**30:.2f} | {r['force_N'][1]:.2f} | "
+                  f"{r['psi_Wb']:.5f} | {os.getloadavg()[0]:.1f} |", flush=True)
     print()
 
 
@@ -362,13 +444,22 @@ def main() -> None:
                     help="section 4: the default rig's simulated detachment (real) or the "
                          "synthetic one of earlier results")
     ap.add_argument("--scaling", default=None, metavar="SIZES",
-                    help="section 7 only: direct vs iterative at these sizes, comma-separated "
+                    help="section 8 only: direct vs iterative at these sizes, comma-separated "
                          f"from {', '.join(SCALING_SIZES)}")
     ap.add_argument("--backends", default="superlu,iterative",
-                    help="section 7: the solver backends")
+                    help="section 8: the solver backends")
     ap.add_argument("--one-solve", nargs=2, metavar=("SIZE", "BACKEND"),
-                    help="section 7's single solve (JSON on stdout)")
+                    help="section 8's single solve (JSON on stdout)")
+    ap.add_argument("--ngsolve", default=None, metavar="PYTHON",
+                    help="section 9 only: NGSolve on the same pad, run by this interpreter "
+                         "(a venv with ngsolve, e.g. /tmp/ngs/bin/python)")
+    ap.add_argument("--ngsolve-runs", default="0.03:0.006:2,0.03:0.004:2",
+                    help="section 9: MAXH:FINE_H:ORDER,...")
     args = ap.parse_args()
+    if args.ngsolve:
+        return section_ngsolve(args.ngsolve, [
+            (float(a), float(b), int(c)) for a, b, c in
+            (r.split(":") for r in args.ngsolve_runs.split(","))])
     if args.one_solve:
         import json
         print(json.dumps(one_scaling_solve(*args.one_solve)))

@@ -395,8 +395,8 @@ def export_pad(p: PadGeometry, path: str) -> None:
         json.dump(spec, fh)
 
 
-def section_ngsolve(python: str, runs: list[tuple[float, float, int]]) -> None:
-    """NGSolve on the same pad, one process per run (MAXH, FINE_H, ORDER)."""
+def section_ngsolve(python: str, runs: list[tuple[str, ...]]) -> None:
+    """NGSolve on the same pad, one process per run (MAXH, FINE_H, ORDER[, GAP_H])."""
     import json
     import subprocess
     import tempfile
@@ -405,19 +405,20 @@ def section_ngsolve(python: str, runs: list[tuple[float, float, int]]) -> None:
         spec = os.path.join(tmp, "pad.json")
         export_pad(PadGeometry(), spec)
         print("## 9. NGSolve on the same pad (10 A, 1 mm; one thread, sparse Cholesky)")
-        print("| maxh [m] | fine h [m] | order | elements | DOFs | Newton | solve wall [s] | "
-              "solve CPU [s] | peak RSS [GiB] | F_y [N] | psi [Wb] | load |")
-        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-        for maxh, fine, order in runs:
-            out = subprocess.run([python, os.path.join(here, "ngsolve_pad.py"), spec, str(maxh),
-                                  str(fine), str(order)], capture_output=True, text=True,
+        print("| maxh [m] | fine h [m] | gap h [m] | order | elements | DOFs | Newton | "
+              "solve wall [s] | solve CPU [s] | peak RSS [GiB] | F_y [N] | psi [Wb] | load |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+        for run in runs:
+            out = subprocess.run([python, os.path.join(here, "ngsolve_pad.py"), spec, *run],
+                                 capture_output=True, text=True,
                                  env={**os.environ, "OMP_NUM_THREADS": "1"})
             if out.returncode != 0:
-                print(f"| {maxh} | {fine} | {order} | failed: "
+                print(f"| {' | '.join(run)} | failed: "
                       f"{(out.stderr.strip().splitlines() or ['?'])[-1]} |", flush=True)
                 continue
             r = json.loads(out.stdout.strip().splitlines()[-1])
-            print(f"| {maxh} | {fine} | {order} | {r['elements']} | {r['dofs']} | "
+            print(f"| {r['maxh_m']} | {r['fine_h_m']} | {r['gap_h_m']} | {r['order']} | "
+                  f"{r['elements']} | {r['dofs']} | "
                   f"{r['newton']} | {r['solve_s']:.2f} | {r['solve_cpu_s']:.2f} | "
                   f"{r['peak_rss_B'] / 2**30:.2f} | {r['force_N'][1]:.2f} | "
                   f"{r['psi_Wb']:.5f} | {os.getloadavg()[0]:.1f} |", flush=True)
@@ -453,13 +454,12 @@ def main() -> None:
     ap.add_argument("--ngsolve", default=None, metavar="PYTHON",
                     help="section 9 only: NGSolve on the same pad, run by this interpreter "
                          "(a venv with ngsolve, e.g. /tmp/ngs/bin/python)")
-    ap.add_argument("--ngsolve-runs", default="0.03:0.006:2,0.03:0.004:2",
-                    help="section 9: MAXH:FINE_H:ORDER,...")
+    ap.add_argument("--ngsolve-runs", default="0.04:0.01:2,0.04:0.008:2,0.04:0.008:2:0.0015",
+                    help="section 9: MAXH:FINE_H:ORDER[:GAP_H],... [m]")
     args = ap.parse_args()
     if args.ngsolve:
-        return section_ngsolve(args.ngsolve, [
-            (float(a), float(b), int(c)) for a, b, c in
-            (r.split(":") for r in args.ngsolve_runs.split(","))])
+        return section_ngsolve(args.ngsolve, [tuple(r.split(":"))
+                                              for r in args.ngsolve_runs.split(",")])
     if args.one_solve:
         import json
         print(json.dumps(one_scaling_solve(*args.one_solve)))

@@ -1,15 +1,16 @@
 """NGSolve solving the pad that ``bench_fem.py --ngsolve`` exports (run by NGSolve's own
 interpreter, not the project's: NGSolve is not a project dependency).
 
-    /tmp/ngs/bin/python benchmarks/ngsolve_pad.py PAD.json MAXH_M FINE_H_M ORDER
+    /tmp/ngs/bin/python benchmarks/ngsolve_pad.py PAD.json MAXH_M FINE_H_M ORDER [GAP_H_M]
 
 The same quarter model: boxes of iron (nonlinear, the project's B-H curves sampled), the
 winding's source i τ (the project's turn density, curl τ = J / i), n × A = 0 on the far
 boundary and the flux_tangent plane, natural on the flux_normal plane. Edge elements of
-``ORDER`` on tetrahedra (FINE_H_M in the iron, the winding and the pad's enclosure, half of
-it in the air gap under the pad, MAXH_M elsewhere); Newton on the energy (line search) with
-sparse Cholesky, one thread. Force: the weighted-volume Maxwell stress with a ramp from 1 on
-the pad's enclosure to 0 one element outside it; ψ = ∫ B · τ dV. Prints one JSON line.
+``ORDER`` on tetrahedra (FINE_H_M in the iron, the winding and the pad's enclosure, GAP_H_M
+(default half of FINE_H_M) in the air gap under the pad, MAXH_M elsewhere); Newton on the
+energy (line search) with sparse Cholesky, one thread. Force: the weighted-volume Maxwell
+stress with a ramp from 1 on the pad's enclosure to 0 one element outside it; ψ = ∫ B · τ dV.
+Prints one JSON line.
 """
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ def _max(a, b):
 def main() -> None:
     spec = json.load(open(sys.argv[1]))
     maxh, fine, order = float(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
+    gap_h = float(sys.argv[5]) if len(sys.argv) > 5 else fine / 2
     ngs.SetNumThreads(1)
     lo, hi = spec["domain"]
     outer = Box(Pnt(*lo), Pnt(*hi))
@@ -51,7 +53,7 @@ def main() -> None:
     enclosure.mat("pad_air")
     enclosure.maxh = fine
     gap = box(spec["gap_box"], "gap_air")  # the air between the pad's faces and the rail
-    gap.maxh = fine / 2
+    gap.maxh = gap_h
     parts = [enclosure, winding, gap, *iron]
     air = outer - sum(parts[1:], parts[0])
     air.mat("air")
@@ -121,7 +123,8 @@ def main() -> None:
     T = nu0 * (ngs.OuterProduct(Bg, Bg) - 0.5 * (Bg * Bg) * ngs.Id(3))
     force = -ngs.Integrate(T * ngs.grad(phi), mesh.Materials("air|gap_air"), order=2 * order)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    print(json.dumps({"maxh_m": maxh, "fine_h_m": fine, "order": order, "elements": mesh.ne,
+    print(json.dumps({"maxh_m": maxh, "fine_h_m": fine, "gap_h_m": gap_h, "order": order,
+                      "elements": mesh.ne,
                       "dofs": int(sum(fes.FreeDofs())), "newton": its[1], "mesh_s": t_mesh,
                       "solve_s": t_solve, "solve_cpu_s": c_solve,
                       "force_N": [float(f) * copies for f in force], "psi_Wb": psi,

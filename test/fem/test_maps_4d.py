@@ -23,7 +23,7 @@ from magbrake_sim.fem.tables import (
     write_moment_map,
 )
 
-IN_LOOP_MESH = dict(min_size_m=0.01, max_size_m=0.06, growth_rate=3.0)
+IN_LOOP_PAD = PadGeometry(min_size_m=0.01, max_size_m=0.06, growth_rate=3.0)  # fem's mesh
 GAPS_M = (0.0, 0.001, 0.002, 0.004)
 CURRENTS_A = (0.0, 5.0, 10.0, 20.0)
 DERIVATIVE_RTOL = 1e-6  # central differences of the interpolant against its derivatives
@@ -45,7 +45,7 @@ MIXED_MOMENT_RTOL = 0.08
 
 @pytest.fixture(scope="module")
 def maps(tmp_path_factory):
-    pad = PadGeometry(**IN_LOOP_MESH)
+    pad = IN_LOOP_PAD
     cache = tmp_path_factory.mktemp("solves")
     fmap = compute_map(pad, TableGrid(GAPS_M, CURRENTS_A), progress=None, cache_dir=cache)
     mmap = compute_moment_map(pad, MomentGrid(GAPS_M, CURRENTS_A), progress=None,

@@ -13,7 +13,7 @@ from magbrake_sim.cli import main
 from magbrake_sim.fem import PadGeometry
 from magbrake_sim.fem import tables as T
 
-IN_LOOP_MESH = dict(min_size_m=0.01, max_size_m=0.06, growth_rate=3.0)
+IN_LOOP_PAD = PadGeometry(min_size_m=0.01, max_size_m=0.06, growth_rate=3.0)  # fem's mesh
 TINY = ["--gaps", "0,0.002", "--currents", "0,10"]
 OUTPUTS = ("flux_force_map.csv", "inductance_table.csv", "moment_map.csv")
 
@@ -21,7 +21,8 @@ OUTPUTS = ("flux_force_map.csv", "inductance_table.csv", "moment_map.csv")
 @pytest.fixture()
 def pad_file(tmp_path) -> Path:
     path = tmp_path / "pad.yaml"
-    path.write_text("pad: " + json.dumps(IN_LOOP_MESH) + "\n")
+    mesh = {k: getattr(IN_LOOP_PAD, k) for k in ("min_size_m", "max_size_m", "growth_rate")}
+    path.write_text("pad: " + json.dumps(mesh) + "\n")
     return path
 
 
@@ -63,7 +64,7 @@ def test_an_interrupted_run_resumes_from_its_cache(tmp_path) -> None:
     """Each finished solve is cached at once; a run stopped after three solves and restarted
     solves the rest only, to the results of an uninterrupted run; a truncated point file (not
     one this code writes: it renames complete files into place) is solved again."""
-    pad = PadGeometry(**IN_LOOP_MESH)
+    pad = IN_LOOP_PAD
     points = [T.SolvePoint(0.001, i) for i in (0.0, 5.0, 10.0)] + \
         [T.SolvePoint(0.001, 10.0, "pitch", 2e-4), T.SolvePoint(0.001, 10.0, "roll", 2e-4)]
     reference = T.run_solves(pad, points, progress=None)
@@ -88,7 +89,7 @@ def test_an_interrupted_run_resumes_from_its_cache(tmp_path) -> None:
 
 
 def test_a_solve_interrupted_while_written_leaves_no_file(tmp_path, monkeypatch) -> None:
-    pad = PadGeometry(**IN_LOOP_MESH)
+    pad = IN_LOOP_PAD
 
     def killed(src, dst):
         raise KeyboardInterrupt

@@ -38,7 +38,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -100,10 +100,11 @@ DEFAULT_GRID = TableGrid(
     gaps_m=(0.0, 0.0001, 0.0002, 0.0003, 0.0005, 0.0007, 0.001, 0.0015, 0.002, 0.003, 0.004,
             0.007, 0.012, 0.02, 0.035, 0.06, 0.1, 0.17, 0.35),
     currents_A=(0.0, 1.0, 2.5, 5.0, 7.5, 10.0, 15.0, 25.0, 40.0, 70.0, 100.0))
-# The moment map's nodes: a subset of the flux map's (the same ends, which the model needs)
+# The moment map's nodes: coarser than the flux map's (its solves are half models), with the
+# same ends, which the model needs; the tilt terms are interpolated between them
 DEFAULT_MOMENT_GRID = MomentGrid(
-    gaps_m=(0.0, 0.0002, 0.0005, 0.001, 0.002, 0.004, 0.012, 0.035, 0.1, 0.35),
-    currents_A=(0.0, 2.5, 5.0, 10.0, 25.0, 100.0))
+    gaps_m=(0.0, 0.0003, 0.001, 0.003, 0.012, 0.05, 0.35),
+    currents_A=(0.0, 4.0, 10.0, 25.0, 100.0))
 
 
 def tilt_range_rad(pad: PadGeometry, axis: str, air_gap_m: float) -> tuple[float, float]:
@@ -169,8 +170,9 @@ class MomentMap:
     moment_Nm: np.ndarray
     meta: dict
 
-    _ARRAYS = ("current_A", "gap_m", "fractions", "angle_rad", "coenergy_J", "flux_linkage_Wb",
-               "force_y_N", "moment_Nm")
+    _ARRAYS: ClassVar[tuple[str, ...]] = ("current_A", "gap_m", "fractions", "angle_rad",
+                                          "coenergy_J", "flux_linkage_Wb", "force_y_N",
+                                          "moment_Nm")
 
     def save(self, path: Path) -> None:
         np.savez_compressed(path, **{n: getattr(self, n) for n in self._ARRAYS},
@@ -179,7 +181,7 @@ class MomentMap:
     @classmethod
     def load(cls, path: Path) -> "MomentMap":
         with np.load(path) as d:
-            return cls(*(d[n] for n in cls._ARRAYS), json.loads(str(d["meta"])))
+            return cls(**{n: d[n] for n in cls._ARRAYS}, meta=json.loads(str(d["meta"])))
 
 
 def _pad_blob(pad: PadGeometry) -> list:
@@ -314,7 +316,7 @@ def run_solves(pad: PadGeometry, points: Sequence[SolvePoint], *, jobs: int = 1,
         if results[k] is None:
             todo.append(k)
     total, t0 = len(points), time.perf_counter()
-    if progress and len(todo) < total:
+    if progress and cache_dir is not None and len(todo) < total:
         progress(f"fem table: {total - len(todo)} of {total} solves from the cache "
                  f"{cache_dir / f'solves_{pad_hash}'}")
 
@@ -326,11 +328,11 @@ def run_solves(pad: PadGeometry, points: Sequence[SolvePoint], *, jobs: int = 1,
             done = total - sum(r is None for r in results)
             elapsed = time.perf_counter() - t0
             left = sum(r is None for r in results)
-            rate = elapsed / max(done - (total - len(todo)), 1)
+            per_solve = elapsed / max(done - (total - len(todo)), 1)  # wall time, all workers
             progress(f"fem table: [{done}/{total}] {points[k].label()}: psi "
                      f"{result['flux_linkage_Wb']:.4f} Wb, F_y {result['force_y_N']:.1f} N, "
                      f"M {result['moment_Nm']:.3g} N m ({elapsed:.0f} s, about "
-                     f"{rate * left / max(jobs, 1):.0f} s left, {result['dofs']} DOFs)")
+                     f"{per_solve * left:.0f} s left, {result['dofs']} DOFs)")
 
     if scheduler:
         _run_dask(pad, points, todo, scheduler, finished)

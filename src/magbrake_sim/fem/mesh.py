@@ -25,13 +25,14 @@ __all__ = ["MeshControls", "HexMesh", "grade_axis", "build_mesh", "estimate_memo
 
 _SAMPLES_PER_INTERVAL = 400  # resolution of the numerical ∫ ds / h(s) when placing nodes
 _FACE_TOL_M = 1e-9  # coordinates closer than this are one mesh plane
-# estimate_memory_bytes: gauged unknowns per cell, the interpreter and libraries, the bytes
-# per cell besides the linear solver's, and the constant of the direct factor's n^(4/3)
+# estimate_memory_bytes (fitted to measured peaks, benchmarks/results_fem.md section 8): gauged
+# unknowns per cell; the interpreter and libraries; per cell, the direct path's fields and
+# matrices and the whole iterative solve; the constant of the direct factor's n^(4/3)
 _DOFS_PER_CELL = 2.0
-_BASE_BYTES = 250e6
+_BASE_BYTES = 300e6
 _DIRECT_BYTES_PER_CELL = 7000.0
-_ITERATIVE_BYTES_PER_CELL = 12000.0
-_DIRECT_FACTOR_BYTES = 720.0
+_ITERATIVE_BYTES_PER_CELL = 13500.0
+_DIRECT_FACTOR_BYTES = 520.0
 
 
 @dataclass(frozen=True)

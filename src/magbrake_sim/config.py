@@ -348,7 +348,8 @@ class SequenceConfig(Strict):
 class SimulationConfig(Strict):
     duration_s: Optional[Positive] = None  # None: until the sequence ends
     max_duration_s: Positive = 20.0
-    # auto: compiled (see compiled.py) where it applies, else stiff (summary: method_fallback)
+    # auto: compiled (the compiled package) where it applies, else stiff (the summary's
+    # method_fallback says why)
     method: Literal["auto", "stiff", "fixed", "compiled"] = "auto"
     stiff_solver: Literal["Radau", "BDF", "LSODA"] = "Radau"
     rtol: Positive = 1e-5
@@ -357,7 +358,7 @@ class SimulationConfig(Strict):
     fixed_step_s: Positive = 5e-5
     output_interval_s: Positive = 5e-4
     # method compiled: pads with equal parameters and states are integrated once (exact for
-    # identical pads in parallel; see compiled._PadGroups). False integrates every pad.
+    # identical pads in parallel; see compiled.groups.PadGroups). False integrates every pad.
     group_identical_pads: bool = True
 
 

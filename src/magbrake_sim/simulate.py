@@ -201,9 +201,9 @@ def _auto_method(rig: Rig, voltage, external) -> tuple[str, str | None]:
     """Method ``auto``: ``compiled`` where it applies (an EM model with a compiled kernel, the
     configured supply profile and test sequence, parallel pads without mutual inductance),
     else ``stiff`` and the reason compiled does not apply."""
-    from .compiled import _check_supported, compiled_em
+    from .compiled import check_supported, compiled_em
     try:
-        _check_supported(rig, voltage, external)
+        check_supported(rig, voltage, external)
         compiled_em(rig.em)
     except MagbrakeError as exc:
         return "stiff", str(exc)

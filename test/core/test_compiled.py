@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 
 from magbrake_sim import Rig, compiled, load_config, simulate
+from magbrake_sim.compiled.layout import model_tuple, workspace
+from magbrake_sim.compiled.rhs import rhs
 from magbrake_sim.errors import ModelError, SolverError
 from magbrake_sim.sequence import MODE_FORCE, MODE_FREE, MODE_SERVO
 
@@ -118,14 +120,15 @@ def test_compiled_rhs_is_the_rigs(model):
     y = rig.pack(state)[:rig.ode_size]
     t = 0.02
     expected = rig.derivatives(t, y, rig.circuit.profile(t))
-    model = compiled._model_tuple(rig, compiled.compiled_em(rig.em))
-    ws = compiled._workspace(rig.pads, rig.mechanics.contact_points.shape[1])
+    model = model_tuple(rig, compiled.compiled_em(rig.em))
+    ws = workspace(rig.pads, rig.mechanics.contact_points.shape[1])
     dy, power = np.empty_like(y), np.empty(3)
-    compiled._rhs(t, y, np.nan, model, ws, dy, power)
+    rhs(t, y, np.nan, model, ws, dy, power)
     np.testing.assert_allclose(dy, expected, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(power, rig.power(t, np.r_[y, np.zeros(3)], rig.circuit.profile(t)),
                                rtol=1e-12)
-    np.testing.assert_allclose(ws[10], seq.actuator_force(t, ws[4][:, 1], ws[5][:, 1]),
+    np.testing.assert_allclose(ws.actuator,
+                               seq.actuator_force(t, ws.pose[:, 1], ws.pose_rate[:, 1]),
                                rtol=1e-12)
 
 

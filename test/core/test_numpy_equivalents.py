@@ -1,5 +1,6 @@
 """Small compiled helpers written out in place of numpy calls (so that the compiled
-right-hand side holds no reference counts, see compiled.py): they must be numpy's, bit for bit."""
+right-hand side holds no reference counts, see compiled/rhs.py): they must be numpy's, bit for
+bit."""
 import numpy as np
 
 from magbrake_sim.circuit import PROFILE_LINEAR, PROFILE_STEPS, profile_value

@@ -18,6 +18,8 @@ from magbrake_sim.circuit import (
     profile_rate,
     profile_value,
 )
+from magbrake_sim.compiled.layout import EM_INDUCTANCE, model_tuple, workspace
+from magbrake_sim.compiled.rhs import rhs, time_derivative
 from magbrake_sim.kernels import (
     MODE_FORCE,
     MODE_FREE,
@@ -143,15 +145,15 @@ def test_compiled_time_derivative_is_the_rhs_derivative():
     state = rig.initial_state()
     state.branch_current_A[:] = 4.0
     y = rig.pack(state)[:rig.ode_size]
-    model = compiled._model_tuple(rig, compiled.compiled_em(rig.em))
-    ws = compiled._workspace(rig.pads, rig.mechanics.contact_points.shape[1])
+    model = model_tuple(rig, compiled.compiled_em(rig.em))
+    ws = workspace(rig.pads, rig.mechanics.contact_points.shape[1])
     t, h = 0.05, 1e-7
     f_plus, f_minus, power = np.empty_like(y), np.empty_like(y), np.empty(3)
-    compiled._rhs(t + h, y, np.nan, model, ws, f_plus, power)
-    compiled._rhs(t - h, y, np.nan, model, ws, f_minus, power)
-    compiled._rhs(t, y, np.nan, model, ws, np.empty_like(y), power)
+    rhs(t + h, y, np.nan, model, ws, f_plus, power)
+    rhs(t - h, y, np.nan, model, ws, f_minus, power)
+    rhs(t, y, np.nan, model, ws, np.empty_like(y), power)
     dfdt = np.empty_like(y)
-    compiled._time_derivative(t, model, ws[8][:, 1].copy(), np.empty(y.size), dfdt)
+    time_derivative(t, model, ws.em_out[:, EM_INDUCTANCE].copy(), np.empty(y.size), dfdt)
     numeric = (f_plus - f_minus) / (2 * h)
     np.testing.assert_allclose(dfdt, numeric, rtol=DERIVATIVE_REL,
                                atol=DERIVATIVE_REL * np.abs(numeric).max())

@@ -16,7 +16,6 @@ import copy
 import json
 import os
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -28,10 +27,12 @@ from .sequence import Observation, TestSequence
 
 __all__ = ["Rig", "RigState"]
 
-# Built EM models by their inputs, for the models whose construction (B-H and L(y) tables,
-# PCHIP slopes; flux_map: reading its map and fitting the co-energy spline, ~30 ms) costs
-# milliseconds, comparable to a short run. Each rig gets a copy. A flux map is keyed by the
-# pad it is computed for (geometry, materials, mesh controls: what names its map file).
+# Built EM models by what they are built from, for the models whose construction costs
+# milliseconds (B-H and L(y) tables, PCHIP slopes) to tens of milliseconds (flux_map: reading
+# its map and fitting the co-energy spline), comparable to a short run: a rig built again from
+# the same configuration copies the earlier build (benchmarks/results_core.md measures it).
+# Each rig gets its own copy: warm starts and buffers are run state. A flux map is keyed by
+# the pad it is computed for (geometry, materials, mesh controls: what names its map file).
 _EM_CACHE: dict[tuple, ElectromagneticModel] = {}
 _EM_CACHE_SIZE = 16
 _EM_DATA_FILES = {"literature": (), "lumped": (), "table": ("table.file",),
@@ -41,8 +42,8 @@ _EM_DATA_FILES = {"literature": (), "lumped": (), "table": ("table.file",),
 
 
 def _em_model(cfg: RigConfig) -> ElectromagneticModel:
-    """create_model(cfg's model, cfg), reusing an identical earlier build (same model and
-    pad sections, same data files by modification time) for the analytic models."""
+    """create_model(cfg's model, cfg), copying an identical earlier build (same model and
+    pad sections, same data files by modification time) for the models of _EM_DATA_FILES."""
     name = cfg.electromagnetic.model
     if name not in _EM_DATA_FILES:
         return create_model(name, cfg)
@@ -68,83 +69,6 @@ def _em_model(cfg: RigConfig) -> ElectromagneticModel:
             _EM_CACHE.pop(next(iter(_EM_CACHE)))
         _EM_CACHE[key] = model
     return copy.deepcopy(model)
-
-
-# What a Rig builds from its configuration and never changes while it runs (supply circuit,
-# pad mechanics, pad 1's parameters, an unused EM model to copy), by a fingerprint of the
-# configuration: the full dump (every key but ``source``), the source and working directory
-# (relative paths), and the data files it reads by modification time. Building them again costs
-# ~0.4 ms (pydantic pad parameters for each sub-model, the EM cache key), a tenth of a compiled
-# 10-pad window run; the fingerprint ~25 us. Rigs share the circuit and mechanics (read only)
-# and each gets its own copy of the EM model (warm starts and buffers are run state).
-_PARTS_CACHE: dict[tuple, "_RigParts"] = {}
-_PARTS_CACHE_SIZE = 16
-_MEMO_SIZE = 32  # entries of a _RigParts' memo
-# The EM models whose evaluation is a function of (parameters, currents, pose) alone: no warm
-# start or other run state (magnetic_circuit's Newton starts from its previous solution).
-_STATELESS_EM = ("literature", "lumped", "table")
-_DATA_PATHS: dict[tuple, tuple] = {}  # (dump, source, cwd) -> the data files it reads
-
-
-@dataclass(frozen=True)
-class _RigParts:
-    circuit: SupplyCircuit
-    mechanics: PadMechanics
-    pad: object  # pad 1's PadParameters (the summary's parameters)
-    em: ElectromagneticModel | None  # None: a model _em_model does not reuse (built per rig)
-    # The summary's figures that depend on these parts alone, computed once (see
-    # Rig.model_parameters and Rig.steady_current_expected_A).
-    memo: dict = field(default_factory=dict, compare=False)
-
-    def new_em(self, cfg: RigConfig) -> ElectromagneticModel:
-        return _em_model(cfg) if self.em is None else copy.deepcopy(self.em)
-
-    def recall(self, key, compute: Callable[[], object]):
-        """The memo's value for ``key``, computed (and kept, the oldest evicted) if absent."""
-        if key in self.memo:
-            return self.memo[key]
-        if len(self.memo) >= _MEMO_SIZE:
-            self.memo.pop(next(iter(self.memo)))
-        value = self.memo[key] = compute()
-        return value
-
-
-def _data_files(cfg: RigConfig) -> tuple:
-    """The data files the circuit and the EM model read (their paths)."""
-    dotted = list(_EM_DATA_FILES.get(cfg.electromagnetic.model, ()))
-    paths = [cfg.data_path(getattr(getattr(cfg.electromagnetic, section), key))
-             for section, key in (d.split(".") for d in dotted)]
-    if cfg.supply.profile == "csv":
-        paths.append(cfg.data_path(cfg.supply.csv_file or ""))
-    return tuple(str(path) for path in paths)
-
-
-def _fingerprint(cfg: RigConfig) -> tuple | None:
-    """What _RigParts are built from (see _PARTS_CACHE); None if a data file is missing."""
-    base = (cfg.model_dump_json(), cfg.source, os.getcwd())
-    paths = _DATA_PATHS.get(base)
-    if paths is None:
-        paths = _DATA_PATHS[base] = _data_files(cfg)
-        if len(_DATA_PATHS) > 4 * _PARTS_CACHE_SIZE:
-            _DATA_PATHS.pop(next(iter(_DATA_PATHS)))
-    try:
-        return base + tuple(os.stat(path).st_mtime_ns for path in paths)
-    except OSError:
-        return None  # let the sub-model that reads it report the missing file
-
-
-def _rig_parts(cfg: RigConfig) -> _RigParts:
-    key = _fingerprint(cfg)
-    parts = _PARTS_CACHE.get(key) if key is not None else None
-    if parts is None:
-        circuit = SupplyCircuit(cfg)  # the order Rig built them in before (first error first)
-        em = _em_model(cfg) if cfg.electromagnetic.model in _EM_DATA_FILES else None
-        parts = _RigParts(circuit, PadMechanics(cfg), cfg.pad_parameters()[0], em)
-        if key is not None:
-            if len(_PARTS_CACHE) >= _PARTS_CACHE_SIZE:
-                _PARTS_CACHE.pop(next(iter(_PARTS_CACHE)))
-            _PARTS_CACHE[key] = parts
-    return parts
 
 
 def supply_power_and_loss_W(circuit: SupplyCircuit, set_voltage_V: float,
@@ -201,13 +125,10 @@ class Rig:
     def __init__(self, cfg: RigConfig, em: ElectromagneticModel | None = None) -> None:
         self.cfg = cfg
         self.pads = cfg.pads.count
-        parts = _rig_parts(cfg)
-        self.circuit = parts.circuit
-        self.em = em if em is not None else parts.new_em(cfg)
-        self._parts = parts
-        self._parts_em = self.em if em is None else None  # the parts' copy (model_parameters)
-        self.mechanics = parts.mechanics
-        self.pad1_parameters = parts.pad  # read only
+        self.circuit = SupplyCircuit(cfg)  # first, so that its errors are reported first
+        self.em = em if em is not None else _em_model(cfg)
+        self.mechanics = PadMechanics(cfg)
+        self.pad1_parameters = cfg.pad_parameters()[0]
         self.sequence = TestSequence(cfg, self.pads)
         n, m = self.pads, self.circuit.branches
         # State vector layout for the stiff integrator.
@@ -388,37 +309,11 @@ class Rig:
 
     # -- the summary's figures of the configuration --------------------------------------
     def model_parameters(self) -> dict:
-        """``self.em.describe()``: the parameters it reports depend on the model's construction
-        only, so a rig whose model is its parts' copy reuses the parts' answer (the describe of
-        the lumped and literature models evaluates the inductance at contact)."""
-        parts = self._parts
-        if parts.em is None or self.em is not self._parts_em:
-            return self.em.describe()
-        described = parts.recall("describe", parts.em.describe)
-        return copy.deepcopy(described) if any(
-            isinstance(v, (dict, list)) for v in described.values()) else dict(described)
+        """The EM model's parameters as the summary reports them."""
+        return self.em.describe()
 
     def steady_current_expected_A(self, supply_voltage_V: float) -> float:
-        """``circuit.steady_current_A(V)`` (a function of the shared circuit and V only),
-        remembered per voltage."""
-        if type(supply_voltage_V) is not float or supply_voltage_V == 0.0:
-            # not a key: an external profile's array; 0.0 and -0.0 (one key, two answers)
-            return float(self.circuit.steady_current_A(supply_voltage_V))
-        return self._parts.recall(
-            ("steady", supply_voltage_V),
-            lambda: float(self.circuit.steady_current_A(supply_voltage_V)))
-
-    def start_magnetic_energy_J(self, state: RigState) -> float:
-        """``magnetic_energy_J(state)`` at a run's initial state, remembered per state when the
-        EM model is its parts' copy of a model without run state (runs restarted from one saved
-        state, as the benchmark's windows, evaluate it once)."""
-        if self.em is not self._parts_em or self.em.name not in _STATELESS_EM:
-            return self.magnetic_energy_J(state)
-        mech = state.mech
-        arrays = (state.branch_current_A, mech.position_m, mech.angles_rad, mech.velocity_m_s,
-                  mech.angular_velocity_rad_s)
-        key = ("start energy",) + tuple((a.dtype.str, a.shape, a.tobytes()) for a in arrays)
-        return self._parts.recall(key, lambda: self.magnetic_energy_J(state))
+        return float(self.circuit.steady_current_A(supply_voltage_V))
 
     # -- what the controller and the instruments see ------------------------------------
     def observe(self, state: RigState, current_rate_A_s: float = 0.0) -> Observation:

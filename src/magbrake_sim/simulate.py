@@ -168,7 +168,7 @@ def simulate(cfg: RigConfig | str | None = None, *, model: str | None = None,
     tracker = _Tracker(rig)
     state = rig.initial_state() if initial_state is None else initial_state.copy()
     state.magnetic = None
-    t_start, magnetic_energy_start = state.t_s, rig.start_magnetic_energy_J(state)
+    t_start, magnetic_energy_start = state.t_s, rig.magnetic_energy_J(state)
     energy_start = (state.supply_energy_J, state.resistive_loss_J, state.mechanical_work_J)
     if state.t_s:
         recorder.next_t = state.t_s

@@ -1,9 +1,7 @@
-"""What the per-call savings of session 4 rely on: the rig parts reused from an unchanged
-configuration (and rebuilt from a changed one), the sequence's probe as a predicate of its
-update, the exact ∂f/∂t of the compiled integrator, and the small-angle cos/sin; and those of
-session 6: the summary's figures remembered by the rig parts (model parameters, expected
-steady current, the initial magnetic energy of the models without run state), the recorder's
-row assembled in place and the sequence's packed actuator columns."""
+"""Per-call shortcuts that must not change an answer: EM models copied from an earlier build
+of an unchanged configuration (and rebuilt from a changed one), the sequence's probe as a
+predicate of its update, the exact ∂f/∂t of the compiled integrator, the small-angle cos/sin,
+the recorder's row assembled in place and the sequence's packed actuator columns."""
 import copy
 import os
 
@@ -34,18 +32,17 @@ from magbrake_sim.simulate import _Recorder
 DERIVATIVE_REL = 1e-6  # central differences at h ~ 1e-6 of the scale: measured <= 3e-9
 
 
-def test_rigs_share_built_parts_only_while_the_configuration_is_unchanged(tmp_path):
+def test_rigs_copy_built_em_models_only_while_the_configuration_is_unchanged(tmp_path):
     cfg = load_config(None).with_changes(**{"pads.count": 3,
                                             "electromagnetic.model": "magnetic_circuit"})
     a, b = Rig(cfg), Rig(cfg)
-    assert a.circuit is b.circuit and a.mechanics is b.mechanics
     assert a.em is not b.em and a.em._guess is not b.em._guess  # run state is per rig
+    np.testing.assert_array_equal(a.em.core_bh.nodes_h, b.em.core_bh.nodes_h)
     a.em.evaluate(np.full(3, 4.0), np.zeros((3, 6)))
     assert np.all(b.em._guess == 0.0)  # b's warm start untouched by a's evaluation
-    cfg.circuit.supply_resistance_ohm = 0.123  # changed in place: a fresh build
+    cfg.electromagnetic.magnetic_circuit.residual_gap_m *= 2.0  # changed in place: rebuilt
     c = Rig(cfg)
-    assert c.circuit is not a.circuit
-    assert c.circuit.params.supply_resistance_ohm == 0.123
+    np.testing.assert_array_equal(c.em.params["residual_gap"], 2.0 * a.em.params["residual_gap"])
     # A data file edited between two rigs: rebuilt (by its modification time).
     table = tmp_path / "bh.csv"
     source = cfg.data_path(cfg.electromagnetic.magnetic_circuit.core_bh_file)
@@ -168,37 +165,9 @@ def test_small_angle_cos_sin_is_libm_to_rounding():
     assert cos_sin(0.0) == (1.0, 0.0)
 
 
-@pytest.mark.parametrize("model", ["literature", "lumped", "table", "magnetic_circuit"])
-def test_remembered_summary_figures_are_the_computed_ones(model):
-    cfg = load_config(None).with_changes(**{"pads.count": 3, "electromagnetic.model": model})
-    a, b = Rig(cfg), Rig(cfg)
-    first = a.model_parameters()
-    assert first == a.em.describe() and b.model_parameters() == b.em.describe()
-    first["model"] = "changed"  # a copy: the remembered answer is not the caller's
-    assert b.model_parameters() == b.em.describe()
-    for v in (24.0, 12.5, 1e-300):
-        assert a.steady_current_expected_A(v) == float(a.circuit.steady_current_A(v))
-        assert b.steady_current_expected_A(v) == float(b.circuit.steady_current_A(v))
-    for v in (0.0, -0.0):  # not remembered: one key, two signs
-        assert str(b.steady_current_expected_A(v)) == str(float(b.circuit.steady_current_A(v)))
-    state = a.initial_state()
-    state.branch_current_A[:] = [4.0, 3.5, 4.2]
-    state.mech.position_m[1, 1] += 2e-4
-    moved = state.copy()
-    moved.mech.position_m[2, 1] += 1e-4  # another state: evaluated, not the first's answer
-    for s in (state, moved, state, moved):
-        # each on a fresh rig, as simulate's (magnetic_circuit: Newton from the same start)
-        assert Rig(cfg).start_magnetic_energy_J(s) == Rig(cfg).magnetic_energy_J(s)
-    assert a.start_magnetic_energy_J(moved) != a.start_magnetic_energy_J(state)
-    remembered = [k for k in a._parts.memo if k[0] == "start energy"]
-    # magnetic_circuit's Newton warm start is run state: its energy is evaluated every time
-    assert len(remembered) == (0 if model == "magnetic_circuit" else 2)
-
-
 def test_rig_model_given_explicitly_is_described_by_itself():
     cfg = load_config(None).with_changes(**{"pads.count": 2, "electromagnetic.model": "lumped"})
     rig = Rig(cfg)
-    rig.model_parameters()  # remembered for these parts
     em = copy.deepcopy(rig.em)
     em.alpha = 2.0
     explicit = Rig(cfg, em=em)

@@ -110,16 +110,9 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
     check_supported(rig, voltage, external)
     sim = rig.cfg.simulation
     seq = rig.sequence
-    # What depends on the configuration only (the packed model, tolerances, the pads' fixed
-    # group keys) is kept by the rig's parts for the next call with the same configuration;
-    # the kernels never write into the model's arrays.
-    def configuration_parts():
-        model0 = model_tuple(rig, compiled_em(rig.em))
-        return model0, absolute_tolerances(rig), static_group_keys(model0)
-
-    model, atol, static_keys = (rig._parts.recall("compiled", configuration_parts)
-                                if rig.em is rig._parts_em else configuration_parts())
-    model = model._replace(sequence=seq.actuator_columns())
+    model = model_tuple(rig, compiled_em(rig.em))
+    atol = absolute_tolerances(rig)
+    static_keys = static_group_keys(model)
     full = rig.pack(state)
     y = np.ascontiguousarray(full[:rig.ode_size])
     energy = full[rig.ode_size:].copy()

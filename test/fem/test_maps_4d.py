@@ -188,3 +188,38 @@ def test_pitch_and_roll_together_against_the_full_model(maps) -> None:
     fem = maxwell_force(sol, "pad").moment_Nm
     st = model.evaluate([i], pose)
     np.testing.assert_allclose(st.moment_Nm[0, [0, 2]], fem[[0, 2]], rtol=MIXED_MOMENT_RTOL)
+
+
+def test_the_rig_model_takes_the_pads_moment_map_from_the_cache(tmp_path, monkeypatch) -> None:
+    """``flux_map`` built from a rig configuration uses the moment map cached (or shipped)
+    under its pad's key, and none (no moments) without one: it is never computed there."""
+    from magbrake_sim.config import load_config
+    from magbrake_sim.em.registry import create_model
+    from magbrake_sim.fem import tables
+    from magbrake_sim.fem.io import pad_from_config
+
+    monkeypatch.setenv("MAGBRAKE_CACHE", str(tmp_path))
+    cfg = load_config(None).with_changes(**{"pads.count": 1})
+    pose = np.array([[0.0, 0.001, 0.0, 2e-4, 0.0, 2e-4]])
+    assert create_model("flux_map", cfg).moments is None
+    assert np.all(create_model("flux_map", cfg).evaluate([10.0], pose).moment_Nm == 0.0)
+    pad = pad_from_config(cfg)
+    grid = tables.DEFAULT_MOMENT_GRID
+    i, y = np.array(grid.currents_A), np.array(grid.gaps_m)
+    f = np.array([0.0, *grid.fractions])
+    # a made-up map: W' grows with the tilt as 1e-3 J u² (i / 1 A)² on both axes
+    coenergy = np.broadcast_to(1e-3 * (i[:, None, None] * f[None, None, :]) ** 2,
+                               (2, i.size, y.size, f.size)).copy()
+    angles = np.array([[[u * tilt_range_rad(pad, axis, air_gap_m(pad, g))[0] for u in f]
+                        for g in y] for axis in TILT_AXES])
+    zeros = np.zeros_like(coenergy)
+    meta = {"pad": pad.to_dict(), "key": tables.moment_key(pad, grid), "tilt_fraction":
+            tables.TILT_FRACTION, "tilt_cap_rad": tables.TILT_CAP_RAD,
+            "tilt_radius_m": [tables._tilt_radius_m(pad, axis) for axis in TILT_AXES]}
+    (tmp_path / "fem").mkdir()
+    MomentMap(i, y, f, angles, coenergy, zeros, zeros, zeros, meta).save(
+        tmp_path / "fem" / f"moment_map_{meta['key']}.npz")
+    model = create_model("flux_map", cfg)
+    assert model.moments is not None and model.describe()["moments"] == meta["key"]
+    moment = model.evaluate([10.0], pose).moment_Nm[0]
+    assert moment[0] > 0 and moment[2] > 0 and moment[1] == 0

@@ -93,8 +93,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     table.add_argument("--reference-current", type=float, default=None,
                        help="current for L = Φ/i [A] (default 5 A)")
     table.add_argument("--moments", action="store_true",
-                       help="also the moment map (pitch and roll; moment_map.npz/.csv), which "
-                            "the flux_map model then uses for this pad")
+                       help="also the moment map (pitch and roll; moment_map.npz/.csv); on "
+                            "the default grids the flux_map model then uses it for this pad")
     table.add_argument("--gaps", default=None, metavar="M,M,...",
                        help="the maps' gaps [m] (default: the built-in grids)")
     table.add_argument("--currents", default=None, metavar="A,A,...",

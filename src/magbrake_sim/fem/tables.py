@@ -32,6 +32,7 @@ import json
 import os
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -226,16 +227,18 @@ class SolvePoint(NamedTuple):
         return f"gap {self.gap_m * 1e3:.2f} mm, {self.current_A:.1f} A{tilt}"
 
 
-_PROBLEMS: dict[tuple, MagnetostaticProblem] = {}  # this process's last problem (see below)
+_LAST = threading.local()  # this thread's last problem (see _problem)
 
 
 def _problem(pad: PadGeometry, point: SolvePoint) -> MagnetostaticProblem:
     """The point's problem: the quarter model untilted, else the half keeping the symmetry
-    plane the tilt keeps, moved by mesh deformation. The last one is kept for the next point
-    of the same pad and pose (a problem holds no state between solves from zero field)."""
+    plane the tilt keeps, moved by mesh deformation. Each thread keeps its last one for its
+    next point of the same pad and pose (a problem holds no state between solves from zero
+    field: the result is the same as on a new one)."""
     key = (_hash(_pad_blob(pad)), point.gap_m, point.axis, point.angle_rad)
-    if key in _PROBLEMS:
-        return _PROBLEMS[key]
+    last = getattr(_LAST, "problem", None)
+    if last is not None and last[0] == key:
+        return last[1]
     geo = pad_geometry(pad, air_gap_m(pad, point.gap_m))
     if point.axis != "none":
         if point.axis not in TILT_AXES:
@@ -247,8 +250,7 @@ def _problem(pad: PadGeometry, point: SolvePoint) -> MagnetostaticProblem:
         pose = np.zeros(6)
         pose[pose_index] = point.angle_rad
         prob = prob.moved("pad", pose)
-    _PROBLEMS.clear()
-    _PROBLEMS[key] = prob
+    _LAST.problem = (key, prob)
     return prob
 
 

@@ -306,6 +306,16 @@ class SupplyCircuit:
         if limit is not None and supply > limit:
             common = common + CURRENT_LIMIT_FOLDBACK_OHM
             v = set_voltage_V + CURRENT_LIMIT_FOLDBACK_OHM * limit
+        if self._diagonal:
+            # Parallel pads without mutual coupling: the matrix is diagonal plus the common
+            # resistance's rank one (dt R_c c c^T, c = 1), solved by Sherman-Morrison in O(n).
+            diagonal = incremental_inductance_H + dt_s * r
+            y = (incremental_inductance_H * branch_currents
+                 + dt_s * (v - np.asarray(motional_emf_V))) / diagonal
+            u = 1.0 / diagonal
+            k = dt_s * common
+            j = y - u * (k * y.sum() / (1.0 + k * u.sum()))
+            return j, temperature_C + dt_s * self.temperature_rate(temperature_C, r, j)
         inductance = self.branch_inductance(incremental_inductance_H)
         matrix = inductance + dt_s * (common * np.outer(c, c) + b.T @ (r[:, None] * b))
         rhs = inductance @ branch_currents + dt_s * (v * c - b.T @ motional_emf_V)

@@ -207,3 +207,26 @@ def test_winding_heating_follows_r_of_t(default_cfg, method):
     assert rise[-1] > 30.0  # a real drift: R up by more than 10 %
     end_resistance = volts / ts["ammeter_current_A"][-1] - r_amm
     assert end_resistance == pytest.approx(resistance(ts["pad1_temperature_C"][-1]), rel=1e-4)
+
+
+@pytest.mark.parametrize("limit_A", [None, 30.0])
+def test_diagonal_backward_euler_step_equals_the_general_solve(default_cfg, limit_A):
+    """Parallel pads without coupling take the O(n) Sherman-Morrison step; it must equal the
+    dense solve of the same backward-Euler system (the path every other topology takes), also
+    with the current limit's fold-back active."""
+    from magbrake_sim.circuit import SupplyCircuit
+
+    cfg = default_cfg.with_changes(**{"pads.count": 10, "circuit.current_limit_A": limit_A})
+    circuit = SupplyCircuit(cfg)
+    assert circuit.diagonal
+    rng = np.random.default_rng(7)
+    j0 = rng.uniform(3.0, 5.0, 10)  # sum 40 A: above the 30 A limit
+    temperature = rng.uniform(20.0, 80.0, 10)
+    inductance = rng.uniform(0.05, 0.4, 10)
+    emf = rng.normal(0.0, 0.5, 10)
+    fast = circuit.step(1e-3, 24.0, j0, temperature, inductance, emf)
+    circuit._diagonal = False  # the general path on the same circuit
+    dense = circuit.step(1e-3, 24.0, j0, temperature, inductance, emf)
+    np.testing.assert_allclose(fast[0], dense[0], rtol=1e-12, atol=0.0)
+    np.testing.assert_allclose(fast[1], dense[1], rtol=1e-12, atol=0.0)
+    assert not np.allclose(fast[0], j0)  # the step moved the currents

@@ -12,7 +12,7 @@ import numpy as np
 if TYPE_CHECKING:
     from .simulate import SimulationResult
 
-__all__ = ["write_outputs", "write_csv", "write_json", "plot_runs", "RunData"]
+__all__ = ["write_outputs", "write_csv", "write_json", "jsonable", "plot_runs", "RunData"]
 
 
 class RunData(NamedTuple):
@@ -54,15 +54,17 @@ def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
     _atomic_write(path, write)
 
 
-def _jsonable(value):
+def jsonable(value: Any) -> Any:
+    """``value`` as strict JSON takes it: numpy arrays as lists, numpy scalars as Python
+    numbers, NaN and infinities as null."""
     if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
+        return {k: jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
-        return value.tolist()
+        return jsonable(value.tolist())
     if isinstance(value, (np.floating, np.integer, np.bool_)):
-        return value.item()
+        value = value.item()
     if isinstance(value, float) and not np.isfinite(value):
         return None
     return value
@@ -70,7 +72,7 @@ def _jsonable(value):
 
 def write_json(path: Path, data: dict) -> None:
     def dump(h: IO[str]) -> None:
-        json.dump(_jsonable(data), h, indent=2)
+        json.dump(jsonable(data), h, indent=2)
         h.write("\n")
 
     _atomic_write(path, dump)

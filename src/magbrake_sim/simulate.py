@@ -27,7 +27,7 @@ from .em import MagneticState
 from .errors import MagbrakeError, SolverError
 from .rig import Rig, RigState, energy_balance
 
-__all__ = ["simulate", "SimulationResult", "Progress"]
+__all__ = ["simulate", "SimulationResult", "Progress", "run_summary", "timeseries_columns"]
 
 _SOLVERS = {"Radau": Radau, "BDF": BDF, "LSODA": LSODA}
 _BISECTIONS = 60  # locate transitions to 1 ns within a step
@@ -72,8 +72,9 @@ class SimulationResult:
 
 
 @functools.lru_cache(maxsize=8)
-def _columns(n: int, thermal: bool) -> tuple[str, ...]:
-    """The timeseries columns for n pads (see the README)."""
+def timeseries_columns(n: int, thermal: bool) -> tuple[str, ...]:
+    """The timeseries columns for n pads (see the README), in-process and in the graph's
+    recorder."""
     columns = ["t_s", "supply_voltage_V", "ammeter_current_A", "load_cell_N", "gap_m"]
     for k in range(1, n + 1):
         columns += [f"pad{k}_current_A", f"pad{k}_gap_m", f"pad{k}_em_force_N",
@@ -92,7 +93,7 @@ class _Recorder:
         self.next_t = 0.0
         self.rows: list[np.ndarray] = []
         self.thermal = bool(np.any(rig.circuit.params.thermal_enabled))
-        self.columns = list(_columns(rig.pads, self.thermal))
+        self.columns = list(timeseries_columns(rig.pads, self.thermal))
 
     def sample(self, state: RigState, voltage_V: float,
                actuator_N: np.ndarray | None) -> MagneticState:
@@ -111,7 +112,7 @@ class _Recorder:
         row = np.empty(len(self.columns))
         row[:5] = (state.t_s, rig.circuit.effective_supply_voltage(voltage_V, supply), supply,
                    actuator_N[0], pose[0, 1])
-        # Per pad: current, gap, EM force, contact force, load cell (see _columns).
+        # Per pad: current, gap, EM force, contact force, load cell (see timeseries_columns).
         row[5:5 + 5 * n].reshape(n, 5).T[:] = (i, pose[:, 1], magnetic.force_N[:, 1],
                                                contact[:, 1], actuator_N)
         if self.thermal:
@@ -486,31 +487,54 @@ def _summary(rig: Rig, state: RigState, tracker: _Tracker, stats, wall_s, method
              t_start, magnetic_energy_start, energy_start, magnetic=None):
     cfg = rig.cfg
     seq = rig.sequence
-    pad1 = [d for d in seq.detachments if d.pad == 1]
-    supply = state.supply_energy_J - energy_start[0]
-    loss = state.resistive_loss_J - energy_start[1]
-    work = state.mechanical_work_J - energy_start[2]
-    magnetic_energy = rig.magnetic_energy_J(state, magnetic) - magnetic_energy_start
-    sim_time = state.t_s - t_start
+    return run_summary(
+        cfg, model=rig.em.name, pads=rig.pads, topology=rig.circuit.topology, method=method,
+        parameters=run_parameters(cfg, voltage(0.0), rig.pad1_parameters),
+        model_parameters=rig.model_parameters(), sim_time_s=state.t_s - t_start,
+        wall_time_s=wall_s, steady_current_A=tracker.steady_current_A,
+        steady_current_expected_A=rig.steady_current_expected_A(voltage(0.0)),
+        peak_current=(tracker.peak_current_A, tracker.t_peak_s),
+        peak_load=(tracker.peak_load_cell_N, tracker.t_peak_load_s),
+        pad_detachments=[vars(d) for d in seq.detachments],
+        phases=[{"t_s": t, "phase": p} for t, p in seq.phase_log],
+        energy=(state.supply_energy_J - energy_start[0],
+                state.resistive_loss_J - energy_start[1],
+                rig.magnetic_energy_J(state, magnetic) - magnetic_energy_start,
+                state.mechanical_work_J - energy_start[2]),
+        extra={"integrator": stats})
+
+
+def run_summary(cfg: RigConfig, *, model: str, pads: int, topology: str, method: str,
+                parameters: dict[str, float], model_parameters: dict[str, Any],
+                sim_time_s: float, wall_time_s: float, steady_current_A: float | None,
+                steady_current_expected_A: float, peak_current: tuple[float, float],
+                peak_load: tuple[float, float], pad_detachments: list[dict[str, Any]],
+                phases: list[dict[str, Any]], energy: tuple[float, float, float, float],
+                extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """A run's summary (summary.json), in-process or from the ROS graph's recorder. Peaks are
+    (value, time); ``pad_detachments`` dicts with pad, cycle, t_s, load_cell_N; ``energy``
+    the run's supply energy, resistive loss, change of magnetic energy and mechanical work
+    [J]; ``extra`` is appended (the integrator's statistics, the graph's ticks)."""
     return {
-        "model": rig.em.name,
-        "pads": rig.pads,
-        "topology": rig.circuit.topology,
+        "model": model,
+        "pads": pads,
+        "topology": topology,
         "method": method,
-        "parameters": run_parameters(cfg, voltage(0.0), rig.pad1_parameters),
-        "model_parameters": rig.model_parameters(),
-        "sim_time_s": sim_time,
-        "wall_time_s": wall_s,
-        "time_ratio": wall_s / sim_time if sim_time > 0 else None,
-        "steady_current_A": tracker.steady_current_A,
-        "steady_current_expected_A": rig.steady_current_expected_A(voltage(0.0)),
-        "peak_current_A": tracker.peak_current_A,
-        "t_peak_current_s": tracker.t_peak_s,
-        "detachments": [{"t_s": d.t_s, "load_cell_N": d.load_cell_N} for d in pad1],
-        "pad_detachments": [vars(d) for d in seq.detachments],
-        "peak_load_cell_N": tracker.peak_load_cell_N,
-        "t_peak_load_cell_s": tracker.t_peak_load_s,
-        "phases": [{"t_s": t, "phase": p} for t, p in seq.phase_log],
-        "energy_balance": energy_balance(supply, loss, magnetic_energy, work),
-        "integrator": stats,
+        "parameters": parameters,
+        "model_parameters": model_parameters,
+        "sim_time_s": sim_time_s,
+        "wall_time_s": wall_time_s,
+        "time_ratio": wall_time_s / sim_time_s if sim_time_s > 0 else None,
+        "steady_current_A": steady_current_A,
+        "steady_current_expected_A": steady_current_expected_A,
+        "peak_current_A": peak_current[0],
+        "t_peak_current_s": peak_current[1],
+        "detachments": [{"t_s": d["t_s"], "load_cell_N": d["load_cell_N"]}
+                        for d in pad_detachments if d["pad"] == 1],
+        "pad_detachments": pad_detachments,
+        "peak_load_cell_N": peak_load[0],
+        "t_peak_load_cell_s": peak_load[1],
+        "phases": phases,
+        "energy_balance": energy_balance(*energy),
+        **(extra or {}),
     }

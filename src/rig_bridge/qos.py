@@ -24,6 +24,8 @@ from rosbags.interfaces import (
     QosTime,
 )
 
+from .topics import INFINITE_DURATION
+
 __all__ = ["to_bag_qos", "to_rclpy_qos", "subscription_qos", "RECORD_DEPTH"]
 
 RECORD_DEPTH = 10_000  # [messages] subscriber queue: 0.33 s of 30 kHz, absorbs write stalls
@@ -35,7 +37,7 @@ _D = TypeVar("_D")
 def _time(d: Duration) -> QosTime:
     ns = d.nanoseconds
     if ns >= _INFINITE_NS:
-        return QosTime(2147483647, 4294967295)  # as ros2 bag writes "infinite"
+        return INFINITE_DURATION
     return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
 
 

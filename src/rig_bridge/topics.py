@@ -22,6 +22,7 @@ __all__ = [
     "ACTUATOR_COMMAND",
     "PAD_STATE",
     "CIRCUIT_STATE",
+    "INFINITE_DURATION",
     "bag_qos",
 ]
 
@@ -35,7 +36,7 @@ CIRCUIT_STATE = graph.CIRCUIT_STATE
 # Topic name -> the only type a bag may carry on it (checked on reading for validation/play).
 RIG_TOPIC_TYPES: dict[str, str] = {t.name: t.type for t in graph.TOPICS}
 
-_INFINITE = QosTime(2147483647, 4294967295)  # rmw's "infinite" duration as ros2 bag writes it
+INFINITE_DURATION = QosTime(2147483647, 4294967295)  # rmw's "infinite", as ros2 bag writes it
 
 
 def bag_qos(spec: graph.QoSSpec) -> Qos:
@@ -45,9 +46,9 @@ def bag_qos(spec: graph.QoSSpec) -> Qos:
         depth=spec.depth,
         reliability=QosReliability[spec.reliability.upper()],
         durability=QosDurability[spec.durability.upper()],
-        deadline=_INFINITE,
-        lifespan=_INFINITE,
+        deadline=INFINITE_DURATION,
+        lifespan=INFINITE_DURATION,
         liveliness=QosLiveliness.AUTOMATIC,
-        liveliness_lease_duration=_INFINITE,
+        liveliness_lease_duration=INFINITE_DURATION,
         avoid_ros_namespace_conventions=False,
     )

@@ -55,3 +55,14 @@ def test_a_failed_write_leaves_the_previous_file(tmp_path):
         write_json(path, {"run": object()})  # not serialisable: fails half-way
     assert json.loads(path.read_text()) == {"run": 1}
     assert [p.name for p in tmp_path.iterdir()] == ["summary.json"]
+
+
+def test_summary_json_is_strict_json_for_numpy_values(tmp_path):
+    path = tmp_path / "summary.json"
+    write_json(path, {"nan": np.float64("nan"), "inf": float("inf"), "flag": np.bool_(True),
+                      "count": np.int64(3), "array": np.array([1.5, np.nan]),
+                      "nested": [{"x": np.float32(0.5)}]})
+    text = path.read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    assert json.loads(text) == {"nan": None, "inf": None, "flag": True, "count": 3,
+                                "array": [1.5, None], "nested": [{"x": 0.5}]}

@@ -32,8 +32,8 @@ from magbrake_msgs.msg import (
 from ..circuit import SupplyCircuit
 from ..config import RigConfig
 from ..em import create_model
-from ..rig import energy_balance, field_work_J, supply_power_and_loss_W
-from ..simulate import run_parameters
+from ..rig import field_work_J, supply_power_and_loss_W
+from ..simulate import run_parameters, run_summary, timeseries_columns
 from .common import STEADY, Participant, nparray, time_ns_of
 from .messages import KELVIN_OFFSET
 from .qos import profile, qos_of
@@ -216,13 +216,7 @@ class RecorderNode(Participant):
 
     # -- results -------------------------------------------------------------------------
     def columns(self) -> list[str]:
-        cols = ["t_s", "supply_voltage_V", "ammeter_current_A", "load_cell_N", "gap_m"]
-        for k in range(1, self.n + 1):
-            cols += [f"pad{k}_current_A", f"pad{k}_gap_m", f"pad{k}_em_force_N",
-                     f"pad{k}_contact_force_N", f"pad{k}_load_cell_N"]
-        if self.thermal:
-            cols += [f"pad{k}_temperature_C" for k in range(1, self.n + 1)]
-        return cols
+        return list(timeseries_columns(self.n, self.thermal))
 
     def timeseries(self, final_tick: int | None = None) -> dict[str, np.ndarray]:
         final = self._final(final_tick)
@@ -256,27 +250,20 @@ class RecorderNode(Participant):
                 steady = float(np.interp(pull[0], ts["t_s"], ts["ammeter_current_A"]))
         sim_time = final * self.dt_ns * 1e-9 if final >= 0 else 0.0
         supply_voltage = float(ts["supply_voltage_V"][0]) if ts["t_s"].size else 0.0
-        return {
-            "model": self.model, "pads": self.n, "topology": self.cfg.circuit.topology,
-            "method": self.method, "parameters": run_parameters(
+        return run_summary(
+            self.cfg, model=self.model, pads=self.n, topology=self.cfg.circuit.topology,
+            method=self.method, parameters=run_parameters(
                 self.cfg, float(self.circuit.profile(0.0)) if self.commands_from_sequence
                 else supply_voltage),
-            "model_parameters": self._model_parameters(),
-            "tick_s": self.dt_ns * 1e-9, "ticks": final + 1,
-            "sim_time_s": sim_time, "wall_time_s": wall_s,
-            "time_ratio": wall_s / sim_time if sim_time > 0 else None,
-            "steady_current_A": steady,
-            "steady_current_expected_A": float(self.circuit.steady_current_A(supply_voltage)),
-            "peak_current_A": peak_current[2], "t_peak_current_s": peak_current[1],
-            "detachments": [{"t_s": d["t_s"], "load_cell_N": d["load_cell_N"]}
-                            for d in detachments if d["pad"] == 1],
-            "pad_detachments": detachments,
-            "peak_load_cell_N": peak_load[3], "t_peak_load_cell_s": peak_load[1],
-            "phases": phases,
-            "energy_balance": energy_balance(
-                float(energy[0]), float(energy[1]),
-                magnetic_energy - (self.magnetic_energy_start_J or 0.0), float(energy[2])),
-        }
+            model_parameters=self._model_parameters(), sim_time_s=sim_time, wall_time_s=wall_s,
+            steady_current_A=steady,
+            steady_current_expected_A=float(self.circuit.steady_current_A(supply_voltage)),
+            peak_current=(peak_current[2], peak_current[1]),
+            peak_load=(peak_load[3], peak_load[1]), pad_detachments=detachments,
+            phases=phases,
+            energy=(float(energy[0]), float(energy[1]),
+                    magnetic_energy - (self.magnetic_energy_start_J or 0.0), float(energy[2])),
+            extra={"tick_s": self.dt_ns * 1e-9, "ticks": final + 1})
 
     def write(self, out_dir: str, *, plot: bool = True, final_tick: int | None = None,
               extra: dict[str, Any] | None = None) -> dict[str, str]:

@@ -37,6 +37,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from magbrake_sim.errors import MagbrakeError
+from magbrake_sim.outputs import jsonable
 
 from ..errors import BagExistsError, ValidationError
 from .metrics import (
@@ -421,22 +422,9 @@ def write_outputs(out: Path, rec: Recording, metrics: dict[str, Any],
         from .report import write_plots, write_report
 
         images = write_plots(partial, rec, series, detachments) if plots else []
-        (partial / "metrics.json").write_text(json.dumps(_jsonable(metrics), indent=2) + "\n")
+        (partial / "metrics.json").write_text(json.dumps(jsonable(metrics), indent=2) + "\n")
         write_report(partial / "report.md", metrics, images)
         partial.rename(out)
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise
-
-
-def _jsonable(obj: Any) -> Any:
-    """NaN/inf as null (strict JSON), numpy scalars as Python numbers."""
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj

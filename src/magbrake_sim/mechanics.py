@@ -32,7 +32,10 @@ __all__ = ["PadMechanics", "MechanicalState", "Kinematics", "rotation_matrices"]
 
 def rotation_matrices(theta: np.ndarray) -> np.ndarray:
     """R = Rz(γ) Ry(β) Rx(α) for each row of θ (n, 3) -> (n, 3, 3)."""
-    return np.array([kernels._rotation(a, b, g) for a, b, g in np.asarray(theta, float)])
+    angles = np.ascontiguousarray(np.asarray(theta, float).reshape(-1, 3))
+    out = np.empty((angles.shape[0], 3, 3))
+    kernels.rotations(angles, out)
+    return out
 
 
 class Kinematics(NamedTuple):

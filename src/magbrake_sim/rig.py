@@ -201,7 +201,7 @@ class Rig:
         mech_power = float(np.sum(magnetic.generalized_force * rate))
         return supply_power, loss, mech_power
 
-    def _views(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, MechanicalState]:
+    def views(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, MechanicalState]:
         """Branch currents, temperatures and mechanical state as views into y (no copies)."""
         s, n = self.slices, self.pads
         mech = MechanicalState(y[s["r"]].reshape(n, 3), y[s["theta"]].reshape(n, 3),
@@ -211,7 +211,7 @@ class Rig:
     def derivatives(self, t_s: float, y: np.ndarray, set_voltage_V: float,
                     actuator_force_N: np.ndarray | None = None) -> np.ndarray:
         """dy/dt of the packed state; the actuator force comes from the sequence when None."""
-        j, temperature, mech = self._views(np.ascontiguousarray(y))
+        j, temperature, mech = self.views(np.ascontiguousarray(y))
         kinematics = self.mechanics.kinematics(mech)
         pose, rate = kinematics[0], kinematics[1]
         i = self.circuit.pad_currents(j)
@@ -237,7 +237,7 @@ class Rig:
 
     def power(self, t_s: float, y: np.ndarray, set_voltage_V: float) -> np.ndarray:
         """(supply power, resistive loss, mechanical power of the field) [W] at a state."""
-        j, temperature, mech = self._views(np.ascontiguousarray(y))
+        j, temperature, mech = self.views(np.ascontiguousarray(y))
         pose, rate = self.mechanics.face_pose(mech)
         i = self.circuit.pad_currents(j)
         magnetic = self.em.evaluate(i, pose)

@@ -351,12 +351,12 @@ def _run_stiff(rig, state, t_end, voltage, external, recorder, tracker, stop_whe
                     restart = True
             _record_until(recorder, rig, dense, t_new, energy, voltage, external)
             energy += _step_energy(rig, dense, t_old, t_new, voltage)
-            mech_new = rig._views(y_new)[2]
+            mech_new = rig.views(y_new)[2]
             now_contact = rig.mechanics.in_contact(mech_new)
             for k in np.nonzero(in_contact & ~now_contact)[0]:
                 rig.sequence.last_contact_s[k] = _locate(
                     lambda tt, dense=dense, k=k: not rig.mechanics.in_contact(
-                        rig._views(dense(tt))[2])[k],
+                        rig.views(dense(tt))[2])[k],
                     t_old, t_new)
             in_contact = now_contact
             phase = rig.sequence.phase

@@ -368,3 +368,26 @@ def test_ctrl_c_of_the_launcher_stops_the_single_layout_cleanly(graph, probe):
     assert "interrupted: disarmed, supply at 0 V" in log  # at warning level: --quiet shows it
     for bad in ("Traceback", "Aborted", "terminate called", "context is invalid"):
         assert bad not in log, log
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_step_from_idle_publishes_tick_zero_runs_the_ticks_and_pauses(graph, probe):
+    from magbrake_msgs.srv import Step
+
+    proc = _start(graph, "autostart:=false")
+    ctl = _Controller(probe)
+    probe.spin_until(lambda: ctl.status is not None and
+                     ctl.status.state == ctl.ClockStatus.STATE_IDLE and
+                     ctl.pub.get_subscription_count() > 0, 90.0, "the rig idle")
+    reply = ctl.call(Step, "/magbrake/clock/step", Step.Request(ticks=5))
+    assert reply.success and reply.tick == 5, reply
+    probe.spin_until(lambda: ctl.status.state == ctl.ClockStatus.STATE_PAUSED and
+                     ctl.status.tick == 5, 30.0, "paused at tick 5")
+    probe.spin_until(lambda: len(ctl.circuit) >= 6, 10.0, "six circuit states")
+    assert [c.tick for c in ctl.circuit] == [0, 1, 2, 3, 4, 5]
+    again = ctl.call(Step, "/magbrake/clock/step", Step.Request(ticks=2))
+    assert again.success and again.tick == 7, again
+    probe.spin_until(lambda: ctl.status.state == ctl.ClockStatus.STATE_PAUSED and
+                     ctl.status.tick == 7, 30.0, "paused at tick 7")
+    graph.stop(proc)

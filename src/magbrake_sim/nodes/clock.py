@@ -40,10 +40,8 @@ from rclpy.clock import Clock
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
-from std_srvs.srv import Trigger
 
 from magbrake_msgs.msg import ClockStatus, StepDone, Tick
-from magbrake_msgs.srv import Step
 
 from .common import (
     MAX_LOOKAHEAD_TICKS,
@@ -56,15 +54,12 @@ from .common import (
     stamp_of,
 )
 from .qos import qos_of
+from .run_control import RunControl
 from .schedule import OVERRUN_POLICIES
 from .topics import (
     CLOCK,
     CLOCK_STATUS,
     LOCKSTEP_OUTPUTS,
-    SRV_PAUSE,
-    SRV_RESUME,
-    SRV_START,
-    SRV_STEP,
     STEP_DONE,
     TICK,
 )
@@ -141,7 +136,7 @@ PARAMS = [
 ]
 
 
-class ClockNode(Node):
+class ClockNode(RunControl, Node):
     """Simulation clock of the rig graph."""
 
     def __init__(self, **kwargs: Any) -> None:
@@ -188,10 +183,7 @@ class ClockNode(Node):
         self._status_pub = self.create_publisher(ClockStatus, CLOCK_STATUS.name,
                                                  qos_of(CLOCK_STATUS))
         self.create_subscription(StepDone, STEP_DONE.name, self._on_done, qos_of(STEP_DONE))
-        self.create_service(Trigger, SRV_START[0], self._srv_start)
-        self.create_service(Trigger, SRV_PAUSE[0], self._srv_pause)
-        self.create_service(Trigger, SRV_RESUME[0], self._srv_resume)
-        self.create_service(Step, SRV_STEP[0], self._srv_step)
+        self.create_run_control_services()
         steady = Clock(clock_type=STEADY)
         self.create_timer(HOUSEKEEPING_PERIOD_S, self._housekeeping, clock=steady)
         # Real-time pacing only: in lockstep mode this timer is cancelled (_housekeeping), since
@@ -554,6 +546,17 @@ class ClockNode(Node):
         self._set_state(ClockStatus.STATE_FAULT, reason)
         self.diagnostics.publish()
 
+    @property
+    def run_state(self) -> int:  # RunControl's name for the run state
+        return self.state
+
+    @run_state.setter
+    def run_state(self, value: int) -> None:
+        self.state = value
+
+    def _start_run(self) -> bool:
+        return self._start()
+
     def _start(self) -> bool:
         if self.state != ClockStatus.STATE_IDLE:
             return False
@@ -565,48 +568,12 @@ class ClockNode(Node):
         self._open(0)  # tick 0 alone: the initial state, while endpoints are still discovered
         return True
 
-    def _srv_start(self, request: Trigger.Request, response: Trigger.Response):
-        response.success = self._start()
-        response.message = "started" if response.success else "already started"
-        return response
-
-    def _srv_pause(self, request: Trigger.Request, response: Trigger.Response):
-        response.success = self.state == ClockStatus.STATE_RUNNING
-        if response.success:
-            self._set_state(ClockStatus.STATE_PAUSED, "pause requested")
-        response.message = f"paused at tick {self.tick}" if response.success else "not running"
-        return response
-
     def _resume(self, why: str) -> None:
         self._anchor(self.tick + 1)
         self._progress_wall, self._stalled_s = time.monotonic(), 0.0
         self._set_state(ClockStatus.STATE_RUNNING, why)
         if self.complete:
             self._complete()
-
-    def _srv_resume(self, request: Trigger.Request, response: Trigger.Response):
-        response.success = self.state == ClockStatus.STATE_PAUSED
-        if response.success:
-            self.step_target = None
-            self._resume("resume requested")
-        response.message = "resumed" if response.success else "not paused"
-        return response
-
-    def _srv_step(self, request: Step.Request, response: Step.Response):
-        if request.ticks < 1 or self.state not in (ClockStatus.STATE_IDLE,
-                                                   ClockStatus.STATE_PAUSED):
-            response.success = False
-            response.message = "step needs ticks >= 1 and an idle or paused clock"
-            return response
-        self.step_target = self.tick + int(request.ticks)
-        response.tick = self.step_target
-        self.get_logger().info(f"step: {request.ticks} tick(s), to tick {self.step_target}")
-        if self.state == ClockStatus.STATE_IDLE:
-            self._start()
-        else:
-            self._resume(f"stepping to tick {self.step_target}")
-        response.success, response.message = True, f"running {request.ticks} tick(s)"
-        return response
 
     # -- status --------------------------------------------------------------------------
     def latency_percentiles_s(self) -> tuple[float, float]:

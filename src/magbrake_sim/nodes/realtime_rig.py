@@ -36,7 +36,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock
 from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from rosgraph_msgs.msg import Clock as ClockMsg
-from std_srvs.srv import Trigger
 
 from magbrake_msgs.msg import (
     ActuatorCommand,
@@ -48,7 +47,6 @@ from magbrake_msgs.msg import (
     SequenceStatus,
     SupplyCommand,
 )
-from magbrake_msgs.srv import Step
 
 from ..rig import Rig, RigState
 from .cdr import CdrReader, CdrWriter, blank
@@ -68,6 +66,7 @@ from .messages import TFMessage, fill_circuit_state, fill_pad_state, sequence_st
 from .qos import qos_of
 from .rig_sensors import PARAMS as INSTRUMENT_PARAMS
 from .rig_sensors import acquisition_of
+from .run_control import RunControl
 from .schedule import OVERRUN_POLICIES, LatencyHistogram, TickSchedule
 from .topics import (
     ACTUATOR_COMMAND,
@@ -80,10 +79,6 @@ from .topics import (
     PAD_STATE,
     RAIL_FRAME,
     SEQUENCE_STATUS,
-    SRV_PAUSE,
-    SRV_RESUME,
-    SRV_START,
-    SRV_STEP,
     SUPPLY_COMMAND,
     TF,
 )
@@ -219,7 +214,7 @@ class _Command:
         return out
 
 
-class RealtimeRigNode(LifecycleNode):
+class RealtimeRigNode(RunControl, LifecycleNode):
     """The coupled rig of the core, ticked on the wall clock (see the module docstring)."""
 
     def __init__(self, **kwargs: Any) -> None:
@@ -317,10 +312,7 @@ class RealtimeRigNode(LifecycleNode):
                                                lambda data, r=read, c=callback: c(r(data)),
                                                qos_of(topic), raw=True)
                 self._command_subs.append((sub, read, callback))
-        self.create_service(Trigger, SRV_START[0], self._srv_start)
-        self.create_service(Trigger, SRV_PAUSE[0], self._srv_pause)
-        self.create_service(Trigger, SRV_RESUME[0], self._srv_resume)
-        self.create_service(Step, SRV_STEP[0], self._srv_step)
+        self.create_run_control_services()
         steady = Clock(clock_type=STEADY)
         self.create_timer(STATUS_PERIOD_S, self.publish_status, clock=steady)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=steady)
@@ -643,6 +635,9 @@ class RealtimeRigNode(LifecycleNode):
         self._resume("started")
         return True
 
+    def _start_run(self) -> bool:
+        return self.start()
+
     def _resume(self, what: str) -> None:
         self.schedule.start(self.tick + 1, time.monotonic())
         self._window_start = (time.monotonic(), self.tick)
@@ -653,38 +648,6 @@ class RealtimeRigNode(LifecycleNode):
         self.fault_reason = reason
         self._disarm("fault")
         self._set_state(STATE_FAULT, f"fault: {reason}")
-
-    def _srv_start(self, request: Trigger.Request, response: Trigger.Response) -> Any:
-        response.success = self.start()
-        response.message = "started" if response.success else "already started"
-        return response
-
-    def _srv_pause(self, request: Trigger.Request, response: Trigger.Response) -> Any:
-        response.success = self.run_state == ClockStatus.STATE_RUNNING
-        if response.success:
-            self._set_state(ClockStatus.STATE_PAUSED, f"paused at tick {self.tick}")
-        response.message = f"paused at tick {self.tick}" if response.success else "not running"
-        return response
-
-    def _srv_resume(self, request: Trigger.Request, response: Trigger.Response) -> Any:
-        response.success = self.run_state == ClockStatus.STATE_PAUSED
-        if response.success:
-            self.step_target = None
-            self._resume("resumed")
-        response.message = "resumed" if response.success else "not paused"
-        return response
-
-    def _srv_step(self, request: Step.Request, response: Step.Response) -> Any:
-        if request.ticks < 1 or self.run_state not in (ClockStatus.STATE_IDLE,
-                                                       ClockStatus.STATE_PAUSED):
-            response.success = False
-            response.message = "step needs ticks >= 1 and an idle or paused rig"
-            return response
-        self.step_target = self.tick + int(request.ticks)
-        response.tick = self.step_target
-        self._resume(f"stepping {request.ticks} tick(s)")
-        response.success, response.message = True, f"running {request.ticks} tick(s)"
-        return response
 
     def close(self, why: str = "stopped") -> None:
         """Stop ticking and leave the supply de-energised (Ctrl-C, the launcher's end)."""

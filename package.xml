@@ -30,10 +30,16 @@
   <exec_depend>python3-pydantic</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numba</exec_depend>
+  <!-- the iterative FEM backend's algebraic multigrid -->
+  <exec_depend>python3-pyamg</exec_depend>
+  <!-- fem table on a Dask cluster (the scheduler option); imported only there -->
+  <exec_depend>python3-distributed</exec_depend>
   <!-- bags (rig_bridge): pure-Python packages from PyPI (pinned in requirements.txt) -->
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
+  <!-- NI TDMS acquisition files (bag import-acq) -->
+  <exec_depend>python3-nptdms-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -250,12 +250,14 @@ def combine(i, gap, alpha, gamma, w0, a_pitch, b_pitch, a_roll, b_roll, tables, 
     w, wi, wii = w0[0], w0[1], w0[2]
     wy, wiy, wiiy = w0[3] * s_y, w0[4] * s_y, w0[5] * s_y
     # roll (α) and pitch (γ): ∂W'/∂θ, ∂ψ/∂θ with their y-derivatives
+    # (an axis at zero angle contributes exactly zero: every term has a factor u or u_y)
     m_a = mi_a = my_a = miy_a = m_g = mi_g = my_g = miy_g = 0.0
-    if tables[1] > 0.0:
-        g = y + tables[6]
+    g = y + tables[6]
+    if tables[1] > 0.0 and alpha != 0.0:
         c, ci, cii, cy, ciy, ciiy, m_a, mi_a, my_a, miy_a = _tilt_terms(
             alpha, tables[3], tables[4], tables[5], g, s_y, a_roll, b_roll)
         w, wi, wii, wy, wiy, wiiy = w + c, wi + ci, wii + cii, wy + cy, wiy + ciy, wiiy + ciiy
+    if tables[1] > 0.0 and gamma != 0.0:
         c, ci, cii, cy, ciy, ciiy, m_g, mi_g, my_g, miy_g = _tilt_terms(
             gamma, tables[2], tables[4], tables[5], g, s_y, a_pitch, b_pitch)
         w, wi, wii, wy, wiy, wiiy = w + c, wi + ci, wii + cii, wy + cy, wiy + ciy, wiiy + ciiy
@@ -289,11 +291,12 @@ def flux_map_packed(current, pose, params, tables, guess, out):
         gap = pose[p, 1]
         s = np.log(min(max(gap, y_min), y_max) + shift)
         w0 = spline_jet(tables, first, ic, s)
-        if n_spl == 1:
-            combine(i, gap, 0.0, 0.0, w0, w0, w0, w0, w0, tables, p, out)
-        else:
-            combine(i, gap, pose[p, 3], pose[p, 5], w0,
-                    spline_jet(tables, int(tables[_PACK_HEADER + 1]), ic, s),
-                    spline_jet(tables, int(tables[_PACK_HEADER + 2]), ic, s),
-                    spline_jet(tables, int(tables[_PACK_HEADER + 3]), ic, s),
-                    spline_jet(tables, int(tables[_PACK_HEADER + 4]), ic, s), tables, p, out)
+        alpha, gamma = (pose[p, 3], pose[p, 5]) if n_spl > 1 else (0.0, 0.0)
+        a_pitch = b_pitch = a_roll = b_roll = w0  # not read at zero angle
+        if gamma != 0.0:
+            a_pitch = spline_jet(tables, int(tables[_PACK_HEADER + 1]), ic, s)
+            b_pitch = spline_jet(tables, int(tables[_PACK_HEADER + 2]), ic, s)
+        if alpha != 0.0:
+            a_roll = spline_jet(tables, int(tables[_PACK_HEADER + 3]), ic, s)
+            b_roll = spline_jet(tables, int(tables[_PACK_HEADER + 4]), ic, s)
+        combine(i, gap, alpha, gamma, w0, a_pitch, b_pitch, a_roll, b_roll, tables, p, out)

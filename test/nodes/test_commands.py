@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from magbrake_sim.nodes.commands import CommandGate, Watchdog
-from magbrake_sim.nodes.instruments import Acquisition, Channel
+from magbrake_sim.nodes.instruments import DEFAULT_CHANNELS, Acquisition, Channel
 
 MS = 1_000_000  # [ns]
 
@@ -110,3 +110,41 @@ def test_message_ring_refills_a_message_only_after_the_ticks_kept_for_resending(
     assert time_ns_of(first.header.stamp) == 5 * MS + 3 * 1_000_000_000
     again = ring.at(5 + RING_TICKS, tick=5 + RING_TICKS)
     assert again is first and again.tick == 5 + RING_TICKS
+
+
+MIXED_CHANNELS = [("ammeter", 0.01, 0.001, 1000.0), ("supply_voltage", 0.0, 0.001, 0.0),
+                  ("load_cell", 2.0, 0.0, 500.0), ("displacement", 2e-6, 1e-6, 200.0)]
+DEFAULT_SPECS = [(c.name, c.noise_std, c.resolution, c.bandwidth_hz) for c in DEFAULT_CHANNELS]
+
+
+@pytest.mark.parametrize("specs", [MIXED_CHANNELS, DEFAULT_SPECS], ids=["mixed", "defaults"])
+def test_acquisition_in_one_vector_equals_the_channels_one_by_one(specs):
+    """The acquisition filters, samples and quantises all channels as one vector after its
+    first update; the readings must be bitwise those of each channel's own filter and read
+    (the same noise stream): with a channel of every kind (unfiltered, noiseless, unquantised,
+    one value per pad), and with the defaults (every channel filtered, noisy, quantised)."""
+
+    def channels():
+        return [Channel(n, noise_std=s, resolution=r, bandwidth_hz=b) for n, s, r, b in specs]
+    fast = Acquisition(channels(), 1000.0, seed=3)
+    slow_channels = {c.name: c for c in channels()}
+    rng = np.random.default_rng(3)
+    signal = np.random.default_rng(11)
+    dt_s, compared = 5e-4, 0
+    for k in range(2000):
+        values = {"ammeter": np.array([40.0 + signal.normal()]),
+                  "supply_voltage": np.array([24.0 - 0.01 * k]),
+                  "load_cell": signal.normal(5000.0, 50.0, 10),
+                  "displacement": signal.normal(1e-3, 1e-5, 10)}
+        if k in (700, 701, 1300):  # now and then an update of some channels only
+            values = {"ammeter": values["ammeter"], "load_cell": values["load_cell"]}
+        t_ns = int(round(k * dt_s * 1e9))
+        sample = fast.update(t_ns, dt_s, values)
+        for name, value in values.items():
+            slow_channels[name].filter(value, dt_s)
+        if sample is not None:
+            expected = {n: c.read(rng) for n, c in slow_channels.items()}
+            for name in expected:
+                np.testing.assert_array_equal(sample[name], expected[name], err_msg=name)
+            compared += 1
+    assert compared == 1000  # every other tick at 1 kHz sampling of 0.5 ms ticks

@@ -94,6 +94,73 @@ class Channel:
         return value
 
 
+class _Stacked:
+    """Every channel's values in one vector (the channels' order), for a whole acquisition's
+    filter, noise and quantisation in a few array operations per tick: the same arithmetic,
+    element by element, as :meth:`Channel.filter` and :meth:`Channel.read`, and the same noise
+    draws (one standard-normal stream, the noisy channels' values in order)."""
+
+    def __init__(self, channels: list[Channel]) -> None:
+        filtered, last_input = [], []
+        for c in channels:  # each filtered once already
+            assert c.filtered is not None and c.last_input is not None
+            filtered.append(c.filtered)
+            last_input.append(c.last_input)
+        self.shapes = [np.shape(f) for f in filtered]
+        sizes = [np.size(f) for f in filtered]
+        bounds = np.cumsum([0, *sizes])
+        self.names = [c.name for c in channels]
+        self.slices = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        self.size = int(bounds[-1])
+
+        def per_value(attr: str) -> np.ndarray:
+            return np.repeat([getattr(c, attr) for c in channels], sizes).astype(float)
+        self.bandwidth_hz = per_value("bandwidth_hz")
+        self.noise_std = per_value("noise_std")
+        self.resolution = per_value("resolution")
+        self.noisy = self.noise_std > 0
+        self.n_noisy = int(self.noisy.sum())
+        self.quantised = self.resolution > 0
+        self.lagged = self.bandwidth_hz > 0
+        self.filtered = np.concatenate([np.ravel(f) for f in filtered])
+        self.last_input = np.concatenate([np.ravel(u) for u in last_input])
+        self._dt_s = math.nan
+        self._decay = self._ramp = np.zeros(self.size)
+        self._direct = np.ones(self.size, dtype=bool)
+        self._any_direct = True
+
+    def filter(self, value: np.ndarray, dt_s: float) -> None:
+        if dt_s != self._dt_s:  # the lag's coefficients, as _lag_step computes them
+            x = 2.0 * math.pi * self.bandwidth_hz * dt_s
+            self._direct = ~(self.lagged & (x > 0.0))  # no filter: the input as it is
+            self._any_direct = bool(self._direct.any())
+            safe_x = np.where(self._direct, 1.0, x)
+            self._decay = np.array([math.exp(-v) for v in safe_x])  # libm's, as _lag_step
+            self._ramp = (1.0 - self._decay) / safe_x
+            self._dt_s = dt_s
+        # u1 + decay (y - u0) - (1 - decay) / x (u1 - u0)
+        filtered = value + self._decay * (self.filtered - self.last_input) \
+            - self._ramp * (value - self.last_input)
+        if self._any_direct:
+            filtered[self._direct] = value[self._direct]
+        self.filtered = filtered
+        self.last_input = value
+
+    def read(self, rng: np.random.Generator) -> np.ndarray:
+        if self.n_noisy == self.size:
+            value = self.filtered + self.noise_std * rng.standard_normal(self.size)
+        else:
+            value = self.filtered.copy()
+            if self.n_noisy:
+                value[self.noisy] += self.noise_std[self.noisy] * \
+                    rng.standard_normal(self.n_noisy)
+        if self.quantised.all():
+            return np.round(value / self.resolution) * self.resolution
+        q = self.quantised
+        value[q] = np.round(value[q] / self.resolution[q]) * self.resolution[q]
+        return value
+
+
 class Acquisition:
     """Channels sampled together at ``sample_rate_hz`` of simulation time."""
 
@@ -103,19 +170,43 @@ class Acquisition:
         self.rng = np.random.default_rng(seed)
         self.next_ns = 0
         self.sequence = 0
+        self._stacked: _Stacked | None = None
 
     def update(self, t_ns: int, dt_s: float, values: dict[str, np.ndarray]
                ) -> dict[str, np.ndarray] | None:
         """Filter every channel; return a sample when one is due at ``t_ns``."""
-        for name, value in values.items():
-            self.channels[name].filter(value, dt_s)
+        stacked = self._stacked
+        if stacked is not None and values.keys() == self.channels.keys():
+            stacked.filter(np.concatenate([np.ravel(values[n]) for n in stacked.names])
+                           .astype(float, copy=False), dt_s)
+        else:  # the first update fixes the channels' sizes: one vector from then on
+            if stacked is not None:
+                self._unstack(stacked)
+            for name, value in values.items():
+                self.channels[name].filter(value, dt_s)
+            if values.keys() == self.channels.keys():
+                self._stacked = stacked = _Stacked(list(self.channels.values()))
+            else:
+                self._stacked = stacked = None
         if t_ns < self.next_ns:
             return None
         self.next_ns += self.period_ns
         if self.next_ns <= t_ns:  # a tick longer than the sample period: sample once per tick
             self.next_ns = t_ns + self.period_ns
         self.sequence += 1
-        return {name: c.read(self.rng) for name, c in self.channels.items()}
+        if stacked is None:
+            return {name: c.read(self.rng) for name, c in self.channels.items()}
+        sample = stacked.read(self.rng)
+        return {name: sample[part].reshape(shape) for name, part, shape in
+                zip(stacked.names, stacked.slices, stacked.shapes, strict=True)}
+
+    def _unstack(self, stacked: _Stacked) -> None:
+        """Back to the channels' own state (an update with other channels)."""
+        for name, part, shape in zip(stacked.names, stacked.slices, stacked.shapes,
+                                     strict=True):
+            channel = self.channels[name]
+            channel.filtered = stacked.filtered[part].reshape(shape).copy()
+            channel.last_input = stacked.last_input[part].reshape(shape).copy()
 
 
 def low_pass(t_s: np.ndarray, values: np.ndarray, bandwidth_hz: float) -> np.ndarray:

@@ -31,9 +31,11 @@ __all__ = ["Rig", "RigState"]
 # milliseconds (B-H and L(y) tables, PCHIP slopes) to tens of milliseconds (flux_map: reading
 # its map and fitting the co-energy spline), comparable to a short run: a rig built again from
 # the same configuration copies the earlier build (benchmarks/results_core.md measures it).
-# Each rig gets its own copy: warm starts and buffers are run state. A flux map is keyed by
-# the pad it is computed for (geometry, materials, mesh controls: what names its map file).
-_EM_CACHE: dict[tuple, ElectromagneticModel] = {}
+# Each rig gets its own copy: warm starts and buffers are run state. Beside each model, what
+# is computed from its construction alone for the rigs that copy it (``Rig.compiled_em``: the
+# compiled integrator's packing of the model, costly for a flux map). A flux map is keyed by the pad it is computed for (geometry,
+# materials, mesh controls: what names its map file).
+_EM_CACHE: dict[tuple, tuple[ElectromagneticModel, dict]] = {}
 _EM_CACHE_SIZE = 16
 _EM_DATA_FILES = {"literature": (), "lumped": (), "table": ("table.file",),
                   "magnetic_circuit": ("magnetic_circuit.core_bh_file",
@@ -41,12 +43,13 @@ _EM_DATA_FILES = {"literature": (), "lumped": (), "table": ("table.file",),
                   "flux_map": ()}
 
 
-def _em_model(cfg: RigConfig) -> ElectromagneticModel:
+def _em_model(cfg: RigConfig) -> tuple[ElectromagneticModel, dict]:
     """create_model(cfg's model, cfg), copying an identical earlier build (same model and
-    pad sections, same data files by modification time) for the models of _EM_DATA_FILES."""
+    pad sections, same data files by modification time) for the models of _EM_DATA_FILES;
+    with the values derived from that build (see _EM_CACHE)."""
     name = cfg.electromagnetic.model
     if name not in _EM_DATA_FILES:
-        return create_model(name, cfg)
+        return create_model(name, cfg), {}
     stamps = []
     for dotted in _EM_DATA_FILES[name]:
         section, option = dotted.split(".")
@@ -54,7 +57,7 @@ def _em_model(cfg: RigConfig) -> ElectromagneticModel:
         try:
             stamps.append((str(path), os.stat(path).st_mtime_ns))
         except OSError:
-            return create_model(name, cfg)  # let the model report the missing file
+            return create_model(name, cfg), {}  # let the model report the missing file
     key: tuple[object, ...]
     if name == "flux_map":
         from .fem.io import pad_from_config
@@ -62,13 +65,13 @@ def _em_model(cfg: RigConfig) -> ElectromagneticModel:
     else:
         key = (name, cfg.electromagnetic.model_dump_json(), cfg.pads.model_dump_json(),
                str(cfg.base_dir()), tuple(stamps))
-    model = _EM_CACHE.get(key)
-    if model is None:
-        model = create_model(name, cfg)
+    entry = _EM_CACHE.get(key)
+    if entry is None:
+        entry = (create_model(name, cfg), {})
         if len(_EM_CACHE) >= _EM_CACHE_SIZE:
             _EM_CACHE.pop(next(iter(_EM_CACHE)))
-        _EM_CACHE[key] = model
-    return copy.deepcopy(model)
+        _EM_CACHE[key] = entry
+    return copy.deepcopy(entry[0]), entry[1]
 
 
 def supply_power_and_loss_W(circuit: SupplyCircuit, set_voltage_V: float,
@@ -126,7 +129,10 @@ class Rig:
         self.cfg = cfg
         self.pads = cfg.pads.count
         self.circuit = SupplyCircuit(cfg)  # first, so that its errors are reported first
-        self.em = em if em is not None else _em_model(cfg)
+        # _em_derived: values computed from the EM model's construction alone, shared by the
+        # rigs that copy the same build (see compiled_em); empty for a model given explicitly
+        self.em, self._em_derived = (em, {}) if em is not None else _em_model(cfg)
+        self._em_built = self.em
         self.mechanics = PadMechanics(cfg)
         self.pad1_parameters = cfg.pad_parameters()[0]
         self.sequence = TestSequence(cfg, self.pads)
@@ -314,6 +320,17 @@ class Rig:
 
     def steady_current_expected_A(self, supply_voltage_V: float) -> float:
         return float(self.circuit.steady_current_A(supply_voltage_V))
+
+    def compiled_em(self) -> tuple[int, np.ndarray, np.ndarray]:
+        """:func:`magbrake_sim.compiled.compiled_em` of the EM model, computed once for the
+        rigs that copy the same build (while ``em`` is that copy; the kernels only read it)."""
+        from .compiled import compiled_em
+        if self.em is not self._em_built:
+            return compiled_em(self.em)
+        packed = self._em_derived.get("compiled")
+        if packed is None:
+            packed = self._em_derived["compiled"] = compiled_em(self.em)
+        return packed
 
     # -- what the controller and the instruments see ------------------------------------
     def observe(self, state: RigState, current_rate_A_s: float = 0.0) -> Observation:

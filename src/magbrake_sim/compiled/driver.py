@@ -110,7 +110,7 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
     check_supported(rig, voltage, external)
     sim = rig.cfg.simulation
     seq = rig.sequence
-    model = model_tuple(rig, compiled_em(rig.em))
+    model = model_tuple(rig, rig.compiled_em())
     atol = absolute_tolerances(rig)
     static_keys = static_group_keys(model)
     full = rig.pack(state)

@@ -1,4 +1,5 @@
-"""Sparse direct factorisations and Newton's method with exact Jacobian and line search.
+"""Linear solvers (sparse direct factorisations, preconditioned CG) and Newton's method with exact
+Jacobian and line search.
 
 The gauged tangent is symmetric positive definite. Backends (chosen by measurement, see
 benchmarks/results_fem.md): ``superlu`` (scipy's SuperLU in symmetric mode, no pivoting, on
@@ -127,7 +128,8 @@ def pcg(K: sp.csr_matrix, b: np.ndarray, precond: "Factor", *, rtol: float,
 # direct path's conjugate gradients (TANGENT_CG_RTOL).
 ITERATIVE_RTOL = 1e-9
 ITERATIVE_MAX_ITERATIONS = 1000
-# ``auto``: the iterative solver from this many (gauged) unknowns on (benchmarks/results_fem.md)
+# ``auto``: the iterative solver from this many gauged unknowns on (between the sizes where
+# each backend was the faster: benchmarks/results_fem.md section 8)
 AUTO_ITERATIVE_MIN_DOFS = 60_000
 # Newton steps by the iterative solver: relative residual of the linear solve
 NEWTON_FORCING = 1e-3

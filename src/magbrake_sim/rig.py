@@ -33,8 +33,8 @@ __all__ = ["Rig", "RigState"]
 # the same configuration copies the earlier build (benchmarks/results_core.md measures it).
 # Each rig gets its own copy: warm starts and buffers are run state. Beside each model, what
 # is computed from its construction alone for the rigs that copy it (``Rig.compiled_em``: the
-# compiled integrator's packing of the model, costly for a flux map). A flux map is keyed by the pad it is computed for (geometry,
-# materials, mesh controls: what names its map file).
+# compiled integrator's packing of the model, costly for a flux map). A flux map is keyed by
+# the pad it is computed for (geometry, materials, mesh controls: what names its map file).
 _EM_CACHE: dict[tuple, tuple[ElectromagneticModel, dict]] = {}
 _EM_CACHE_SIZE = 16
 _EM_DATA_FILES = {"literature": (), "lumped": (), "table": ("table.file",),

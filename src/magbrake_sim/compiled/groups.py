@@ -1,6 +1,8 @@
 """Identical pads integrated once (PadGroups)."""
 from __future__ import annotations
 
+from typing import Any
+
 import numba
 import numpy as np
 
@@ -108,7 +110,8 @@ class PadGroups:
         if not self.active:
             return model
         reps = self.representatives
-        changes = {f: np.ascontiguousarray(getattr(model, f)[reps]) for f in PER_PAD_FIELDS}
+        changes: dict[str, Any] = {f: np.ascontiguousarray(getattr(model, f)[reps])
+                                   for f in PER_PAD_FIELDS}
         return model._replace(multiplicity=np.bincount(self.group_of, minlength=self.count)
                               .astype(float), **changes)
 

@@ -8,9 +8,9 @@
 4. In the loop: FemModel for 10 pads over the 0.35 s detachment window (default: the real
    one, pad current and gap of the default rig's simulated test), time ratio
    wall/simulated, and the change that the reuses make against cold solves.
-8. ``--scaling maps,4x,30x,1M``: direct vs iterative backend, one nonlinear solve per
+9. ``--scaling maps,4x,30x,1M``: direct vs iterative backend, one nonlinear solve per
    process (its peak RSS and CPU time), at the maps' mesh and about 4x, 30x, 45x its DOFs.
-9. ``--ngsolve /tmp/ngs/bin/python``: NGSolve (its own venv, benchmarks/ngsolve_pad.py) on
+10. ``--ngsolve /tmp/ngs/bin/python``: NGSolve (its own venv, benchmarks/ngsolve_pad.py) on
    the same pad.
 Benchmarks only: nothing here is asserted by the tests.
 """
@@ -281,7 +281,7 @@ def coupled(steps: tuple[float, ...], repeats: int = 1) -> None:
                   f"{os.getloadavg()[0]:5.1f}", flush=True)
 
 
-# section 8: the maps' mesh (the default pad controls) and about 4x, 30x and 45x its gauged
+# section 9: the maps' mesh (the default pad controls) and about 4x, 30x and 45x its gauged
 # DOFs, by scaling its min and max element sizes
 SCALING_SIZES = {"maps": 1.0, "4x": 0.38, "30x": 0.13, "1M": 0.11}
 
@@ -327,7 +327,7 @@ def section_scaling(sizes: list[str], backends: list[str]) -> None:
     import json
     import subprocess
     import sys
-    print("## 8. Direct vs iterative: one nonlinear solve per process (10 A, 1 mm, from zero)")
+    print("## 9. Direct vs iterative: one nonlinear solve per process (10 A, 1 mm, from zero)")
     print("| mesh | backend | cells | unknowns | Newton | CG its (last step) | setup [s] | "
           "solve wall [s] | solve CPU [s] | peak RSS [GiB] | estimate [GiB] | F_y [N] | psi [Wb] | "
           "load |")
@@ -404,7 +404,7 @@ def section_ngsolve(python: str, runs: list[tuple[str, ...]]) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         spec = os.path.join(tmp, "pad.json")
         export_pad(PadGeometry(), spec)
-        print("## 9. NGSolve on the same pad (10 A, 1 mm; one thread, sparse Cholesky)")
+        print("## 10. NGSolve on the same pad (10 A, 1 mm; one thread, sparse Cholesky)")
         print("| maxh [m] | fine h [m] | gap h [m] | order | elements | DOFs | Newton | "
               "solve wall [s] | solve CPU [s] | peak RSS [GiB] | F_y [N] | psi [Wb] | load |")
         print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -445,17 +445,17 @@ def main() -> None:
                     help="section 4: the default rig's simulated detachment (real) or the "
                          "synthetic one of earlier results")
     ap.add_argument("--scaling", default=None, metavar="SIZES",
-                    help="section 8 only: direct vs iterative at these sizes, comma-separated "
+                    help="section 9 only: direct vs iterative at these sizes, comma-separated "
                          f"from {', '.join(SCALING_SIZES)}")
     ap.add_argument("--backends", default="superlu,iterative",
-                    help="section 8: the solver backends")
+                    help="section 9: the solver backends")
     ap.add_argument("--one-solve", nargs=2, metavar=("SIZE", "BACKEND"),
-                    help="section 8's single solve (JSON on stdout)")
+                    help="section 9's single solve (JSON on stdout)")
     ap.add_argument("--ngsolve", default=None, metavar="PYTHON",
-                    help="section 9 only: NGSolve on the same pad, run by this interpreter "
+                    help="section 10 only: NGSolve on the same pad, run by this interpreter "
                          "(a venv with ngsolve, e.g. /tmp/ngs/bin/python)")
     ap.add_argument("--ngsolve-runs", default="0.04:0.01:2,0.04:0.008:2,0.04:0.008:2:0.0015",
-                    help="section 9: MAXH:FINE_H:ORDER[:GAP_H],... [m]")
+                    help="section 10: MAXH:FINE_H:ORDER[:GAP_H],... [m]")
     args = ap.parse_args()
     if args.ngsolve:
         return section_ngsolve(args.ngsolve, [tuple(r.split(":"))

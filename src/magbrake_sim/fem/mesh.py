@@ -25,7 +25,7 @@ __all__ = ["MeshControls", "HexMesh", "grade_axis", "build_mesh", "estimate_memo
 
 _SAMPLES_PER_INTERVAL = 400  # resolution of the numerical ∫ ds / h(s) when placing nodes
 _FACE_TOL_M = 1e-9  # coordinates closer than this are one mesh plane
-# estimate_memory_bytes (fitted to measured peaks, benchmarks/results_fem.md section 8): gauged
+# estimate_memory_bytes (fitted to measured peaks, benchmarks/results_fem.md section 9): gauged
 # unknowns per cell; the interpreter and libraries; per cell, the direct path's fields and
 # matrices and the whole iterative solve; the constant of the direct factor's n^(4/3)
 _DOFS_PER_CELL = 2.0

@@ -129,7 +129,7 @@ def pcg(K: sp.csr_matrix, b: np.ndarray, precond: "Factor", *, rtol: float,
 ITERATIVE_RTOL = 1e-9
 ITERATIVE_MAX_ITERATIONS = 1000
 # ``auto``: the iterative solver from this many gauged unknowns on (between the sizes where
-# each backend was the faster: benchmarks/results_fem.md section 8)
+# each backend was the faster: benchmarks/results_fem.md section 9)
 AUTO_ITERATIVE_MIN_DOFS = 60_000
 # Newton steps by the iterative solver: relative residual of the linear solve
 NEWTON_FORCING = 1e-3

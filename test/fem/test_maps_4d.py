@@ -192,13 +192,15 @@ def test_pitch_and_roll_together_against_the_full_model(maps) -> None:
 
 def test_the_rig_model_takes_the_pads_moment_map_from_the_cache(tmp_path, monkeypatch) -> None:
     """``flux_map`` built from a rig configuration uses the moment map cached (or shipped)
-    under its pad's key, and none (no moments) without one: it is never computed there."""
+    under its pad's key, and none (no moments) without one: it is never computed there (the
+    shipped map hidden here)."""
     from magbrake_sim.config import load_config
     from magbrake_sim.em.registry import create_model
     from magbrake_sim.fem import tables
     from magbrake_sim.fem.io import pad_from_config
 
     monkeypatch.setenv("MAGBRAKE_CACHE", str(tmp_path))
+    monkeypatch.setattr(tables, "shipped_moment_path", lambda key: tmp_path / "not shipped")
     cfg = load_config(None).with_changes(**{"pads.count": 1})
     pose = np.array([[0.0, 0.001, 0.0, 2e-4, 0.0, 2e-4]])
     assert create_model("flux_map", cfg).moments is None
@@ -223,3 +225,35 @@ def test_the_rig_model_takes_the_pads_moment_map_from_the_cache(tmp_path, monkey
     assert model.moments is not None and model.describe()["moments"] == meta["key"]
     moment = model.evaluate([10.0], pose).moment_Nm[0]
     assert moment[0] > 0 and moment[2] > 0 and moment[1] == 0
+
+
+# The shipped moment map against direct solves on its own mesh between its rows and columns
+# (7 A between 4 and 10 A, 0.5 mm between 0.3 and 1 mm, 0.6 of the tilt range): 2.0 % (pitch)
+# and 0.7 % (roll) high
+SHIPPED_MOMENT_RTOL = 0.04
+
+
+@pytest.mark.parametrize("axis", list(TILT_AXES))
+def test_the_default_rig_ships_its_moment_map(axis) -> None:
+    """The default pad's moment map ships with the package (key of the pad and the default
+    moment grid), so the default model has pitch and roll moments from the start; between its
+    nodes it follows the complete model."""
+    from magbrake_sim.config import load_config
+    from magbrake_sim.em.registry import create_model
+    from magbrake_sim.fem.io import pad_from_config
+    from magbrake_sim.fem.tables import DEFAULT_MOMENT_GRID, moment_key, shipped_moment_path
+
+    cfg = load_config(None).with_changes(**{"pads.count": 1})
+    pad = pad_from_config(cfg)
+    key = moment_key(pad, DEFAULT_MOMENT_GRID)
+    assert shipped_moment_path(key).is_file(), f"no shipped moment map for the default pad ({key})"
+    model = create_model("flux_map", cfg)
+    assert model.describe()["moments"] == key
+    y, i, u = 0.0005, 7.0, 0.6
+    k, m = TILT_AXES[axis][:2]
+    theta, fem = _direct(pad, axis, y, i, u)
+    pose = np.zeros((1, 6))
+    pose[0, 1], pose[0, k] = y, theta
+    got = model.evaluate([i], pose).moment_Nm[0, m]
+    assert got == pytest.approx(fem["moment_Nm"], rel=SHIPPED_MOMENT_RTOL), \
+        f"{axis}: map {got:.4g} N m, FEM {fem['moment_Nm']:.4g} N m"

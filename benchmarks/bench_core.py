@@ -23,7 +23,7 @@ most); ``compiled_exact`` is ``compiled`` with every output row evaluated exactl
 (``compiled.EXACT_ROWS``, the behaviour before the rows' loads were interpolated), to compare
 the two side by side; ``compiled_every_pad`` is ``compiled`` integrating every pad
 (``simulation.group_identical_pads: false``): the window's pads are identical, so ``compiled``
-integrates them as one group (see compiled._PadGroups), and this is the cost of as many
+integrates them as one group (see compiled.groups.PadGroups), and this is the cost of as many
 distinct pads. The scaling exponent is the slope of log(wall) against log(pads) between
 consecutive pad counts.
 """

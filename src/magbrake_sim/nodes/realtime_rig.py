@@ -549,11 +549,8 @@ class RealtimeRigNode(RunControl, LifecycleNode):
         circuit = fill_circuit_state(m["circuit"], rig.circuit, tick, t_ns, voltage,
                                      state.branch_current_A, state.temperature_C, v_stamp,
                                      np.asarray)
-        if listened["pads"]:
-            pads, pose, rate = fill_pad_state(m["pads"], rig.mechanics, tick, t_ns, state.mech,
-                                              force, f_stamp, np.asarray)
-        else:
-            pose, rate = rig.mechanics.face_pose(state.mech)
+        # What a controller reacts to goes out first: the readings, then the circuit state.
+        pose, rate = rig.mechanics.face_pose(state.mech)
         supply = circuit.ammeter_current_a
         sample = self.acquisition.update(t_ns, self.dt_ns * 1e-9, {
             "ammeter": np.array([supply]), "supply_voltage": np.array([circuit.supply_voltage_v]),
@@ -571,6 +568,8 @@ class RealtimeRigNode(RunControl, LifecycleNode):
         if listened["circuit"]:
             self._circuit_pub.publish(self._write["circuit"](circuit))
         if listened["pads"]:
+            pads = fill_pad_state(m["pads"], rig.mechanics, tick, t_ns, state.mech, force,
+                                  f_stamp, np.asarray)[0]
             self._pads_pub.publish(self._write["pads"](pads))
         magnetic = state.magnetic
         rate_hz = self.p["magnetic_state_rate_hz"]

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import time
 from dataclasses import replace
+from typing import Any
 
 from magbrake_sim.fem import MagnetostaticProblem, PadGeometry, pad_geometry
 from magbrake_sim.fem.post import maxwell_force, volume_force
@@ -38,8 +39,8 @@ def main() -> None:
         for spec in args.meshes:
             parts = spec.split(":")
             h, k = float(parts[0]), int(parts[1])
-            extra = dict(max_size_m=float(parts[2]), growth_rate=float(parts[3])) \
-                if len(parts) == 4 else {}
+            extra: dict[str, Any] = dict(max_size_m=float(parts[2]),
+                                         growth_rate=float(parts[3])) if len(parts) == 4 else {}
             pad = PadGeometry(min_size_m=h, **extra)
             controls = replace(pad.mesh_controls(), min_cells_per_interval=k)
             t0 = time.perf_counter()

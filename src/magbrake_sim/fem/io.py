@@ -101,8 +101,8 @@ def _controls(spec: Any, where: str, default: MeshControls) -> MeshControls:
     if bad:
         raise ConfigError(f"{where}: unknown keys {bad}; known: {sorted(known)}")
     try:
-        values = {k: float(v) if k != "min_cells_per_interval" else int(v)
-                  for k, v in spec.items()}
+        values: dict[str, Any] = {k: float(v) if k != "min_cells_per_interval" else int(v)
+                                  for k, v in spec.items()}
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{where}: {exc}") from None
     return checked_controls(replace(default, **values), where)

@@ -125,9 +125,9 @@ def test_real_time_mode_paces_at_the_rate_factor(graph, tmp_path):
     clock = _summary(tmp_path / "rt")["clock"]
     assert clock["mode"] == "realtime"
     assert clock["achieved_rate_factor"] == pytest.approx(1.0, abs=PACING_TOLERANCE), clock
-    # A graph that keeps up at 50 Hz completes a typical tick well within its period.
+    # The latency statistics are reported (how low they are is a benchmark's figure, not a
+    # test's: benchmarks/bench_nodes.py).
     assert 0.0 < clock["latency_p50_s"] <= clock["latency_p99_s"], clock
-    assert clock["latency_p50_s"] < dt, clock
 
 
 def _t(msg) -> float:

@@ -226,7 +226,9 @@ def test_service_events_are_played_only_when_asked(tmp_path, store, procs, domai
         args = ["--include-service-events"] if include else []
         player = _play(procs, path, "--start-paused", *args)
         spin_until(executor, lambda: node.count_publishers("/chatter") > 0, what="publisher")
-        assert node.count_publishers(EVENT) == (1 if include else 0)
+        if include:  # discovered in its own time, like the /chatter publisher
+            spin_until(executor, lambda: node.count_publishers(EVENT) == 1,
+                       what="the service-event publisher")
         spin_until(executor, lambda: node.count_subscribers("/chatter") > 0, what="matching")
         from std_srvs.srv import Trigger
 
@@ -237,6 +239,8 @@ def test_service_events_are_played_only_when_asked(tmp_path, store, procs, domai
         spin_until(executor, future.done, what="resume answer")
         spin_until(executor, lambda: len(chatter) == 3 and len(events) == (4 if include else 0),
                    what="the played messages")
+        if not include:  # by now every publisher the player made at start-up is discovered
+            assert node.count_publishers(EVENT) == 0
         assert player.wait(MATCH_TIMEOUT_S) == 0
     log = procs.log(player)
     assert ("not playing service events on " + EVENT in log) is not include

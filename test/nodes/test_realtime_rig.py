@@ -61,6 +61,31 @@ def test_latency_percentiles_and_the_recent_window():
 
 
 # -- the command rules, without ROS -------------------------------------------------------
+def test_housekeeping_goes_out_in_the_slack_and_still_without_one():
+    from magbrake_sim.nodes.realtime_rig import HOUSEKEEPING_SLACK_S, PeriodicTask, run_due
+
+    ran: list[str] = []
+    status = PeriodicTask(0.5, lambda: ran.append("status"), start_s=0.0)
+    diagnostics = PeriodicTask(1.0, lambda: ran.append("diagnostics"), start_s=0.0)
+    tasks = [status, diagnostics]
+    roomy, tight = 2 * HOUSEKEEPING_SLACK_S, 0.5 * HOUSEKEEPING_SLACK_S
+    assert not run_due(tasks, 0.49, roomy) and ran == []  # not due yet
+    assert not run_due(tasks, 0.6, tight) and ran == []  # due, but it would delay a tick
+    assert run_due(tasks, 0.6, roomy) and ran == ["status"]
+    assert status.due_s == 1.0  # on its period, not from when it ran
+    assert run_due(tasks, 1.0, roomy) and ran == ["status", "status"]  # one per slack
+    assert run_due(tasks, 1.0, roomy) and ran == ["status", "status", "diagnostics"]
+    assert not run_due(tasks, 1.2, roomy)
+    # A rig without slack: a task still goes out once it is a period overdue, and the next
+    # one is a period later (no burst to catch up).
+    ran.clear()
+    late = PeriodicTask(1.0, lambda: ran.append("late"), start_s=0.0)
+    assert not run_due([late], 1.9, 0.0) and ran == []
+    assert run_due([late], 2.0, 0.0) and ran == ["late"]
+    assert late.due_s == 3.0
+    assert not run_due([late], 2.1, roomy)
+
+
 def test_zero_stamp_means_now_and_a_lagging_graphs_own_clock_is_not_future():
     gate = CommandGate("supply_voltage", -60.0, 60.0, held=np.zeros(1), length=1, frame="rail",
                        max_age_ns=500 * MS, future_tolerance_ns=1 * MS)

@@ -83,7 +83,7 @@ from .topics import (
     TF,
 )
 
-__all__ = ["RealtimeRigNode", "main", "PARAMS", "NODE_NAME"]
+__all__ = ["RealtimeRigNode", "main", "PARAMS", "NODE_NAME", "PeriodicTask", "run_due"]
 
 NODE_NAME = "realtime_rig"
 STATUS_PERIOD_S = 0.5  # wall-clock period of the latched status
@@ -93,6 +93,7 @@ SPIN_MARGIN_S = 2e-4  # drive(): callbacks until this long before a tick, then a
 LATE_SPIN_TICKS = 10  # drive(): behind schedule, an executor turn after this many late ticks
 GC_PERIOD_S = 1.0  # drive(): a young-generation collection this often, in a tick's slack
 GC_SLACK_S = 5e-4  # the slack before the next tick that such a collection needs
+HOUSEKEEPING_SLACK_S = 5e-4  # drive(): the slack that status or diagnostics is published in
 ERROR_LOG_THROTTLE_S = 2.0
 PUBLISHED_RING = 4096  # ticks whose publication time is kept for the commands' round trip
 _PR_SET_TIMERSLACK = 29  # prctl: wake-up slack of the calling thread [ns]
@@ -192,6 +193,35 @@ def _tight_wakeups() -> None:
         pass
 
 
+class PeriodicTask:
+    """A callback due every ``period_s`` of wall time, run by drive() in a tick's slack."""
+
+    def __init__(self, period_s: float, callback: Callable[[], None], start_s: float) -> None:
+        self.period_s, self.callback = period_s, callback
+        self.due_s = start_s + period_s
+
+    def should_run(self, now_s: float, slack_s: float) -> bool:
+        """Due and the slack holds it, or overdue by a period (a rig without slack)."""
+        return now_s >= self.due_s and (slack_s > HOUSEKEEPING_SLACK_S
+                                        or now_s >= self.due_s + self.period_s)
+
+    def run(self, now_s: float) -> None:
+        self.callback()
+        # The next one period after this one was due, or a period from now when behind.
+        self.due_s += self.period_s
+        if self.due_s <= now_s:
+            self.due_s = now_s + self.period_s
+
+
+def run_due(tasks: list[PeriodicTask], now_s: float, slack_s: float) -> bool:
+    """Run the first task that should run now (one per slack); whether one ran."""
+    for task in tasks:
+        if task.should_run(now_s, slack_s):
+            task.run(now_s)
+            return True
+    return False
+
+
 class _Command:
     """One command topic: its gate, the stamp of the command in force and its watchdog.
     ``limits()`` gives the (lower, upper) bounds in force now (parameters set at run time)."""
@@ -247,7 +277,9 @@ class RealtimeRigNode(RunControl, LifecycleNode):
         self.schedule = TickSchedule(self.p["dt_s"], self.p["rate_factor"],
                                      self.p["overrun_policy"], self.p["max_lag_ticks"])
         self.runtime = RuntimeStats()  # compute and publication time per tick
-        self.round_trip = LatencyHistogram(1e-5, 100_000)  # 10 µs bins up to 1 s
+        # 10 µs bins up to 0.1 s (beyond: the last bin, and the maximum): small enough that
+        # reading its percentiles fits in a tick's slack.
+        self.round_trip = LatencyHistogram(1e-5, 10_000)
         self._published_wall = np.full(PUBLISHED_RING, np.nan)
         self._previous_supply_A = float(self.rig.circuit.supply_current(
             self.state.branch_current_A))
@@ -314,8 +346,9 @@ class RealtimeRigNode(RunControl, LifecycleNode):
                 self._command_subs.append((sub, read, callback))
         self.create_run_control_services()
         steady = Clock(clock_type=STEADY)
-        self.create_timer(STATUS_PERIOD_S, self.publish_status, clock=steady)
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=steady)
+        self._housekeeping_timers = [
+            self.create_timer(STATUS_PERIOD_S, self.publish_status, clock=steady),
+            self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=steady)]
 
         # Warm up (JIT compilation, first evaluations) before the schedule starts.
         self.rig.step(self.state.copy(), self.p["dt_s"], float(self.supply.gate.held[0]),
@@ -455,6 +488,14 @@ class RealtimeRigNode(RunControl, LifecycleNode):
         every ``LATE_SPIN_TICKS`` for services and parameters."""
         self._inline = True
         _tight_wakeups()
+        # Status and diagnostics go out in a tick's slack, not whenever their timers fall
+        # due (a timer may fire just before a tick, and publishing takes a good part of a
+        # period); when the rig has no such slack they still go out, one period late.
+        for timer in self._housekeeping_timers:
+            timer.cancel()
+        start = time.monotonic()
+        housekeeping = [PeriodicTask(STATUS_PERIOD_S, self.publish_status, start),
+                        PeriodicTask(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, start)]
         # The cyclic garbage collector runs between ticks, when there is time, instead of at
         # whatever allocation triggers it mid-tick (the per-tick objects are freed by reference
         # counting; cycles wait at most GC_PERIOD_S).
@@ -468,8 +509,11 @@ class RealtimeRigNode(RunControl, LifecycleNode):
                 late_ticks += 1
                 if late_ticks % LATE_SPIN_TICKS == 0:
                     executor.spin_once(timeout_sec=0.0)
+                    run_due(housekeeping, time.monotonic(), 0.0)
                 continue
             late_ticks = 0
+            if run_due(housekeeping, time.monotonic(), wait_s):
+                continue
             if wait_s > GC_SLACK_S and time.monotonic() - last_gc > GC_PERIOD_S:
                 gc.collect(1)
                 last_gc = time.monotonic()

@@ -75,6 +75,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                           help=text)
     mesh.add_argument("--subdivide", type=int, default=1, metavar="N",
                       help="split every cell into N³ (uniform refinement; default 1)")
+    mesh.add_argument("--refine", type=_refine_region, action="append", default=None,
+                      metavar="X0,Y0,Z0,X1,Y1,Z1[:LEVELS]",
+                      help="refine the cells overlapping this box [m] locally, LEVELS times "
+                           "(default 1; split into 8 with hanging-node constraints); "
+                           "repeatable, added to the file's mesh: refine: regions; write "
+                           "--refine=-1,... when the box starts with a minus sign")
     solve.add_argument("--json", action="store_true", help="print one JSON object")
     solve.add_argument("--vtk", type=Path, default=None, metavar="FILE",
                        help="write the mesh and cell fields (B [T], H [A/m], |B|, material) as "
@@ -108,12 +114,34 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     table.set_defaults(func=_table)
 
 
+def _refine_region(text: str) -> Any:
+    """``X0,Y0,Z0,X1,Y1,Z1[:LEVELS]`` as a mesh.RefineRegion (argparse type)."""
+    from .mesh import RefineRegion
+
+    box, _, levels = text.partition(":")
+    try:
+        v = [float(x) for x in box.split(",")]
+        n = int(levels) if levels else 1
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X0,Y0,Z0,X1,Y1,Z1[:LEVELS], found "
+                                         f"{text!r}") from None
+    if len(v) != 6:
+        raise argparse.ArgumentTypeError(f"expected 6 coordinates before ':', found {len(v)} "
+                                         f"in {text!r}")
+    try:
+        return RefineRegion((v[0], v[1], v[2]), (v[3], v[4], v[5]), n)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _controls(args: argparse.Namespace, controls: "MeshControls") -> "MeshControls":
     """The file's mesh controls with the command line's overrides."""
     from .io import checked_controls
 
-    changes = {name: getattr(args, name) for name, _, _ in _MESH_OPTIONS
-               if getattr(args, name) is not None}
+    changes: dict[str, Any] = {name: getattr(args, name) for name, _, _ in _MESH_OPTIONS
+                               if getattr(args, name) is not None}
+    if getattr(args, "refine", None):
+        changes["refine"] = tuple(controls.refine) + tuple(args.refine)
     return checked_controls(replace(controls, **changes), "command line") if changes \
         else controls
 
@@ -134,6 +162,7 @@ def _solve(args: argparse.Namespace) -> int:
     from .mesh import build_mesh
     from .post import body_forces
     from .problem import MagnetostaticProblem
+    from .refine import RefinedMesh
 
     if args.subdivide < 1:
         raise ConfigError(f"--subdivide: expected an integer >= 1, found {args.subdivide}")
@@ -148,9 +177,15 @@ def _solve(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     mesh = build_mesh(geo, controls, check_memory=not args.mesh_only, subdivide=args.subdivide,
                       backend=backend)
+    if args.png and isinstance(mesh, RefinedMesh):
+        raise ConfigError("--png: the section picture needs the structured mesh (no refine "
+                          "regions); --vtk writes a locally refined mesh")
     if args.mesh_only:
-        dofs = int(np.count_nonzero(free_dofs(mesh.edge_nodes(), mesh.dirichlet_edges,
-                                              len(mesh.nodes))))
+        if isinstance(mesh, RefinedMesh):
+            dofs = int(mesh.unknowns(iterative=backend == "iterative")[1].shape[1])
+        else:
+            dofs = int(np.count_nonzero(free_dofs(mesh.edge_nodes(), mesh.dirichlet_edges,
+                                                  len(mesh.nodes))))
         report = _mesh_report(mesh, dofs, controls, backend)
         if args.json:
             print(json.dumps({"name": geo.name, **report}))

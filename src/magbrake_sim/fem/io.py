@@ -10,7 +10,9 @@ A geometry file is either explicit::
              # enclosure optional: derived in the air around the body (Geometry.enclosure)
     domain:  {lo: [...], hi: [...]}             # far boundary, n × A = 0
     symmetry: [{axis: x}, {axis: z, kind: flux_normal}]   # kind inferred from coils if absent
-    mesh:    {min_size_m, max_size_m, growth_rate, min_cells_per_interval, memory_fraction}
+    mesh:    {min_size_m, max_size_m, growth_rate, min_cells_per_interval, memory_fraction,
+              refine: [{lo: [x, y, z], hi: [x, y, z], levels: 1}, ...]}
+             # refine: cells overlapping each box split into 8, levels times (hanging nodes)
     solver:  {backend: superlu, rtol: 2.5e-6, max_iterations: 30}
 
 or parametric, ``pad: {gap_m: 0.001, current_A: 5, <PadGeometry keys>}`` (see pad.py); there
@@ -30,11 +32,11 @@ import yaml
 from ..errors import ConfigError
 from ..materials import BHCurve
 from .geometry import Body, Box, Coil, Geometry, Material, SymmetryPlane, axis_index
-from .mesh import MeshControls
+from .mesh import MeshControls, RefineRegion
 from .pad import PadGeometry, data_path, gap_warning, pad_geometry
 
-__all__ = ["GeometryFile", "checked_controls", "load_geometry_file", "pad_from_config",
-           "pad_from_rig_file", "read_yaml"]
+__all__ = ["GeometryFile", "checked_controls", "refine_regions", "load_geometry_file",
+           "pad_from_config", "pad_from_rig_file", "read_yaml"]
 
 
 @dataclass
@@ -96,16 +98,47 @@ def _material(name: str, spec: Any, base: Path, where: str) -> Material:
 def _controls(spec: Any, where: str, default: MeshControls) -> MeshControls:
     if spec is None:
         return default
+    if not isinstance(spec, dict):
+        raise ConfigError(f"{where}: expected a mapping")
     known = {f.name for f in fields(MeshControls)}
     bad = sorted(set(spec) - known)
     if bad:
         raise ConfigError(f"{where}: unknown keys {bad}; known: {sorted(known)}")
     try:
         values: dict[str, Any] = {k: float(v) if k != "min_cells_per_interval" else int(v)
-                                  for k, v in spec.items()}
+                                  for k, v in spec.items() if k != "refine"}
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{where}: {exc}") from None
+    if "refine" in spec:
+        values["refine"] = refine_regions(spec["refine"], f"{where}.refine")
     return checked_controls(replace(default, **values), where)
+
+
+def refine_regions(spec: Any, where: str) -> tuple[RefineRegion, ...]:
+    """The ``mesh.refine`` list of a geometry file: ``[{lo: [x, y, z], hi: [x, y, z],
+    levels: 1}, ...]`` [m] (ConfigError naming ``where``)."""
+    if spec is None:
+        return ()
+    if not isinstance(spec, list):
+        raise ConfigError(f"{where}: expected a list of {{lo, hi, levels}} boxes")
+    out = []
+    for k, r in enumerate(spec):
+        w = f"{where}[{k}]"
+        if not isinstance(r, dict):
+            raise ConfigError(f"{w}: expected a mapping with lo, hi and levels")
+        bad = sorted(set(r) - {"lo", "hi", "levels"})
+        if bad:
+            raise ConfigError(f"{w}: unknown keys {bad}; known: ['hi', 'levels', 'lo']")
+        levels = r.get("levels", 1)
+        if isinstance(levels, bool) or not isinstance(levels, int):
+            raise ConfigError(f"{w}.levels: expected an integer, found {levels!r}")
+        lo = _vec(_req(r, "lo", w), 3, w + ".lo")
+        hi = _vec(_req(r, "hi", w), 3, w + ".hi")
+        try:
+            out.append(RefineRegion(lo, hi, levels))
+        except ConfigError as exc:
+            raise ConfigError(f"{w}: {exc}") from None
+    return tuple(out)
 
 
 def checked_controls(controls: MeshControls, where: str) -> MeshControls:

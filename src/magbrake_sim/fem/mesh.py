@@ -12,7 +12,7 @@ each oriented towards increasing index; cells (i, j, k) -> i + nx (j + ny k).
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +21,8 @@ import numpy as np
 from ..errors import ConfigError
 from .geometry import AXES, Geometry, SymmetryPlane
 
-__all__ = ["MeshControls", "HexMesh", "grade_axis", "build_mesh", "estimate_memory_bytes"]
+__all__ = ["MeshControls", "RefineRegion", "HexMesh", "grade_axis", "build_mesh",
+           "estimate_memory_bytes"]
 
 _SAMPLES_PER_INTERVAL = 400  # resolution of the numerical ∫ ds / h(s) when placing nodes
 _FACE_TOL_M = 1e-9  # coordinates closer than this are one mesh plane
@@ -33,6 +34,28 @@ _BASE_BYTES = 300e6
 _DIRECT_BYTES_PER_CELL = 7000.0
 _ITERATIVE_BYTES_PER_CELL = 13500.0
 _DIRECT_FACTOR_BYTES = 520.0
+MAX_REFINE_LEVELS = 4  # a region splits its cells into at most (2^4)^3
+
+
+@dataclass(frozen=True)
+class RefineRegion:
+    """A box [m] whose cells are split into 8, ``levels`` times (local refinement,
+    :mod:`refine`)."""
+
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+    levels: int = 1
+
+    def __post_init__(self) -> None:
+        if not all(a < b for a, b in zip(self.lo, self.hi, strict=True)):
+            raise ConfigError(f"mesh refine: expected lo < hi on every axis, found lo "
+                              f"{list(self.lo)}, hi {list(self.hi)}")
+        if not 1 <= self.levels <= MAX_REFINE_LEVELS:
+            raise ConfigError(f"mesh refine: expected 1 <= levels <= {MAX_REFINE_LEVELS}, "
+                              f"found {self.levels}")
+
+    def key(self) -> tuple:
+        return (tuple(self.lo), tuple(self.hi), self.levels)
 
 
 @dataclass(frozen=True)
@@ -45,6 +68,9 @@ class MeshControls:
     growth_rate: float = 1.3
     min_cells_per_interval: int = 1
     memory_fraction: float = 0.5  # share of available memory a mesh may plan to use
+    # regions refined locally (split cells with hanging-node constraints); none: the
+    # structured mesh
+    refine: tuple[RefineRegion, ...] = ()
 
     def __post_init__(self) -> None:
         if not (0 < self.min_size_m <= self.max_size_m):
@@ -54,7 +80,8 @@ class MeshControls:
             raise ConfigError(f"mesh: expected growth_rate > 1, found {self.growth_rate}")
 
     def key(self) -> tuple:
-        return (self.min_size_m, self.max_size_m, self.growth_rate, self.min_cells_per_interval)
+        base = (self.min_size_m, self.max_size_m, self.growth_rate, self.min_cells_per_interval)
+        return base + (tuple(r.key() for r in self.refine),) if self.refine else base
 
 
 def _unique_sorted(values, tol: float = _FACE_TOL_M) -> np.ndarray:
@@ -259,12 +286,43 @@ def subdivide_axis(coords: np.ndarray, m: int) -> np.ndarray:
     return np.concatenate([inner.ravel(), coords[-1:]])
 
 
+def _check_memory(geometry: Geometry, controls: MeshControls, cells: int, backend: Any,
+                  what: str) -> None:
+    """ConfigError if a solve on ``cells`` bricks with ``backend`` would need more than
+    ``memory_fraction`` of the available memory (``what``: the mesh, for the message)."""
+    need = estimate_memory_bytes(cells, backend)
+    available = available_memory_bytes()
+    have = available * controls.memory_fraction
+    if need > have:
+        solver = getattr(backend, "name", backend)
+        hint = "" if solver in ("iterative", "auto") else \
+            ", use the iterative solver (solver: backend: iterative)"
+        raise ConfigError(
+            f"mesh of {geometry.name}: {what} would need about "
+            f"{need / 2**30:.1f} GiB with the {solver} solver, more than the "
+            f"{have / 2**30:.1f} GiB allowed (mesh memory_fraction {controls.memory_fraction}"
+            f" of {available / 2**30:.1f} GiB available); raise min_size_m/max_size_m, "
+            f"raise memory_fraction{hint} or use symmetry")
+
+
 def build_mesh(geometry: Geometry, controls: MeshControls, check_memory: bool = True,
-               subdivide: int = 1, backend: Any = "superlu") -> HexMesh:
+               subdivide: int = 1, backend: Any = "superlu") -> Any:
     """Mesh the modelled part of ``geometry`` (the half or quarter for symmetry planes);
     ``subdivide`` splits every cell into subdivide³ (convergence studies). ``check_memory``:
     refuse a mesh whose solve with ``backend`` would need more than ``memory_fraction`` of
-    the available memory."""
+    the available memory. With ``controls.refine`` regions, the structured mesh refined
+    locally (a :class:`refine.RefinedMesh`), else the structured :class:`HexMesh`."""
+    if controls.refine:
+        from .refine import refine_mesh
+
+        base = build_mesh(geometry, replace(controls, refine=()), check_memory=False,
+                          subdivide=subdivide, backend=backend)
+        refined = refine_mesh(base, controls.refine)
+        if check_memory:
+            _check_memory(geometry, controls, refined.n_cells, backend,
+                          f"{refined.n_cells} cells (locally refined "
+                          f"{'x'.join(str(n) for n in base.shape)})")
+        return refined
     geometry.validate()
     symmetry = geometry.symmetry_kinds()
     lo = np.array(geometry.domain[0], float)
@@ -297,20 +355,8 @@ def build_mesh(geometry: Geometry, controls: MeshControls, check_memory: bool = 
     coords = (cx, cy, cz)
     cells = int(np.prod([len(c) - 1 for c in coords]))
     if check_memory:
-        need = estimate_memory_bytes(cells, backend)
-        available = available_memory_bytes()
-        have = available * controls.memory_fraction
-        if need > have:
-            solver = getattr(backend, "name", backend)
-            hint = "" if solver in ("iterative", "auto") else \
-                ", use the iterative solver (solver: backend: iterative)"
-            raise ConfigError(
-                f"mesh of {geometry.name}: {cells} cells "
-                f"({'x'.join(str(len(c) - 1) for c in coords)}) would need about "
-                f"{need / 2**30:.1f} GiB with the {solver} solver, more than the "
-                f"{have / 2**30:.1f} GiB allowed (mesh memory_fraction {controls.memory_fraction}"
-                f" of {available / 2**30:.1f} GiB available); raise min_size_m/max_size_m, "
-                f"raise memory_fraction{hint} or use symmetry")
+        _check_memory(geometry, controls, cells, backend,
+                      f"{cells} cells ({'x'.join(str(len(c) - 1) for c in coords)})")
     names = list(geometry.materials)
     centres = [0.5 * (c[1:] + c[:-1]) for c in coords]
     CX, CY, CZ = np.meshgrid(*centres, indexing="ij")

@@ -10,11 +10,16 @@ The same weights are the ramp of the weighted-volume force (``post.volume_force`
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..errors import ModelError
 from .geometry import Body, Geometry
 from .mesh import HexMesh
+
+if TYPE_CHECKING:
+    from .refine import RefinedMesh
 
 __all__ = ["rotation_matrix", "body_weights", "moved_nodes", "check_pose_symmetry"]
 
@@ -32,7 +37,7 @@ def rotation_matrix(alpha_rad: float, beta_rad: float, gamma_rad: float) -> np.n
     return rz @ ry @ rx
 
 
-def check_pose_symmetry(mesh: HexMesh, pose: np.ndarray) -> None:
+def check_pose_symmetry(mesh: "HexMesh | RefinedMesh", pose: np.ndarray) -> None:
     """A pose must map each symmetry plane onto itself: no translation along its normal and
     rotation only about the normal."""
     for s in mesh.symmetry:
@@ -94,7 +99,7 @@ def body_weights(mesh: HexMesh, geometry: Geometry, body: Body) -> np.ndarray:
     return w
 
 
-def moved_nodes(mesh: HexMesh, weights: np.ndarray, pose: np.ndarray,
+def moved_nodes(mesh: "HexMesh | RefinedMesh", weights: np.ndarray, pose: np.ndarray,
                 centre_m: np.ndarray) -> np.ndarray:
     """Nodes after the body's small rigid motion pose = (dx, dy, dz, α, β, γ) about centre."""
     pose = np.asarray(pose, dtype=float)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["nested_dissection"]
+__all__ = ["nested_dissection", "nested_dissection_points"]
 
 _LEAF_EDGES = 96  # stop splitting below this many edges
 
@@ -30,9 +30,14 @@ def _doubled_coords(shape) -> np.ndarray:
 
 def nested_dissection(shape, edges: np.ndarray) -> np.ndarray:
     """Permutation of ``edges`` (global edge ids, e.g. the free ones): positions in order."""
-    coords = _doubled_coords(shape)[edges]
+    return nested_dissection_points(_doubled_coords(shape)[edges])
+
+
+def nested_dissection_points(coords: np.ndarray) -> np.ndarray:
+    """Permutation of edges given by their midpoints in doubled node-index coordinates
+    (m, 3) integers (node planes even): positions in order."""
     out: list[np.ndarray] = []
-    stack = [(np.arange(len(edges)), coords.min(axis=0), coords.max(axis=0), False)]
+    stack = [(np.arange(len(coords)), coords.min(axis=0), coords.max(axis=0), False)]
     while stack:
         idx, lo, hi, emit = stack.pop()
         if emit:

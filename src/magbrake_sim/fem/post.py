@@ -25,8 +25,8 @@ from ..errors import ConfigError
 from ..materials import MU0
 from .cell_kernels import face_stress
 from .element import gauss_points, jacobians, map_points, physical_curls
-from .motion import body_weights
 from .problem import MagnetostaticProblem, Solution
+from .refine import RefinedMesh, node_weights
 
 __all__ = ["BodyForce", "FORCE_METHODS", "maxwell_force", "maxwell_force_and_derivative",
            "volume_force", "virtual_work_force", "virtual_work_body_force", "body_forces"]
@@ -116,7 +116,8 @@ def _enclosure_faces(prob: MagnetostaticProblem, body_name: str) -> list[_Face]:
     if body_name in cache:
         return cache[body_name]
     base = getattr(prob, "reference_problem", None)
-    if base is not None and base is not prob:
+    refined = isinstance(prob.mesh, RefinedMesh)
+    if base is not None and base is not prob and not refined:
         ref_faces = _enclosure_faces(base, body_name)
         faces = [f.with_geometry(prob.mesh, f, prob.changed_cells) for f in ref_faces]
         cache[body_name] = faces
@@ -147,10 +148,58 @@ def _enclosure_faces(prob: MagnetostaticProblem, body_name: str) -> list[_Face]:
                 ref[:, axis] = xi
                 ref[:, t1], ref[:, t2] = g2[:, 0], g2[:, 1]
                 refs.append(ref)
+            if isinstance(prob.mesh, RefinedMesh):
+                # a refined mesh (moved or not): its leaves, or the plane's finest squares
+                leaves = prob.mesh.leaves_of_base(np.stack(cells))
+                if np.any(leaves < 0):
+                    faces.append(_refined_face(prob.mesh, axis, index, outward, ranges))
+                    continue
+                cells = list(leaves)
             faces.append(_Face(axis, outward, np.stack(cells), (refs[0], refs[1]))
                          .with_geometry(prob.mesh))
     cache[body_name] = faces
     return faces
+
+
+def _refined_face(mesh: RefinedMesh, axis: int, index: int, outward: float,
+                  ranges: list[np.ndarray]) -> _Face:
+    """One enclosure face plane (structured plane ``index`` across the structured cells
+    ``ranges``) on a locally refined mesh that has split cells there: the plane is cut into
+    the squares of the finest level, each with its 2x2 Gauss points in the leaves on either
+    side (the same face sums as :class:`_Face` of a structured mesh)."""
+    n = 2 ** mesh.depth
+    t1, t2 = _TANGENTS[axis]
+    g2, w2 = gauss_points(2)
+    grid = np.meshgrid(np.arange(ranges[t1][0] * n, (ranges[t1][-1] + 1) * n),
+                       np.arange(ranges[t2][0] * n, (ranges[t2][-1] + 1) * n), indexing="ij")
+    U, V = grid[0].ravel(), grid[1].ravel()
+    m, nq = U.size, len(g2)
+    cells = np.empty((2, m), dtype=np.int64)
+    curls = np.empty((2, m, nq, 12, 3))
+    points, nda = np.empty((m, nq, 3)), np.empty((m, nq, 3))
+    cell_nodes = mesh.cell_nodes()
+    for side in (0, 1):
+        fine = np.empty((m, 3), dtype=np.int64)
+        fine[:, axis], fine[:, t1], fine[:, t2] = index * n - 1 + side, U, V
+        leaf = mesh._leaf_field[fine[:, 0], fine[:, 1], fine[:, 2]].astype(np.int64)
+        cells[side] = leaf
+        size = mesh.size[leaf]
+        where = np.stack([size, U - mesh.origin[leaf, t1], V - mesh.origin[leaf, t2]], axis=1)
+        groups, inverse = np.unique(where, axis=0, return_inverse=True)
+        for k, (sz, du, dv) in enumerate(groups):
+            rows = np.nonzero(inverse.ravel() == k)[0]
+            ref = np.empty((nq, 3))
+            ref[:, axis] = 1.0 - side
+            ref[:, t1], ref[:, t2] = (du + g2[:, 0]) / sz, (dv + g2[:, 1]) / sz
+            corners = mesh.nodes[cell_nodes[leaf[rows]]]
+            curls[side, rows] = physical_curls(corners, ref)[0]
+            if side == 0:
+                J = jacobians(corners, ref)
+                nda[rows] = (outward * np.cross(J[..., t1], J[..., t2])
+                             * (w2 / float(sz) ** 2)[None, :, None])
+                points[rows] = map_points(corners, ref)
+    return _Face(axis, outward, cells, (np.empty((0, 3)), np.empty((0, 3))), curls,
+                 mesh.cell_edges()[cells], points.reshape(-1, 3), nda.reshape(-1, 3))
 
 
 def _mirror(points, vectors, symmetry):
@@ -187,9 +236,10 @@ def maxwell_force_and_derivative(sol: Solution, body_name: str,
     if compiled:
         signs, offsets = _images(mesh.symmetry)
         out = np.zeros((4, 3))
-        d_free = d_edges if d_edges is not None else np.zeros(0)
+        d_free = prob.cell_dofs(d_edges) if d_edges is not None else np.zeros(0)
+        a_cells = prob.cell_dofs(sol.a)
         for face in faces:
-            face_stress(face.curls, face.edges, face.nda, face.points, sol.a, d_free,
+            face_stress(face.curls, face.edges, face.nda, face.points, a_cells, d_free,
                         prob.pattern.free_index, signs, offsets, ref, d_edges is not None, out)
         return (BodyForce(out[0], out[1]),
                 BodyForce(out[2], out[3]) if d_edges is not None else None)
@@ -230,7 +280,7 @@ def _weight_gradients(prob: MagnetostaticProblem, body_name: str
     if body_name not in cache:
         weights = prob.shared.weights.get(body_name)
         if weights is None:
-            weights = body_weights(prob.reference_mesh, prob.geometry, prob.body(body_name))
+            weights = node_weights(prob.reference_mesh, prob.geometry, prob.body(body_name))
             prob.shared.weights[body_name] = weights
         g_cells = weights[prob.mesh.cell_nodes()]
         cells = np.nonzero(np.any(g_cells != g_cells[:, :1], axis=1))[0]

@@ -28,11 +28,13 @@ from .cell_kernels import VECTOR_NONLINEAR
 from .element import CellBasis
 from .geometry import Body, Geometry
 from .mesh import HexMesh, MeshControls, build_mesh
-from .motion import body_weights, moved_nodes
+from .motion import moved_nodes
+from .refine import RefinedMesh, node_weights
 from .solver import (
     DEFAULT_RTOL,
     TANGENT_CG_MAX_ITERATIONS,
     TANGENT_CG_RTOL,
+    AuxiliarySpace,
     Backend,
     Factor,
     NewtonResult,
@@ -44,6 +46,8 @@ from .solver import (
 )
 
 __all__ = ["MagnetostaticProblem", "Solution"]
+
+Mesh = HexMesh | RefinedMesh  # structured, or locally refined (fem/refine.py)
 
 
 @dataclass
@@ -58,8 +62,12 @@ class _Shared:
     # moving node, cells that move rigidly (every weight 1)
     cell_classes: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(
         default_factory=dict)
+    # a locally refined mesh: the pattern's edge values from the unknowns (Q; the system is
+    # Qᵀ K Q); None: the pattern's free edges are the unknowns
+    constraint: sp.csr_matrix | None = None
+    constraint_t: sp.csr_matrix | None = None
 
-    def for_mesh(self, mesh: HexMesh, reference: HexMesh) -> "_Shared | None":
+    def for_mesh(self, mesh: "Mesh", reference: "Mesh") -> "_Shared | None":
         """The gauge, pattern (with its ordering) and material law for another mesh of
         ``reference``'s topology: the same grid shape, cell materials and Dirichlet edges
         (they depend on nothing else); None if it differs. Weights depend on coordinates and
@@ -67,7 +75,8 @@ class _Shared:
         if (mesh.shape == reference.shape and mesh.materials == reference.materials
                 and np.array_equal(mesh.cell_material, reference.cell_material)
                 and np.array_equal(mesh.dirichlet_edges, reference.dirichlet_edges)):
-            return _Shared(self.free, self.pattern, self.law)
+            return _Shared(self.free, self.pattern, self.law, constraint=self.constraint,
+                           constraint_t=self.constraint_t)
         return None
 
 
@@ -76,9 +85,9 @@ class MagnetostaticProblem:
     body displaced; ``solve(currents)`` returns a :class:`Solution`."""
 
     def __init__(self, geometry: Geometry, controls: MeshControls | None = None, *,
-                 mesh: HexMesh | None = None, backend: Backend = "superlu",
+                 mesh: "Mesh | None" = None, backend: Backend = "superlu",
                  shared: _Shared | None = None, pose: dict[str, np.ndarray] | None = None,
-                 reference_mesh: HexMesh | None = None,
+                 reference_mesh: "Mesh | None" = None,
                  reference_basis: CellBasis | None = None,
                  changed_cells: np.ndarray | None = None,
                  sources_from: "MagnetostaticProblem | None" = None,
@@ -97,12 +106,17 @@ class MagnetostaticProblem:
         self.copies = 2 ** len(self.mesh.symmetry)
         self.basis = CellBasis.from_mesh(self.mesh, reference_basis, changed_cells)
         if shared is None:
-            free, order = unknowns(self.mesh, self.backend)
             materials = [geometry.materials[n] for n in self.mesh.materials]
-            shared = _Shared(free, Pattern.build(self.basis.dofs, free, order),
-                             MaterialLaw(materials, self.mesh.cell_material,
-                                         self.basis.dx.shape[1]))
+            law = MaterialLaw(materials, self.mesh.cell_material, self.basis.dx.shape[1])
+            if isinstance(self.mesh, RefinedMesh):
+                free, Q = self.mesh.unknowns(isinstance(self.backend, AuxiliarySpace))
+                shared = _Shared(free, Pattern.build(self.basis.dofs, free), law,
+                                 constraint=Q, constraint_t=sp.csr_matrix(Q.T))
+            else:
+                free, order = unknowns(self.mesh, self.backend)
+                shared = _Shared(free, Pattern.build(self.basis.dofs, free, order), law)
         self.shared = shared
+        self.constraint = shared.constraint
         self.pattern = shared.pattern
         self.law = shared.law
         self.tau: dict[str, np.ndarray]  # per coil
@@ -115,7 +129,26 @@ class MagnetostaticProblem:
 
     @property
     def dofs(self) -> int:
-        return self.pattern.n_free
+        Q = self.constraint
+        return self.pattern.n_free if Q is None else int(Q.shape[1])
+
+    # --- hanging-node constraints (a locally refined mesh) -----------------------------------
+    def cell_dofs(self, a: np.ndarray) -> np.ndarray:
+        """The values of the pattern's free edges (what the cell loops read) from the
+        unknowns ``a``: ``a`` itself on a structured mesh, Q a on a refined one."""
+        return a if self.constraint is None else self.constraint @ a
+
+    def _reduce(self, v: np.ndarray) -> np.ndarray:
+        """A vector over the pattern's free edges as one over the unknowns (Qᵀ v)."""
+        Qt = self.shared.constraint_t
+        return v if Qt is None else Qt @ v
+
+    def _reduce_matrix(self, K: sp.csr_matrix) -> sp.csr_matrix:
+        """A matrix over the pattern's free edges as one over the unknowns (Qᵀ K Q)."""
+        Q, Qt = self.constraint, self.shared.constraint_t
+        if Q is None or Qt is None:
+            return K
+        return sp.csr_matrix(Qt @ (K @ Q))
 
     # --- sources ---------------------------------------------------------------------------
     def _coil_frame(self, coil_body: str | None):
@@ -146,8 +179,8 @@ class MagnetostaticProblem:
             ref_pts = (self.basis.points - c_now) @ R + c_ref
             tau = coil.turn_density(ref_pts) @ R.T
             self.tau[coil.name] = tau
-            self.source_unit[coil.name] = self.pattern.vector(assemble_vector(self.basis, tau),
-                                                              self.basis.dofs)
+            self.source_unit[coil.name] = self._reduce(
+                self.pattern.vector(assemble_vector(self.basis, tau), self.basis.dofs))
 
     def body(self, name: str) -> Body:
         for b in self.geometry.bodies:
@@ -161,7 +194,7 @@ class MagnetostaticProblem:
         relative to this problem's reference mesh."""
         body = self.body(body_name)
         if body_name not in self.shared.weights:
-            self.shared.weights[body_name] = body_weights(self.reference_mesh, self.geometry,
+            self.shared.weights[body_name] = node_weights(self.reference_mesh, self.geometry,
                                                           body)
         centre = self.geometry.reference_point(body)
         pose = np.asarray(pose, float)
@@ -259,11 +292,14 @@ class MagnetostaticProblem:
             data = self.linear_tangent_data().copy()
             scatter_tangent_data(self.basis, self.pattern, self.law.nonlinear_cells, nu, extra,
                                  B, data)
-            return self.pattern.csr(data)
-        return self.pattern.matrix(assemble_tangent(self.basis, nu, extra, B))
+            return self._reduce_matrix(self.pattern.csr(data))
+        return self._reduce_matrix(self.pattern.matrix(assemble_tangent(self.basis, nu, extra,
+                                                                        B)))
 
     # --- solve -----------------------------------------------------------------------------
     def _full(self, a_free: np.ndarray) -> np.ndarray:
+        """Values of every edge of the mesh (zero on fixed edges) from the unknowns."""
+        a_free = self.cell_dofs(a_free)
         x = np.zeros(self.mesh.n_edges)
         free = self.pattern.free_index >= 0
         x[free] = a_free[self.pattern.free_index[free]]
@@ -285,13 +321,22 @@ class MagnetostaticProblem:
                 B = self.basis.curl(self._full(a))
                 nu, extra, w = self.law.evaluate(B)
                 H = nu[:, :, None] * B
-                R = f - self.pattern.vector(assemble_vector(self.basis, H), self.basis.dofs)
+                R = f - self._reduce(self.pattern.vector(assemble_vector(self.basis, H),
+                                                         self.basis.dofs))
                 energy = float(np.sum(w * self.basis.dx) - f @ a)
                 return R, energy, (B, nu, extra, w)
             return residual_reference
 
         K_lin = self.pattern.csr(self.linear_tangent_data())
         cells, free_index = np.arange(self.mesh.n_cells), self.pattern.free_index
+        if self.constraint is not None:
+            def residual_constrained(a):
+                a_cells = self.cell_dofs(a)
+                R = -(K_lin @ a_cells)
+                B, nu, extra, w, energy = self.law.fields(self.basis, cells, a_cells,
+                                                          free_index, R, VECTOR_NONLINEAR)
+                return f + self._reduce(R), energy - float(f @ a), (B, nu, extra, w)
+            return residual_constrained
 
         def residual_compiled(a):
             R = f - K_lin @ a

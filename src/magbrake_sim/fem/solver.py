@@ -182,6 +182,13 @@ class AuxiliarySpace:
         # discrete gradient (edges x interior nodes): the null space of the ungauged system
         self.gradient = sp.csr_matrix((np.tile([-1.0, 1.0], len(en))[ok], (rows[ok], cols[ok])),
                                       shape=shape)
+        restriction = getattr(mesh, "auxiliary_restriction", None)
+        if restriction is not None:
+            # a locally refined mesh: the unknowns are its true edges, the auxiliary space's
+            # nodes its true nodes (hanging ones follow by the trilinear constraints)
+            true_edges, nodal = restriction()
+            self.pi = [sp.csr_matrix(true_edges @ (p @ nodal)) for p in self.pi]
+            self.gradient = sp.csr_matrix(true_edges @ (self.gradient @ nodal))
         self._laplacian_amg: Any = None
 
     def consistent(self, b: np.ndarray) -> np.ndarray:

@@ -39,7 +39,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any, ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple, TypeVar
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -518,12 +518,35 @@ def _writable_cache(progress: Callable[[str], None] | None) -> Path | None:
     return cache
 
 
+_DATA_DIR = Path(__file__).resolve().parent.parent / "data"
+_Table = TypeVar("_Table", FluxForceMap, MomentMap)
+
+
 def shipped_path(key: str) -> Path:
-    return Path(__file__).resolve().parent.parent / "data" / f"fem_flux_map_{key}.npz"
+    return _DATA_DIR / f"fem_flux_map_{key}.npz"
 
 
 def shipped_moment_path(key: str) -> Path:
-    return Path(__file__).resolve().parent.parent / "data" / f"fem_moment_map_{key}.npz"
+    return _DATA_DIR / f"fem_moment_map_{key}.npz"
+
+
+def _shipped_or_cached(shipped: Path, cached_name: str, cls: type[_Table],
+                       compute: Callable[[Path | None], _Table] | None,
+                       progress: Callable[[str], None] | None) -> _Table | None:
+    """The table from the shipped data or the user cache (``cached_name`` in it), else
+    ``compute(cache_dir)`` saved to the cache (None without ``compute``)."""
+    for path in (shipped, _cache_dir() / cached_name):
+        if path.is_file():
+            if progress:
+                progress(f"fem table: using cached {path}")
+            return cls.load(path)
+    if compute is None:
+        return None
+    cache = _writable_cache(progress)
+    table = compute(cache)
+    if cache is not None:
+        _save_atomically(table, cache / cached_name)
+    return table
 
 
 def cached_map(pad: PadGeometry, grid: TableGrid = DEFAULT_GRID,
@@ -532,15 +555,11 @@ def cached_map(pad: PadGeometry, grid: TableGrid = DEFAULT_GRID,
     """The map from the shipped data or the user cache, computed (and cached, solve by solve
     and as a whole) otherwise."""
     key = table_key(pad, grid)
-    for path in (shipped_path(key), _cache_dir() / f"flux_map_{key}.npz"):
-        if path.is_file():
-            if progress:
-                progress(f"fem table: using cached {path}")
-            return FluxForceMap.load(path)
-    cache = _writable_cache(progress)
-    fmap = compute_map(pad, grid, progress, jobs=jobs, scheduler=scheduler, cache_dir=cache)
-    if cache is not None:
-        _save_atomically(fmap, cache / f"flux_map_{key}.npz")
+    fmap = _shipped_or_cached(
+        shipped_path(key), f"flux_map_{key}.npz", FluxForceMap,
+        lambda cache: compute_map(pad, grid, progress, jobs=jobs, scheduler=scheduler,
+                                  cache_dir=cache), progress)
+    assert fmap is not None  # computed when not found
     return fmap
 
 
@@ -550,20 +569,12 @@ def cached_moment_map(pad: PadGeometry, grid: MomentGrid = DEFAULT_MOMENT_GRID,
                       ) -> MomentMap | None:
     """:func:`cached_map` for the moment map; with ``compute=False`` None when neither shipped
     nor cached."""
+    def computed(cache: Path | None) -> MomentMap:
+        return compute_moment_map(pad, grid, progress, jobs=jobs, scheduler=scheduler,
+                                  cache_dir=cache)
     key = moment_key(pad, grid)
-    for path in (shipped_moment_path(key), _cache_dir() / f"moment_map_{key}.npz"):
-        if path.is_file():
-            if progress:
-                progress(f"fem table: using cached {path}")
-            return MomentMap.load(path)
-    if not compute:
-        return None
-    cache = _writable_cache(progress)
-    mmap = compute_moment_map(pad, grid, progress, jobs=jobs, scheduler=scheduler,
-                              cache_dir=cache)
-    if cache is not None:
-        _save_atomically(mmap, cache / f"moment_map_{key}.npz")
-    return mmap
+    return _shipped_or_cached(shipped_moment_path(key), f"moment_map_{key}.npz", MomentMap,
+                              computed if compute else None, progress)
 
 
 def _save_atomically(table: FluxForceMap | MomentMap, path: Path) -> None:

@@ -17,6 +17,7 @@ from magbrake_sim.fem.io import load_geometry_file
 from magbrake_sim.fem.mesh import RefineRegion, build_mesh
 from magbrake_sim.fem.post import body_forces, maxwell_force_and_derivative, virtual_work_force
 from magbrake_sim.fem.refine import RefinedMesh, refine_mesh
+from magbrake_sim.fem.solver import factorize
 
 GAP_M = 0.001
 CURRENT_A = 10.0
@@ -207,3 +208,22 @@ def test_refine_from_the_geometry_file_and_the_command_line(tmp_path, capsys):
     bad.write_text(path.read_text().replace("levels: 1", "levels: 9"))
     with pytest.raises(ConfigError, match=r"bad.yaml: mesh.refine\[0\]: .*levels"):
         load_geometry_file(bad)
+
+
+def test_direct_factor_of_a_refined_mesh_stays_sparse():
+    """The nested dissection of a refined mesh splits at planes that cut no brick: on the
+    maps' pad mesh with the gap under the poles refined, the factor's fill stays within
+    ``fill_ratio`` of the structured mesh's per unknown (planes through bricks, which do not
+    separate, gave 4x)."""
+    fill_ratio = 1.5
+    p = PadGeometry()
+    geo = pad_geometry(p, GAP_M)
+    half, wp, slot = p.pad_length_m / 2, p.pole_width_m, p.slot_width_m
+    poles = RefineRegion((-half - 0.005, 0.0, slot / 2 - 0.005),
+                         (half + 0.005, GAP_M, slot / 2 + wp + 0.005), 1)
+    fills = []
+    for controls in (p.mesh_controls(), replace(p.mesh_controls(), refine=(poles,))):
+        prob = MagnetostaticProblem(geo, controls)
+        K = prob.tangent_matrix(prob.residual_function(prob.rhs({}))(np.zeros(prob.dofs))[2])
+        fills.append(factorize(K, "superlu").fill / prob.dofs)
+    assert fills[1] < fill_ratio * fills[0]

@@ -28,14 +28,30 @@ def _doubled_coords(shape) -> np.ndarray:
     return np.concatenate(parts)
 
 
+def _aligned_plane(lo: int, hi: int, middle: int) -> int:
+    """The multiple of the largest power of two (at least 2) within the middle half of
+    [lo, hi], else ``middle``."""
+    quarter = (hi - lo) / 4.0
+    step = 2 ** max(1, int(np.log2(max(hi - lo, 2))))
+    while step >= 2:
+        plane = int(round(middle / step)) * step
+        if lo + quarter <= plane <= hi - quarter:
+            return plane
+        step //= 2
+    return middle
+
+
 def nested_dissection(shape, edges: np.ndarray) -> np.ndarray:
     """Permutation of ``edges`` (global edge ids, e.g. the free ones): positions in order."""
     return nested_dissection_points(_doubled_coords(shape)[edges])
 
 
-def nested_dissection_points(coords: np.ndarray) -> np.ndarray:
+def nested_dissection_points(coords: np.ndarray, aligned: bool = False) -> np.ndarray:
     """Permutation of edges given by their midpoints in doubled node-index coordinates
-    (m, 3) integers (node planes even): positions in order."""
+    (m, 3) integers (node planes even): positions in order. ``aligned``: split at the
+    multiple of the largest power of two in the middle half of the box instead of at its
+    middle (a locally refined mesh in its finest index space: such planes cut no brick, so
+    they separate)."""
     out: list[np.ndarray] = []
     stack = [(np.arange(len(coords)), coords.min(axis=0), coords.max(axis=0), False)]
     while stack:
@@ -49,6 +65,8 @@ def nested_dissection_points(coords: np.ndarray) -> np.ndarray:
         a = int(np.argmax(hi - lo))
         mid = (lo[a] + hi[a]) // 2
         mid += mid % 2  # a node plane has an even doubled coordinate
+        if aligned:
+            mid = _aligned_plane(int(lo[a]), int(hi[a]), int(mid))
         if mid <= lo[a] or mid >= hi[a]:
             out.append(idx)
             continue

@@ -318,7 +318,7 @@ class RefinedMesh:
             mid = 2 * self.edge_start[true_free]
             mid[np.arange(len(true_free)), self.edge_axis[true_free]] += \
                 self.edge_length[true_free]
-            true_free = true_free[nested_dissection_points(mid)]
+            true_free = true_free[nested_dissection_points(mid, aligned=self.depth > 0)]
         column = np.full(self.n_edges, -1, dtype=np.int64)
         column[self.true_edges] = np.arange(self.true_edges.size)
         Q = sp.csr_matrix(self.constraint[np.nonzero(free)[0]][:, column[true_free]])

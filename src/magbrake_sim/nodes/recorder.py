@@ -61,6 +61,8 @@ class RecorderNode(Participant):
         self.cfg = cfg
         self.n = cfg.pads.count
         self.circuit = SupplyCircuit(cfg)  # for the fold-back voltage shown in the CSV
+        # Its compiled kernel loaded now, not in the first tick's callback.
+        self.circuit.effective_supply_voltage(0.0, 0.0)
         self.thermal = bool(np.any(self.circuit.params.thermal_enabled))
         self.commands_from_sequence = commands_from_sequence
         self.method = method

@@ -43,6 +43,7 @@ REALTIME_RIG = ("realtime_rig", "magbrake_sim.nodes.realtime_rig", "RealtimeRigN
 LAYOUTS = ("single", "graph")
 STOP_TIMEOUT_S = 10.0  # a child that has not exited this long after SIGINT is killed
 RECORDER_TIMEOUT_S = 30.0  # at the end, wait this long for the recorder's last ticks
+CHILD_POLL_S = 0.2  # how often the launcher checks its node processes (not after every callback)
 _PR_SET_PDEATHSIG = 1
 
 __all__ = ["main", "build_parser", "run", "default_params_file", "process_group", "NODES"]
@@ -277,11 +278,17 @@ def run(args: argparse.Namespace) -> int:
                 for node in nodes:
                     executor.add_node(node)
                 freeze_heap()
+                next_poll = time.monotonic()
                 while not watcher.finished and not watcher.fault and rclpy.ok() and \
                         not SHUTDOWN.requested:
-                    executor.spin_once(timeout_sec=0.2)
+                    executor.spin_once(timeout_sec=CHILD_POLL_S)
                     if SHUTDOWN.requested:
                         break  # Ctrl-C reached the children too: their exits are expected
+                    # The recorder's callbacks come several per tick: a wait on the children
+                    # after each would cost the graph a share of a core.
+                    if time.monotonic() < next_poll:
+                        continue
+                    next_poll = time.monotonic() + CHILD_POLL_S
                     dead = [(name, c.returncode) for name, c in children.items()
                             if c.poll() is not None]
                     if dead:

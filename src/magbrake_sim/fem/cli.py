@@ -192,8 +192,10 @@ def _solve(args: argparse.Namespace) -> int:
             return 0
         fits = "fits" if report["memory_estimate_bytes"] <= report["memory_allowed_bytes"] \
             else "does NOT fit (raise memory_fraction or coarsen the mesh)"
-        print(f"{geo.name}: {report['cells']} cells "
-              f"({'x'.join(map(str, report['shape']))}), {dofs} DOFs, memory estimate "
+        grid = "x".join(map(str, report["shape"]))
+        if isinstance(mesh, RefinedMesh):
+            grid = f"{grid}, refined locally to level {mesh.depth}"
+        print(f"{geo.name}: {report['cells']} cells ({grid}), {dofs} DOFs, memory estimate "
               f"{report['memory_estimate_bytes'] / 2**30:.2f} GiB of "
               f"{report['memory_allowed_bytes'] / 2**30:.2f} GiB allowed (memory_fraction "
               f"{controls.memory_fraction:g}, {backend} solver): {fits}")

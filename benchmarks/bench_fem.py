@@ -12,6 +12,10 @@
    process (its peak RSS and CPU time), at the maps' mesh and about 4x, 30x, 45x its DOFs.
 10. ``--ngsolve /tmp/ngs/bin/python``: NGSolve (its own venv, benchmarks/ngsolve_pad.py) on
    the same pad.
+12. ``--ngsolve-hex /tmp/ngs/bin/python``: NGSolve on the project's own hex mesh
+   (fem_export_hex.py; ``--hex-runs``), one solve per process, the same discrete problem.
+11. ``--local mc1,mc4,poles2,...``: the air gap refined locally (fem/refine.py) against the
+   structured mesh's ways of refining it, one solve per process (``local_mesh`` names them).
 Benchmarks only: nothing here is asserted by the tests.
 """
 from __future__ import annotations
@@ -349,6 +353,117 @@ def section_scaling(sizes: list[str], backends: list[str]) -> None:
     print()
 
 
+LOCAL_MARGIN_M = 0.005  # section 11: the refined box's margin around the pole faces
+LOCAL_CURRENT_A = 5.0  # section 11: section 7's case
+
+
+def local_mesh(spec: str, gap_m: float) -> tuple[Any, Any, int]:
+    """Section 11's meshes of the default pad at air gap ``gap_m``, all from the maps' mesh
+    (``PadGeometry()`` controls; the gap has 2 cells, one each side of the pad enclosure's
+    face): ``mcK`` structured with min_cells_per_interval K (every interval K times finer,
+    the gap 2K cells); ``planesK`` structured with the gap alone cut into 2K cells by extra y
+    planes across the whole model; ``minK`` structured with min_size_m K/10 mm (finer cells
+    at every iron and winding face); ``subK`` every cell split into K³ (uniform refinement);
+    ``polesL`` the gap under the pole faces (plus LOCAL_MARGIN_M around them) refined
+    locally L levels (2^(L+1) cells across); ``boxL`` the same box grown by LOCAL_MARGIN_M
+    into the iron and air above and below the gap; ``layerL`` the whole gap layer refined L
+    levels. Returns (geometry, mesh controls, subdivide)."""
+    from dataclasses import replace
+
+    from magbrake_sim.fem.mesh import RefineRegion
+
+    p = PadGeometry()
+    geo = pad_geometry(p, gap_m)
+    controls = p.mesh_controls()
+    kind, k = spec.rstrip("0123456789"), int(spec[len(spec.rstrip("0123456789")):])
+    g = max(gap_m, p.contact_gap_m)
+    L, wp, slot, m = p.pad_length_m, p.pole_width_m, p.slot_width_m, LOCAL_MARGIN_M
+    if kind == "mc":
+        return geo, replace(controls, min_cells_per_interval=k), 1
+    if kind == "planes":
+        cuts = [g * j / (2 * k) for j in range(1, 2 * k) if j != k]
+        return replace(geo, planes=[[0.0], cuts, [0.0]]), controls, 1
+    if kind == "min":
+        return geo, replace(controls, min_size_m=k * 1e-4), 1
+    if kind == "sub":
+        return geo, controls, k
+    if kind in ("poles", "box"):
+        grow = m if kind == "box" else 0.0
+        box = RefineRegion((-L / 2 - m, -grow, slot / 2 - m),
+                           (L / 2 + m, g + grow, slot / 2 + wp + m), k)
+        return geo, replace(controls, refine=(box,)), 1
+    if kind == "layer":
+        return geo, replace(controls, refine=(RefineRegion((-1.0, 0.0, -1.0), (1.0, g, 1.0),
+                                                           k),)), 1
+    raise SystemExit(f"--local: unknown mesh {spec!r} (mcK, planesK, minK, subK, polesL, "
+                     f"boxL, layerL)")
+
+
+def one_local_solve(spec: str, gap_m: float, backend: str) -> dict:
+    """One nonlinear solve from zero on a section-11 mesh in this process."""
+    from magbrake_sim.fem.mesh import estimate_memory_bytes
+    from magbrake_sim.fem.post import volume_force
+    geo, controls, subdivide = local_mesh(spec, gap_m)
+    t0 = time.perf_counter()
+    mesh = build_mesh(geo, controls, subdivide=subdivide, backend=backend)
+    prob = MagnetostaticProblem(geo, controls, mesh=mesh, backend=backend)
+    t_setup = time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), time.process_time()
+    sol = prob.solve({"winding": LOCAL_CURRENT_A})
+    t_solve, c_solve = time.perf_counter() - t0, time.process_time() - c0
+    return {"mesh": spec, "gap_m": gap_m, "backend": getattr(prob.backend, "name", backend),
+            "cells": prob.mesh.n_cells, "unknowns": prob.dofs, "setup_s": t_setup,
+            "solve_s": t_solve, "solve_cpu_s": c_solve, "newton": sol.newton.iterations,
+            "mst_N": float(maxwell_force(sol, "pad").force_N[1]),
+            "volume_N": float(volume_force(sol, "pad").force_N[1]),
+            "psi_Wb": sol.flux_linkage_Wb("winding"), "peak_rss_B": peak_rss_bytes(),
+            "estimate_B": estimate_memory_bytes(prob.mesh.n_cells, prob.backend),
+            "cg_last": (getattr(sol.newton.last_factor, "iterations", None) or [None])[-1],
+            "load": os.getloadavg()[0]}
+
+
+def section_local(specs: list[str], gaps: list[float], backend: str) -> None:
+    """Each solve in its own process (``--one-local``); deviations from the last mesh's."""
+    import json
+    import subprocess
+    import sys
+    print(f"## 11. Local refinement of the air gap ({LOCAL_CURRENT_A:g} A, one solve per "
+          f"process, {backend})")
+    for gap in gaps:
+        rows = []
+        for spec_backend in specs:
+            # MESH@BACKEND: this mesh with another backend than the section's
+            spec, _, own = spec_backend.partition("@")
+            out = subprocess.run([sys.executable, __file__, "--one-local", spec, str(gap),
+                                  own or backend], capture_output=True, text=True)
+            if out.returncode != 0:
+                print(f"# {spec} at {gap} m failed: "
+                      f"{(out.stderr.strip().splitlines() or ['?'])[-1]}", flush=True)
+                continue
+            rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
+            r = rows[-1]
+            print(f"# {spec} {gap} m: {r['unknowns']} unknowns, {r['solve_s']:.1f} s", flush=True)
+        if not rows:
+            continue
+        ref = rows[-1]
+        print(f"\nair gap {gap * 1e3:g} mm (deviations from {ref['mesh']})\n")
+        print("| mesh | backend | cells | unknowns | Newton | CG its (last) | setup [s] | "
+              "solve wall [s] | solve CPU [s] | peak RSS [GiB] | estimate [GiB] | mst F_y [N] | "
+              "volume F_y [N] | ψ [Wb] | mst − ref | volume − ref | ψ − ref | load |")
+        print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+              "---:|---:|")
+        for r in rows:
+            dev = [f"{(r[k] - ref[k]) / abs(ref[k]) * 100:+.2f} %"
+                   for k in ("mst_N", "volume_N", "psi_Wb")]
+            print(f"| {r['mesh']} | {r['backend']} | {r['cells']} | {r['unknowns']} | "
+                  f"{r['newton']} | {r['cg_last'] if r['cg_last'] is not None else '–'} | "
+                  f"{r['setup_s']:.2f} | {r['solve_s']:.2f} | {r['solve_cpu_s']:.2f} | "
+                  f"{r['peak_rss_B'] / 2**30:.2f} | {r['estimate_B'] / 2**30:.2f} | "
+                  f"{r['mst_N']:.3f} | {r['volume_N']:.3f} | {r['psi_Wb']:.5f} | "
+                  f"{' | '.join(dev)} | {r['load']:.1f} |", flush=True)
+        print()
+
+
 def export_pad(p: PadGeometry, path: str) -> None:
     """The pad at GAP_M and CURRENT_A as benchmarks/ngsolve_pad.py reads it (JSON): the
     modelled part's domain, boxes, the winding's rectangles and turn density, the pad's
@@ -425,6 +540,58 @@ def section_ngsolve(python: str, runs: list[tuple[str, ...]]) -> None:
     print()
 
 
+# section 12: NGSolve on the project's own hex mesh (fem_export_hex.py, ngsolve_pad.py --hex),
+# runs SIZE:PROJECT_BACKEND:NGSOLVE_SOLVER
+HEX_RUNS = "maps:superlu:direct,4x:superlu:direct,4x:iterative:cg,30x:iterative:cg"
+ONE_THREAD = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+              "NUMBA_NUM_THREADS": "1"}
+
+
+def section_ngsolve_hex(python: str, runs: list[tuple[str, str, str]]) -> None:
+    """Each run: the project's solve in one process (``--one-hex``, which exports its mesh),
+    then NGSolve's on that mesh in another, one thread each; a row per code and the
+    differences of ψ and of the weighted-volume F_y (the same discrete problem)."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+    here = os.path.dirname(os.path.abspath(__file__))
+    env = {**os.environ, **ONE_THREAD}
+    print("## 12. NGSolve on the project's hex mesh (10 A, 1 mm; one thread per process)")
+    print("| mesh | code | solver | cells | unknowns | Newton | CG its | setup [s] | "
+          "solve wall [s] | solve CPU [s] | peak RSS [GiB] | F_y volume [N] | F_y mst [N] | "
+          "psi [Wb] | dpsi | dF_y | CPU ratio | load |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as tmp:
+        for size, backend, solver in runs:
+            npz = os.path.join(tmp, f"{size}.npz")
+            rows = []
+            for cmd in ([sys.executable, os.path.abspath(__file__), "--one-hex", size, backend,
+                         npz], [python, os.path.join(here, "ngsolve_pad.py"), "--hex", npz,
+                                solver]):
+                out = subprocess.run(cmd, capture_output=True, text=True, env=env)
+                if out.returncode != 0:
+                    tail = (out.stderr.strip().splitlines() or [f"exit {out.returncode}"])[-1]
+                    print(f"| {size} | {os.path.basename(cmd[1])} | failed: {tail} |",
+                          flush=True)
+                    break
+                rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
+            if len(rows) == 2:
+                os.remove(npz)
+            ref = rows[0] if rows else {}
+            for r in rows:
+                cg = r.get("cg_its") or r.get("cg_last") or "–"
+                d = [f"{(r[k] - ref[k]) / abs(ref[k]):+.1e}" for k in ("psi_Wb", "volume_N")]
+                print(f"| {size} | {r['code']} | {r.get('backend', r.get('solver'))} | "
+                      f"{r['cells']} | {r['unknowns']} | {r['newton']} | {cg} | "
+                      f"{r['setup_s']:.2f} | {r['solve_s']:.2f} | {r['solve_cpu_s']:.2f} | "
+                      f"{r['peak_rss_B'] / 2**30:.2f} | {r['volume_N']:.4f} | "
+                      f"{r.get('mst_N', float('nan')):.4f} | {r['psi_Wb']:.7f} | {d[0]} | "
+                      f"{d[1]} | {r['solve_cpu_s'] / ref['solve_cpu_s']:.2f} | "
+                      f"{r['load']:.1f} |", flush=True)
+    print()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="small sizes only")
@@ -456,7 +623,40 @@ def main() -> None:
                          "(a venv with ngsolve, e.g. /tmp/ngs/bin/python)")
     ap.add_argument("--ngsolve-runs", default="0.04:0.01:2,0.04:0.008:2,0.04:0.008:2:0.0015",
                     help="section 10: MAXH:FINE_H:ORDER[:GAP_H],... [m]")
+    ap.add_argument("--local", default=None, metavar="MESHES",
+                    help="section 11 only: these meshes (local_mesh), comma-separated, the "
+                         "reference last")
+    ap.add_argument("--local-gaps", default="0.001,0.003", help="section 11: air gaps [m]")
+    ap.add_argument("--local-backend", default="superlu", help="section 11: solver backend")
+    ap.add_argument("--one-local", nargs=3, metavar=("MESH", "GAP", "BACKEND"),
+                    help="section 11's single solve (JSON on stdout)")
+    ap.add_argument("--ngsolve-hex", default=None, metavar="PYTHON",
+                    help="section 12 only: NGSolve on the project's hex mesh, run by this "
+                         "interpreter")
+    ap.add_argument("--hex-runs", default=HEX_RUNS,
+                    help="section 12: SIZE:PROJECT_BACKEND:NGSOLVE_SOLVER,... (NGSolve's "
+                         "solver: direct or cg)")
+    ap.add_argument("--one-hex", nargs=3, metavar=("SIZE", "BACKEND", "NPZ"),
+                    help="section 12's project solve (JSON on stdout), its mesh to NPZ")
     args = ap.parse_args()
+    if args.one_hex:
+        import json
+
+        from fem_export_hex import project_hex_solve
+        size, backend, npz = args.one_hex
+        print(json.dumps(project_hex_solve(size, backend, GAP_M, CURRENT_A, npz)))
+        return
+    if args.ngsolve_hex:
+        return section_ngsolve_hex(args.ngsolve_hex, [tuple(r.split(":"))
+                                                      for r in args.hex_runs.split(",")])
+    if args.one_local:
+        import json
+        print(json.dumps(one_local_solve(args.one_local[0], float(args.one_local[1]),
+                                         args.one_local[2])))
+        return
+    if args.local:
+        return section_local(args.local.split(","),
+                             [float(g) for g in args.local_gaps.split(",")], args.local_backend)
     if args.ngsolve:
         return section_ngsolve(args.ngsolve, [tuple(r.split(":"))
                                               for r in args.ngsolve_runs.split(",")])

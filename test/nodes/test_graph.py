@@ -130,6 +130,20 @@ def test_real_time_mode_paces_at_the_rate_factor(graph, tmp_path):
     assert 0.0 < clock["latency_p50_s"] <= clock["latency_p99_s"], clock
 
 
+@pytest.mark.slow
+def test_the_graph_in_one_process_runs_late_at_1_khz_instead_of_stalling(graph, tmp_path):
+    """1 kHz is beyond the graph in one process here: under the events executor it must run
+    late to the end, not stall (a stalled run is faulted after participant_timeout_s, exit 2;
+    a pace timer reset at every tick stalled it after a few dozen ticks)."""
+    proc = graph.rig("rt1k", "--one-process", "--layout", "graph", "--mode", "realtime",
+                     "--executor", "events", "--rate-factor", "1.0", "--dt", "0.001",
+                     "--duration", "0.3", "--out", str(tmp_path / "rt1k"), "--no-plot")
+    graph.wait(proc, RUN_TIMEOUT_S)
+    clock = _summary(tmp_path / "rt1k")["clock"]
+    assert clock["mode"] == "realtime" and clock["ticks"] >= 300, clock
+    assert 0.0 < clock["achieved_rate_factor"] <= 1.0 + PACING_TOLERANCE, clock
+
+
 def _t(msg) -> float:
     return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
 

@@ -263,6 +263,18 @@ class ClockNode(RunControl, Node):
         self._anchor_wall, self._anchor_tick = time.monotonic(), next_tick
         self._run_wall_start, self._run_tick_start = self._anchor_wall, next_tick
         self._window.clear()
+        self._phase_pace()
+
+    def _phase_pace(self) -> None:
+        """Real time: the pace timer fires at the period from the schedule's anchor, i.e.
+        when each tick is due. It is re-phased only when the schedule is anchored (start,
+        resume, a new rate factor), never per tick: rclpy's events executor stops serving a
+        timer that callbacks reset at every tick (the graph in one process stalled after a
+        few dozen ticks)."""
+        if not self.realtime:
+            return
+        self._pace_timer.timer_period_ns = int(self.period_s * 1e9)
+        self._pace_timer.reset()
 
     def _on_done(self, msg: StepDone) -> None:
         now = time.monotonic()
@@ -335,19 +347,9 @@ class ClockNode(RunControl, Node):
             limit = min(limit, self._due_tick(now))
             if limit > self.tick:
                 self._open(limit)
-            self._arm_pace(now)
             return
         if limit > self.tick:
             self._open(limit)
-
-    def _arm_pace(self, now: float) -> None:
-        """Real time: the pace timer fires when the next tick is due (a timer at the period,
-        out of phase with the schedule, opened ticks half a period late on average); when
-        that tick waits for acknowledgements instead, they open it, and the timer checks
-        again a period later."""
-        wait = self._due_wall(self.tick + 1) - now
-        self._pace_timer.timer_period_ns = int((wait if wait > 0 else self.period_s) * 1e9)
-        self._pace_timer.reset()
 
     def _count_overruns(self, done: int) -> None:
         """Real time: every newly completed tick whose successor was already due overran; its
@@ -370,7 +372,7 @@ class ClockNode(RunControl, Node):
 
     def _sync_pace_timer(self) -> None:
         if self.realtime and self._pace_timer.is_canceled():
-            self._pace_timer.reset()
+            self._phase_pace()
         elif not self.realtime and not self._pace_timer.is_canceled():
             self._pace_timer.cancel()
 

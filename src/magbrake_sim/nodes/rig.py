@@ -245,12 +245,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         programs = {n: NODES[n] for n in NODES if n not in args.without}
     participants = list(DEFAULT_PARTICIPANTS)  # a node run elsewhere (--without) still takes part
-    if args.executor is None and layout == "graph" and args.one_process and \
-            args.mode == "realtime":
-        # The graph in one process under rclpy's events executor stops delivering the ticks to
-        # the participants after a few dozen real-time ticks (the clock then faults it); the
-        # default executor degrades instead. Not yet understood: see docs/nodes.md.
-        args.executor = "default"
     tmpdir = tempfile.mkdtemp(prefix="magbrake_rig-")
     ros = _ros_args(args, participants, tmpdir)
     children: dict[str, subprocess.Popen] = {}

@@ -213,8 +213,8 @@ def test_refine_from_the_geometry_file_and_the_command_line(tmp_path, capsys):
 def test_direct_factor_of_a_refined_mesh_stays_sparse():
     """The nested dissection of a refined mesh splits at planes that cut no brick: on the
     maps' pad mesh with the gap under the poles refined, the factor's fill stays within
-    ``fill_ratio`` of the structured mesh's per unknown (planes through bricks, which do not
-    separate, gave 4x)."""
+    ``fill_ratio`` of the structured mesh's per unknown (planes through bricks do not
+    separate and fill in far more)."""
     fill_ratio = 1.5
     p = PadGeometry()
     geo = pad_geometry(p, GAP_M)

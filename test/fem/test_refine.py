@@ -14,7 +14,7 @@ from magbrake_sim.errors import ConfigError
 from magbrake_sim.fem import MagnetostaticProblem, PadGeometry, pad_geometry
 from magbrake_sim.fem.element import CellBasis
 from magbrake_sim.fem.io import load_geometry_file
-from magbrake_sim.fem.mesh import RefineRegion, build_mesh
+from magbrake_sim.fem.mesh import HexMesh, RefineRegion, build_mesh
 from magbrake_sim.fem.post import body_forces, maxwell_force_and_derivative, virtual_work_force
 from magbrake_sim.fem.refine import RefinedMesh, refine_mesh
 from magbrake_sim.fem.solver import factorize
@@ -49,6 +49,18 @@ def _edge_integrals(mesh, field) -> np.ndarray:
     en = mesh.edge_nodes()
     start, end = mesh.nodes[en[:, 0]], mesh.nodes[en[:, 1]]
     return np.einsum("ei,ei->e", field(0.5 * (start + end)), end - start)
+
+
+def test_the_structured_mesh_stays_the_default(pad):
+    """No refine regions: build_mesh gives the structured HexMesh and the mesh's cache key is
+    the four size controls (the shipped maps' keys do not change)."""
+    geo, controls = pad
+    assert controls.refine == () and type(build_mesh(geo, controls)) is HexMesh
+    assert controls.key() == (controls.min_size_m, controls.max_size_m, controls.growth_rate,
+                              controls.min_cells_per_interval)
+    refined = replace(controls, refine=(GAP_REGION,))
+    assert isinstance(build_mesh(geo, refined), RefinedMesh)
+    assert refined.key() != controls.key()
 
 
 def test_nothing_refined_is_the_structured_mesh(pad):

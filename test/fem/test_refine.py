@@ -239,3 +239,12 @@ def test_direct_factor_of_a_refined_mesh_stays_sparse():
         K = prob.tangent_matrix(prob.residual_function(prob.rhs({}))(np.zeros(prob.dofs))[2])
         fills.append(factorize(K, "superlu").fill / prob.dofs)
     assert fills[1] < fill_ratio * fills[0]
+
+
+def test_a_refinement_too_large_is_refused_before_it_is_built(pad):
+    geo, controls = pad
+    huge = replace(controls, refine=(RefineRegion((-1, -1, -1), (1, 1, 1), 4),),
+                   memory_fraction=0.01)
+    with pytest.raises(ConfigError, match=r"6553600 cells \(10x20x8, refined locally\).*"
+                                          r"memory_fraction"):
+        build_mesh(geo, huge)

@@ -317,12 +317,13 @@ def build_mesh(geometry: Geometry, controls: MeshControls, check_memory: bool = 
 
         base = build_mesh(geometry, replace(controls, refine=()), check_memory=False,
                           subdivide=subdivide, backend=backend)
-        refined = refine_mesh(base, controls.refine)
-        if check_memory:
-            _check_memory(geometry, controls, refined.n_cells, backend,
-                          f"{refined.n_cells} cells (locally refined "
-                          f"{'x'.join(str(n) for n in base.shape)})")
-        return refined
+        grid = "x".join(str(n) for n in base.shape)
+
+        def check(cells: int) -> None:
+            if check_memory:
+                _check_memory(geometry, controls, cells, backend,
+                              f"{cells} cells ({grid}, refined locally)")
+        return refine_mesh(base, controls.refine, check)
     geometry.validate()
     symmetry = geometry.symmetry_kinds()
     lo = np.array(geometry.domain[0], float)

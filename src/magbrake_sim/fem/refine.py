@@ -23,7 +23,7 @@ down. ``constraint`` P maps the true edges to all edges (K_true = Pᵀ K P, f_tr
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -389,9 +389,12 @@ class RefinedMesh:
         return cache[base_cells]
 
 
-def refine_mesh(base: HexMesh, regions: Sequence[RefineRegion]) -> RefinedMesh:
+def refine_mesh(base: HexMesh, regions: Sequence[RefineRegion],
+                check_cells: Callable[[int], None] | None = None) -> RefinedMesh:
     """``base`` with the cells overlapping each region split ``levels`` times, then 2:1
-    balanced (see the module docstring). No region: the base mesh as a RefinedMesh."""
+    balanced (see the module docstring). No region: the base mesh as a RefinedMesh.
+    ``check_cells``: called with the number of leaves once it is known, before they are
+    built (e.g. to refuse a mesh that would not fit in memory)."""
     depth = max((r.levels for r in regions), default=0)
     n = 2 ** depth
     nx, ny, nz = base.shape
@@ -402,12 +405,15 @@ def refine_mesh(base: HexMesh, regions: Sequence[RefineRegion]) -> RefinedMesh:
              for a in range(3)]
         inside = m[0][:, None, None] & m[1][None, :, None] & m[2][None, None, :]
         target[inside] = np.maximum(target[inside], r.levels)
+    level = np.zeros(target.shape, dtype=np.int8)
     while depth:  # 2:1 balance between bricks that touch
         level = _leaf_levels(target, depth)
         need = maximum_filter(level, size=3, mode="nearest") - 1
         if np.all(level >= need):
             break
         target = np.maximum(target, need).astype(np.int8)
+    if check_cells is not None:  # a leaf of level l covers 8^(depth - l) fine cells
+        check_cells(int(round(float(np.sum(np.power(8.0, level - depth))))))
     i, j, k = base.cell_ijk()
     current = np.stack([i, j, k], axis=1).astype(np.int64) * n
     current_base = np.arange(base.n_cells)

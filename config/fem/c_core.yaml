@@ -23,7 +23,10 @@
 #              solve may plan to use, default 0.5: a mesh whose estimate exceeds it is refused;
 #              `magbrake fem solve FILE --mesh-only` prints cells, DOFs and the estimate).
 #              Every key can be overridden on the command line: --min-size-m, --max-size-m,
-#              --growth-rate, --min-cells-per-interval, --memory-fraction
+#              --growth-rate, --min-cells-per-interval, --memory-fraction.
+#              refine: [{lo: [x0, y0, z0], hi: [x1, y1, z1], levels: 1}]: the cells overlapping
+#              each box [m] split into 8, levels times (1-4), hanging nodes constrained
+#              (`fem solve --refine=X0,Y0,Z0,X1,Y1,Z1[:LEVELS]` on the command line)
 name: c_core
 materials:
   iron: {kind: nonlinear, bh_csv: bh_m19_silicon_steel.csv}

@@ -55,14 +55,6 @@ def _rotation_into(a, b, g, r, p):
 
 
 @numba.njit(cache=True, inline="always")
-def _rotation(a, b, g):
-    """R = Rz(γ) Ry(β) Rx(α)."""
-    r = np.empty((1, 3, 3))
-    _rotation_into(a, b, g, r, 0)
-    return r[0]
-
-
-@numba.njit(cache=True, inline="always")
 def _face_arm(rot, com_offset, p):
     """Vector from the CoM to pad p's face centre, in the rail frame: −R c."""
     c0, c1, c2 = com_offset[p, 0], com_offset[p, 1], com_offset[p, 2]

@@ -29,12 +29,12 @@ from .layout import (
     WATCH_STEADY,
     WATCH_STEADY_FROM,
     WATCH_STEADY_TOLERANCE,
-    Model,
     model_tuple,
-    workspace,
+    packed,
+    work_arrays,
 )
-from .rhs import EM_FLUX_MAP, EM_LUMPED, EM_MAGNETIC_CIRCUIT, EM_TABLE, rhs
-from .segment import segment
+from .rhs import EM_FLUX_MAP, EM_LUMPED, EM_MAGNETIC_CIRCUIT, EM_TABLE
+from .segment import observe, segment
 
 __all__ = ["check_supported", "compiled_em", "run_compiled"]
 
@@ -90,15 +90,15 @@ def _watch(seq, t_s: float, in_contact: np.ndarray):
     return watch, threshold, np.ascontiguousarray(in_contact, dtype=np.bool_)
 
 
-def _observation(rig, model: Model, ws, dy, power, t_s: float, y: np.ndarray) -> Observation:
+def _observation(rig, packed_model: tuple, work: tuple, dy: np.ndarray, power: np.ndarray,
+                 t_s: float, y: np.ndarray) -> Observation:
     """What the sequence sees at (t, y), as simulate's _observe (the current's rate from the
     RHS), from one compiled RHS: its kinematics and contact loads are the kernels Rig.observe
     runs, so the numbers are the same, without the Python passes over the state."""
-    rhs(t_s, y, np.nan, model, ws, dy, power)
+    gap, gap_rate, contact = observe(t_s, y, packed_model, work, dy, power)
     j = rig.slices["j"]
     supply_vector = rig.circuit.supply_vector
-    return Observation(t_s, ws.pose[:, 1].copy(), ws.pose_rate[:, 1].copy(),
-                       np.any(ws.normal > 0.0, axis=1), float(supply_vector @ y[j]),
+    return Observation(t_s, gap, gap_rate, contact, float(supply_vector @ y[j]),
                        float(supply_vector @ dy[j]))
 
 
@@ -112,7 +112,8 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
     seq = rig.sequence
     model = model_tuple(rig, rig.compiled_em())
     atol = absolute_tolerances(rig)
-    static_keys = static_group_keys(model)
+    grouping = sim.group_identical_pads and rig.pads > 1
+    static_keys = static_group_keys(model) if grouping else None
     full = rig.pack(state)
     y = np.ascontiguousarray(full[:rig.ode_size])
     energy = full[rig.ode_size:].copy()
@@ -131,15 +132,15 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
 
     # The sequence's observations (the current's rate) from the compiled RHS: the same
     # numbers as Rig.derivatives to rounding, without its Python passes.
-    observe = (workspace(rig.pads, rig.mechanics.contact_points.shape[1]),
-               np.empty(y.shape[0]), np.empty(3))
+    observation = (work_arrays(rig.pads, rig.mechanics.contact_points.shape[1]),
+                   np.empty(y.shape[0]), np.empty(3))
 
     segments = 0
     group_counts = []  # distinct pads integrated, per segment
     while t < t_end - 1e-12 and not (stop_when_done and seq.finished):
         # Transitions due now (scheduled times, conditions already met at a restart).
         seq.last_contact_s[:] = last_contact
-        obs = _observation(rig, model, *observe, t, y)
+        obs = _observation(rig, packed(model), *observation, t, y)
         for _ in range(_CHAINED_TRANSITIONS):  # e.g. dwell of 0 s: dwell, then done at once
             if not seq.probe(obs):
                 break
@@ -155,8 +156,7 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
             t_bound = t_end
         model = model._replace(sequence=seq.actuator_columns())
         watch, threshold, contact_ref = _watch(seq, t, obs.in_contact)
-        groups = PadGroups(model, y, atol, sim.rtol, last_contact, sim.group_identical_pads,
-                           static_keys)
+        groups = PadGroups(model, y, atol, sim.rtol, last_contact, grouping, static_keys)
         group_counts.append(groups.count)
         y_segment = groups.reduce_state(y)
         last_segment = groups.reduce_pads(last_contact)
@@ -166,7 +166,7 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
         stats[:] = 0
         try:
             status, t, h, recorder.next_t = segment(
-                t, y_segment, t_bound, h, energy, groups.model(model),
+                t, y_segment, t_bound, h, energy, packed(groups.model(model)),
                 groups.reduce_state(atol), sim.rtol, max_step, watch,
                 groups.reduce_pads(threshold), groups.reduce_pads(contact_ref), last_segment,
                 recorder.next_t, recorder.interval_s, rows, thermal, peaks, stats, EXACT_ROWS)

@@ -1,6 +1,8 @@
 """The compiled integrator's packed data, by name: the model every kernel reads
 (:class:`Model`, built by :func:`model_tuple`), the right-hand side's work arrays
-(:class:`Workspace`), the state vector's layout and the small arrays' indices.
+(:class:`Workspace`), the state vector's layout and the small arrays' indices. Both named
+tuples cross from Python into compiled code as plain tuples (:func:`packed`,
+:func:`work_arrays`) and are named again inside.
 
 The state vector y is Rig's packed layout for pads in parallel (m = n branches): blocks of n
 currents, n temperatures, then 3 n positions, 3 n angles, 3 n velocities, 3 n angular
@@ -77,20 +79,13 @@ PAD_COLUMNS = 5
 VALUES = 4
 
 
-class Scalars(NamedTuple):
-    common_resistance_ohm: float
-    current_limit_A: float
-    contact_stiffness_N_per_m: float
-    contact_damping_N_s_per_m: float
-    servo_bandwidth_rad_s: float
-    lift_stiffness_N_per_m: float
-    lift_damping_N_s_per_m: float
-    profile_kind: int  # circuit.PROFILE_*
-
-
 class Model(NamedTuple):
     """Everything the compiled right-hand side reads. Per-pad arrays have the pads (or the
-    groups' representatives, with ``multiplicity``) on their first axis: PER_PAD_FIELDS."""
+    groups' representatives, with ``multiplicity``) on their first axis: PER_PAD_FIELDS.
+
+    It crosses from Python into compiled code as a plain tuple (:func:`packed`; numba's
+    dispatcher types a named tuple field by field in Python, a plain one in C) and is named
+    again inside (:func:`unpacked`, free)."""
 
     em_code: int  # which EM kernel (driver.compiled_em)
     em_params: np.ndarray  # (n, ...) the model's per-pad parameters
@@ -102,13 +97,31 @@ class Model(NamedTuple):
     generalized_mass: np.ndarray  # (n, 6) [kg, kg m²]
     circuit: np.ndarray  # (n, 6) CIRCUIT_* columns
     sequence: np.ndarray  # (n, 7) the actuator's columns (TestSequence.actuator_columns)
-    scalars: Scalars
     friction_speed: np.ndarray  # friction table: slip speed [m/s]
     friction_coefficient: np.ndarray  # and coefficient
     profile_t: np.ndarray  # supply profile: times [s]
     profile_v: np.ndarray  # and voltages [V]
     thermal: np.ndarray  # (n,) bool: the pad's winding heats
     multiplicity: np.ndarray  # (n,) pads each entry stands for (groups.PadGroups)
+    common_resistance_ohm: float
+    current_limit_A: float
+    contact_stiffness_N_per_m: float
+    contact_damping_N_s_per_m: float
+    servo_bandwidth_rad_s: float
+    lift_stiffness_N_per_m: float
+    lift_damping_N_s_per_m: float
+    profile_kind: int  # circuit.PROFILE_*
+
+
+def packed(model: Model) -> tuple:
+    """The model as the plain tuple the compiled entry points take."""
+    return tuple(model)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def unpacked(model):
+    """:func:`packed`'s tuple named again, inside compiled code."""
+    return Model(*model)
 
 
 # Per-pad fields, and those that do not change during a run (all but the sequence's).
@@ -126,20 +139,18 @@ def model_tuple(rig, em: tuple[int, np.ndarray, np.ndarray]) -> Model:
         p.heat_capacity_J_per_K, p.thermal_resistance_K_per_W, p.ambient_C]))
     kind, times, values = circuit.profile.table
     s = seq.s
-    scalars = Scalars(float(p.common_resistance_ohm), float(circuit.limit_A),
-                      float(mech.stiffness), float(mech.damping), float(s.servo_bandwidth_rad_s),
-                      float(s.lift_stiffness_N_per_m), float(s.lift_damping_N_s_per_m),
-                      int(kind))
     code, params, tables = em
     return Model(code, params, tables, np.ascontiguousarray(mech.com_offset, float),
                  np.ascontiguousarray(mech.contact_points, float),
                  np.ascontiguousarray(mech.mass, float),
                  np.ascontiguousarray(mech.gravity, float),
                  np.ascontiguousarray(mech.generalized_mass, float), circ,
-                 seq.actuator_columns(), scalars,
-                 np.ascontiguousarray(mech.friction_speed, float),
+                 seq.actuator_columns(), np.ascontiguousarray(mech.friction_speed, float),
                  np.ascontiguousarray(mech.friction_coefficient, float), times, values,
-                 np.ascontiguousarray(p.thermal_enabled, dtype=np.bool_), np.ones(rig.pads))
+                 np.ascontiguousarray(p.thermal_enabled, dtype=np.bool_), np.ones(rig.pads),
+                 float(p.common_resistance_ohm), float(circuit.limit_A), float(mech.stiffness),
+                 float(mech.damping), float(s.servo_bandwidth_rad_s),
+                 float(s.lift_stiffness_N_per_m), float(s.lift_damping_N_s_per_m), int(kind))
 
 
 class Workspace(NamedTuple):
@@ -170,12 +181,17 @@ class Workspace(NamedTuple):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def work_arrays(n, k):
+    """A Workspace's arrays as a plain tuple (what Python holds and passes back: see Model)."""
+    return (np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
+            np.empty((n, 6)), np.empty((n, 6)), np.empty((n, k, 3)), np.empty((n, k, 3)),
+            np.zeros((n, OUT_COLUMNS)), np.zeros((n, GUESS_COLUMNS)), np.empty(n),
+            np.empty((n, 6)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, k)),
+            np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty((n, 3)),
+            np.empty((n, 3)), np.empty((n, 3, 3)))
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def workspace(n, k):
     """A Workspace for n pads with k contact points each."""
-    return Workspace(np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
-                     np.empty((n, 6)), np.empty((n, 6)), np.empty((n, k, 3)),
-                     np.empty((n, k, 3)), np.zeros((n, OUT_COLUMNS)),
-                     np.zeros((n, GUESS_COLUMNS)), np.empty(n), np.empty((n, 6)),
-                     np.empty((n, 3)), np.empty((n, 3)), np.empty((n, k)), np.empty(n),
-                     np.empty(n), np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 3)),
-                     np.empty((n, 3, 3)))
+    return Workspace(*work_arrays(n, k))

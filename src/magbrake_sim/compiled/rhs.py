@@ -4,8 +4,9 @@ Reference counting: numba increments and decrements the count of every array a f
 (its arguments, the members of the Model and Workspace tuples, every view), with an atomic
 operation each, unless its pruning pass can pair them up. So the functions called per step or
 per RHS allocate nothing and are compiled without the runtime (``_nrt=False``: no counting at
-all; an allocation in them fails to compile); only segment.segment, which allocates the work
-arrays once, keeps it. The arrays are owned by its caller for the whole call.
+all; an allocation in them fails to compile), the step loop (segment.advance) among them; only
+the functions that allocate (segment.segment, its work arrays once per call, and
+segment.observe) keep it. The arrays are owned by their caller for the whole call.
 ``error_model="numpy"``: a division by zero gives inf/NaN, which the error norm rejects (a NaN
 step ends in a SolverError), instead of raising (the raise paths also defeat the pruning).
 """
@@ -68,9 +69,8 @@ def em(code, current, pose, params, tables, guess, out):
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def actuator(t, gap, gap_rate, model, out):
     """The sequence's actuator law for the segment's modes (the one kernel both use)."""
-    sc = model.scalars
-    actuator_law(t, gap, gap_rate, model.sequence, sc.servo_bandwidth_rad_s,
-                 sc.lift_stiffness_N_per_m, sc.lift_damping_N_s_per_m, out)
+    actuator_law(t, gap, gap_rate, model.sequence, model.servo_bandwidth_rad_s,
+                 model.lift_stiffness_N_per_m, model.lift_damping_N_s_per_m, out)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
@@ -90,8 +90,8 @@ def geometry(y, model, ws):
     kinematics(ws.position, ws.angles, ws.velocity, ws.omega, model.com_offset,
                model.contact_points, ws.pose, ws.pose_rate, ws.arms, ws.point_velocity,
                ws.rotation)
-    contact_loads(ws.position, ws.arms, ws.point_velocity, model.scalars.contact_stiffness_N_per_m,
-                  model.scalars.contact_damping_N_s_per_m, model.friction_speed,
+    contact_loads(ws.position, ws.arms, ws.point_velocity, model.contact_stiffness_N_per_m,
+                  model.contact_damping_N_s_per_m, model.friction_speed,
                   model.friction_coefficient, ws.contact_force, ws.contact_moment, ws.normal)
     return supply
 
@@ -111,7 +111,7 @@ def rhs(t, y, frozen_supply, model, ws, dy, power):
     """dy/dt (ODE part) and power (POWER_*: supply power, loss, field's mechanical power) at
     (t, y). With a finite ``frozen_supply`` the common-resistance drop uses it instead of Σ j
     (block Jacobian). Leaves pose, rate, EM output, actuator and contact loads in ``ws``."""
-    multiplicity, circ, sc = model.multiplicity, model.circuit, model.scalars
+    multiplicity, circ = model.multiplicity, model.circuit
     emout, rate = ws.em_out, ws.pose_rate
     n = ws.pose.shape[0]
     supply = loads(t, y, model, ws)
@@ -127,9 +127,9 @@ def rhs(t, y, frozen_supply, model, ws, dy, power):
         for a in range(3):
             ws.em_force[k, a] = emout[k, EM_FORCE + a]
             ws.em_moment[k, a] = emout[k, EM_MOMENT + a]
-    set_v = profile_value(sc.profile_kind, model.profile_t, model.profile_v, t)
+    set_v = profile_value(model.profile_kind, model.profile_t, model.profile_v, t)
     supply_power, loss = parallel_rates(
-        set_v, supply, sc.common_resistance_ohm, sc.current_limit_A, ws.current,
+        set_v, supply, model.common_resistance_ohm, model.current_limit_A, ws.current,
         y[n:LS_POSITION * n], emout[:, EM_INDUCTANCE], ws.emf, circ[:, CIRCUIT_R20],
         circ[:, CIRCUIT_ALPHA], model.thermal, circ[:, CIRCUIT_HEAT_CAPACITY],
         circ[:, CIRCUIT_THERMAL_RESISTANCE], circ[:, CIRCUIT_AMBIENT], multiplicity,
@@ -174,12 +174,11 @@ def time_derivative(t, model, inductance, rate, dfdt):
     on t explicitly, so ∂(dj_k/dt)/∂t = (dV/dt) / L_k (the fold-back droop has ∂V/∂V_set = 1)
     and ∂(dv_y,k/dt)/∂t = (∂F_act,k/∂t) / m_k, nothing else. ``inductance`` (n,): L_k at
     (t, y); ``rate`` (n,): scratch for the actuator's rate."""
-    sc = model.scalars
     n = inductance.shape[0]
     dfdt[:] = 0.0
-    voltage_rate = profile_rate(sc.profile_kind, model.profile_t, model.profile_v, t)
-    actuator_law_rate(t, model.sequence, sc.servo_bandwidth_rad_s, sc.lift_stiffness_N_per_m,
-                      sc.lift_damping_N_s_per_m, rate)
+    voltage_rate = profile_rate(model.profile_kind, model.profile_t, model.profile_v, t)
+    actuator_law_rate(t, model.sequence, model.servo_bandwidth_rad_s, model.lift_stiffness_N_per_m,
+                      model.lift_damping_N_s_per_m, rate)
     for k in range(n):
         dfdt[k] = voltage_rate / inductance[k]
         dfdt[LS_VELOCITY * n + 3 * k + 1] = rate[k] / model.generalized_mass[k, 1]
@@ -193,7 +192,7 @@ def jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power,
     the rank-1 ``coupling`` −∂ḋj_k/∂I_s·… = (R_c + fold-back slope)/L_k), and ∂f/∂t;
     ``inductance`` gets L_k at (t, y)."""
     n = jac.shape[0]
-    sc, multiplicity = model.scalars, model.multiplicity
+    multiplicity = model.multiplicity
     supply = 0.0
     for k in range(n):
         supply += multiplicity[k] * y[k]
@@ -221,7 +220,7 @@ def jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power,
             step = scratch[i] - y[i]  # the representable step
             for r in range(NL):
                 jac[k, r, ls] = (fs[global_index(n, k, r)] - f0[global_index(n, k, r)]) / step
-    slope = sc.common_resistance_ohm + foldback(0.0, supply, sc.current_limit_A)[1]
+    slope = model.common_resistance_ohm + foldback(0.0, supply, model.current_limit_A)[1]
     # Base evaluation again: leaves ws (inductance, warm start) at (t, y).
     rhs(t, y, np.nan, model, ws, f0, power)
     stats[ST_RHS] += 1

@@ -33,11 +33,10 @@ def sample(t, y, model, ws, row, thermal):
     """One output row at (t, y); returns (supply current, pad 1's load cell)."""
     supply = loads(t, y, model, ws)
     pose, emout, act, cforce = ws.pose, ws.em_out, ws.actuator, ws.contact_force
-    sc = model.scalars
     n = pose.shape[0]
     row[ROW_T] = t
-    row[ROW_VOLTAGE] = foldback(profile_value(sc.profile_kind, model.profile_t, model.profile_v,
-                                              t), supply, sc.current_limit_A)[0]
+    row[ROW_VOLTAGE] = foldback(profile_value(model.profile_kind, model.profile_t, model.profile_v,
+                                              t), supply, model.current_limit_A)[0]
     row[ROW_SUPPLY] = supply
     row[ROW_LOAD_CELL] = act[0]
     row[ROW_GAP] = pose[0, 1]
@@ -98,7 +97,6 @@ def sample_interpolated(t, s, y0, k1, k2, h, nodes, va, vb, vc, model, row, ther
     """One output row at t = t0 + s h without an EM or contact evaluation: currents and
     temperatures from the step's dense output (as sample), the row_values columns by the
     quadratic through their exact values va, vb, vc at the times ``nodes``."""
-    sc = model.scalars
     n = va.shape[1]
     a, b = dense_weights(s)
     ta, tb, tc = nodes[0], nodes[1], nodes[2]
@@ -118,8 +116,8 @@ def sample_interpolated(t, s, y0, k1, k2, h, nodes, va, vb, vc, model, row, ther
             i = n + k
             row[ROW_PADS + PAD_COLUMNS * n + k] = y0[i] + h * (a * k1[i] + b * k2[i])
     row[ROW_T] = t
-    row[ROW_VOLTAGE] = foldback(profile_value(sc.profile_kind, model.profile_t, model.profile_v,
-                                              t), supply, sc.current_limit_A)[0]
+    row[ROW_VOLTAGE] = foldback(profile_value(model.profile_kind, model.profile_t, model.profile_v,
+                                              t), supply, model.current_limit_A)[0]
     row[ROW_SUPPLY] = supply
     row[ROW_LOAD_CELL] = row[ROW_PADS + PAD_LOAD_CELL]
     row[ROW_GAP] = row[ROW_PADS + PAD_GAP]

@@ -1,9 +1,15 @@
 """A compiled segment: adaptive steps from t towards a bound, stopping at the first watched
 event, with the energies, the peaks, the contact-loss instants and the output rows of every
-accepted step (one small helper each)."""
+accepted step (one small helper each).
+
+The helpers called at every step are inlined into the step loop (``advance``), which runs
+without reference counting: a call of a compiled function passes every array of the model and
+the workspace it takes as separate arguments, which costs more than the helpers' own work, and
+numba's counting would add a pair of atomic operations per array and call."""
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -36,7 +42,9 @@ from .layout import (
     WATCH_STEADY,
     WATCH_STEADY_FROM,
     WATCH_STEADY_TOLERANCE,
+    Workspace,
     index_map,
+    unpacked,
     workspace,
 )
 from .linalg import D
@@ -44,7 +52,7 @@ from .rhs import EM_TABLE, copy1, copy2, jacobian, loads, rhs, time_derivative
 from .rows import contact_heights, no_contact_switch, row_values, sample, sample_interpolated
 from .step import dense_weights, interpolate, step
 
-__all__ = ["EVENT_RESOLUTION_S", "segment"]
+__all__ = ["EVENT_RESOLUTION_S", "observe", "segment"]
 
 EVENT_RESOLUTION_S = 1e-9  # transitions and contact losses are located to this
 _MAX_STEPS_PER_CALL = 200000
@@ -54,7 +62,7 @@ _FIRST_STEP_S = 1e-5  # when the caller has no step size yet
 _MIN_STEP_S = 1e-14
 
 
-@numba.njit(cache=True, error_model="numpy", _nrt=False)
+@numba.njit(cache=True, inline="always", error_model="numpy", _nrt=False)
 def in_contact(normal, out):
     """Per pad: whether any of its contact points carries a normal force."""
     for k in range(normal.shape[0]):
@@ -85,8 +93,8 @@ def pad_in_contact_at(y0, k1, k2, h, s, model, ws, p):
                model.contact_points[q], ws.pose[q], ws.pose_rate[q], ws.arms[q],
                ws.point_velocity[q], ws.rotation[q])
     contact_loads(ws.position[q], ws.arms[q], ws.point_velocity[q],
-                  model.scalars.contact_stiffness_N_per_m,
-                  model.scalars.contact_damping_N_s_per_m, model.friction_speed,
+                  model.contact_stiffness_N_per_m,
+                  model.contact_damping_N_s_per_m, model.friction_speed,
                   model.friction_coefficient, ws.contact_force[q], ws.contact_moment[q],
                   ws.normal[q])
     for c in range(ws.normal.shape[1]):
@@ -95,7 +103,7 @@ def pad_in_contact_at(y0, k1, k2, h, s, model, ws, p):
     return False
 
 
-@numba.njit(cache=True, error_model="numpy", _nrt=False)
+@numba.njit(cache=True, inline="always", error_model="numpy", _nrt=False)
 def watched(t, y, dy, ws, watch, gap_threshold, contact_ref, contact_now, multiplicity):
     """Whether a watched observable (WATCH_*) is set at a state whose RHS has just been
     evaluated."""
@@ -147,7 +155,7 @@ def accumulate_energy(energy, power_start, power, h):
         power_start[q] = power[q]
 
 
-@numba.njit(cache=True, error_model="numpy", _nrt=False)
+@numba.njit(cache=True, inline="always", error_model="numpy", _nrt=False)
 def record_step_end(ws, contact_now, inductance_end, values_end, heights_end, pattern_start,
                     pattern_end):
     """What the next step and the rows need from the step end that ws describes; returns
@@ -167,7 +175,7 @@ def record_step_end(ws, contact_now, inductance_end, values_end, heights_end, pa
     return kink
 
 
-@numba.njit(cache=True, error_model="numpy", _nrt=False)
+@numba.njit(cache=True, inline="always", error_model="numpy", _nrt=False)
 def track_peaks(peaks, t, h, y, ynew, k1, k2, multiplicity, load_end):
     """Peak supply current at the step end and inside it (the dense output is quadratic in
     s, so its maximum is explicit), peak pad-1 load cell at the step end."""
@@ -195,7 +203,7 @@ def track_peaks(peaks, t, h, y, ynew, k1, k2, multiplicity, load_end):
         peaks[PEAK_LOAD], peaks[PEAK_LOAD_T] = load_end, t_new
 
 
-@numba.njit(cache=True, error_model="numpy", _nrt=False)
+@numba.njit(cache=True, inline="always", error_model="numpy", _nrt=False)
 def locate_contact_losses(t, h, y, k1, k2, model, ws, contact_prev, contact_now, last_contact):
     """Each pad's last instant in contact (the detachment time): the step end while in contact,
     the bisected instant on the dense output where it lost contact in the step. Returns
@@ -218,7 +226,7 @@ def locate_contact_losses(t, h, y, k1, k2, model, ws, contact_prev, contact_now,
     return changed
 
 
-@numba.njit(cache=True, error_model="numpy", _nrt=False)
+@numba.njit(cache=True, inline="always", error_model="numpy", _nrt=False)
 def write_rows(t, h, y, k1, k2, yprobe, model, ws, rows, row_count, next_output_t,
                output_interval, thermal, peaks, stats, exact_rows, kink, guess_saved, nodes,
                values_start, values_mid, values_end, heights_start, heights_mid, heights_end):
@@ -266,12 +274,71 @@ def write_rows(t, h, y, k1, k2, yprobe, model, ws, rows, row_count, next_output_
 
 
 @numba.njit(cache=True, error_model="numpy")
-def segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_threshold,
+def observe(t, y, packed_model, work, dy, power):
+    """What the sequence sees at (t, y), from one RHS: (gap, its rate, in contact) per pad;
+    dy and power as rhs. ``packed_model``: layout.packed; ``work``: layout.work_arrays (its EM
+    warm start carries over from call to call)."""
+    ws = Workspace(*work)
+    rhs(t, y, np.nan, unpacked(packed_model), ws, dy, power)
+    contact = np.empty(ws.pose.shape[0], np.bool_)
+    in_contact(ws.normal, contact)
+    return ws.pose[:, 1].copy(), ws.pose_rate[:, 1].copy(), contact
+
+
+class SegmentArrays(NamedTuple):
+    """segment's work arrays for m states of n pads with k contact points each."""
+
+    f0: np.ndarray  # (m,) f at the step start
+    dfdt: np.ndarray  # (m,) ∂f/∂t there
+    fs: np.ndarray  # (m,) scratch right-hand side
+    scratch: np.ndarray  # (m,) scratch state (the Jacobian's perturbations)
+    k1: np.ndarray  # (m,) the step's stages (step.step)
+    k2: np.ndarray
+    k3: np.ndarray  # (m,) and its error estimate
+    y1: np.ndarray
+    f1: np.ndarray
+    ynew: np.ndarray  # (m,) the step's end
+    f2: np.ndarray  # (m,) f there
+    yprobe: np.ndarray  # (m,) a state on the dense output
+    jac: np.ndarray  # (n, NL, NL) per-pad Jacobian blocks
+    coupling: np.ndarray  # (n,) their rank-1 coupling
+    lu: np.ndarray  # (n, NL, NL) linalg.factor's LU
+    piv: np.ndarray  # (n, NL) its pivots
+    z: np.ndarray  # (m,) its Sherman–Morrison vector
+    state_index: np.ndarray  # (n, NL) layout.index_map
+    state_weight: np.ndarray  # (m,) each state's pad multiplicity (the error norm)
+    local: np.ndarray  # (NL + REDUCED,) a pad's local vector, then its reduced unknowns
+    factored: np.ndarray  # (3,) FACTORED_*
+    power: np.ndarray  # (3,) POWER_* at the latest RHS
+    power_start: np.ndarray  # (3,) and at the step start
+    contact_prev: np.ndarray  # (n,) bool: in contact at the step start
+    contact_now: np.ndarray  # (n,) and at its end
+    contact_tmp: np.ndarray  # (n,) scratch
+    values_start: np.ndarray  # (VALUES, n) rows.row_values at the step start
+    values_mid: np.ndarray  # at its midpoint
+    values_end: np.ndarray  # at its end
+    nodes: np.ndarray  # (3,) those three times
+    guess_saved: np.ndarray  # (n, GUESS_COLUMNS) the EM warm start of the step end
+    inductance: np.ndarray  # (n,) L_k at the step start
+    inductance_end: np.ndarray  # (n,) and at its end
+    heights_start: np.ndarray  # (n, k) contact points' heights at the step start
+    heights_mid: np.ndarray
+    heights_end: np.ndarray
+    pattern_start: np.ndarray  # (n, k) bool: which points touch at the step start
+    pattern_end: np.ndarray  # and at its end
+
+
+@numba.njit(cache=True, error_model="numpy")
+def segment(t, y, t_bound, h, energy, packed_model, atol, rtol, max_step, watch, gap_threshold,
             contact_ref, last_contact, next_output_t, output_interval, rows, thermal, peaks,
             stats, exact_rows):
     """Integrate from t towards t_bound; stop early at a watched event. Returns (status, t, h,
     next output time); y, energy, last_contact, rows, peaks (PEAK_*) and stats (ST_*) are
-    updated in place."""
+    updated in place. ``packed_model``: layout.packed.
+
+    Allocates the work arrays (the one function with numba's reference counting) and runs
+    :func:`advance` on them."""
+    model = unpacked(packed_model)
     m = y.shape[0]
     n = contact_ref.shape[0]
     ws = workspace(n, model.contact_points.shape[1])
@@ -311,9 +378,36 @@ def segment(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_th
                                                np.empty((n, n_points)))
     pattern_start, pattern_end = np.empty((n, n_points), np.bool_), np.empty((n, n_points),
                                                                                np.bool_)
+    arrays = SegmentArrays(f0, dfdt, fs, scratch, k1, k2, k3, y1, f1, ynew, f2, yprobe, jac,
+                           coupling, lu, piv, z, index, state_weight, local, factored, power,
+                           np.empty(3), contact_prev, contact_now, contact_tmp, values_start,
+                           values_mid, values_end, nodes, guess_saved, inductance,
+                           inductance_end, heights_start, heights_mid, heights_end,
+                           pattern_start, pattern_end)
+    return advance(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_threshold,
+                   contact_ref, last_contact, next_output_t, output_interval, rows, thermal,
+                   peaks, stats, exact_rows, ws, arrays, weight_total)
+
+
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
+def advance(t, y, t_bound, h, energy, model, atol, rtol, max_step, watch, gap_threshold,
+            contact_ref, last_contact, next_output_t, output_interval, rows, thermal, peaks,
+            stats, exact_rows, ws, arrays, weight_total):
+    """segment's steps on its work arrays (SegmentArrays), compiled without reference
+    counting: the loop passes the model, the workspace and many arrays to its helpers at
+    every step, which numba's counting would pay for at each call."""
+    (f0, dfdt, fs, scratch, k1, k2, k3, y1, f1, ynew, f2, yprobe, jac, coupling, lu, piv, z,
+     index, state_weight, local, factored, power, power_start, contact_prev, contact_now,
+     contact_tmp, values_start, values_mid, values_end, nodes, guess_saved, inductance,
+     inductance_end, heights_start, heights_mid, heights_end, pattern_start,
+     pattern_end) = arrays
+    m = y.shape[0]
+    n = contact_ref.shape[0]
+    n_points = heights_start.shape[1]
+    multiplicity = model.multiplicity
     row_count = 0
     rhs(t, y, np.nan, model, ws, f0, power)
-    power_start = power.copy()
+    copy1(power_start, power)
     stats[ST_RHS] += 1
     in_contact(ws.normal, contact_prev)
     jacobian(t, y, f0, atol, model, ws, jac, coupling, dfdt, scratch, fs, power, inductance,

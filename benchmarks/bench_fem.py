@@ -558,9 +558,9 @@ def section_ngsolve_hex(python: str, runs: list[tuple[str, str, str]]) -> None:
     here = os.path.dirname(os.path.abspath(__file__))
     env = {**os.environ, **ONE_THREAD}
     print("## 12. NGSolve on the project's hex mesh (10 A, 1 mm; one thread per process)")
-    print("| mesh | code | solver | cells | unknowns | Newton | CG its | setup [s] | "
-          "solve wall [s] | solve CPU [s] | peak RSS [GiB] | F_y volume [N] | F_y mst [N] | "
-          "psi [Wb] | dpsi | dF_y | CPU ratio | load |")
+    print("| mesh | code | solver | cells | unknowns | Newton | CG its (project: last step) | "
+          "setup [s] | solve wall [s] | solve CPU [s] | peak RSS [GiB] | F_y volume [N] | "
+          "F_y mst [N] | psi [Wb] | dpsi | dF_y | CPU ratio | load |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for size, backend, solver in runs:
@@ -580,13 +580,15 @@ def section_ngsolve_hex(python: str, runs: list[tuple[str, str, str]]) -> None:
                 os.remove(npz)
             ref = rows[0] if rows else {}
             for r in rows:
-                cg = r.get("cg_its") or r.get("cg_last") or "–"
+                its = r.get("cg_its") or ([r["cg_last"]] if r.get("cg_last") else [])
+                cg = f"{min(its)}-{max(its)}" if its else "–"
+                mst = f"{r['mst_N']:.4f}" if "mst_N" in r else "–"
                 d = [f"{(r[k] - ref[k]) / abs(ref[k]):+.1e}" for k in ("psi_Wb", "volume_N")]
                 print(f"| {size} | {r['code']} | {r.get('backend', r.get('solver'))} | "
                       f"{r['cells']} | {r['unknowns']} | {r['newton']} | {cg} | "
                       f"{r['setup_s']:.2f} | {r['solve_s']:.2f} | {r['solve_cpu_s']:.2f} | "
                       f"{r['peak_rss_B'] / 2**30:.2f} | {r['volume_N']:.4f} | "
-                      f"{r.get('mst_N', float('nan')):.4f} | {r['psi_Wb']:.7f} | {d[0]} | "
+                      f"{mst} | {r['psi_Wb']:.7f} | {d[0]} | "
                       f"{d[1]} | {r['solve_cpu_s'] / ref['solve_cpu_s']:.2f} | "
                       f"{r['load']:.1f} |", flush=True)
     print()

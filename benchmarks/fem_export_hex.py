@@ -120,6 +120,7 @@ def project_hex_solve(size: str, backend: str, gap_m: float, current_A: float,
     t_solve, c_solve = time.perf_counter() - t0, time.process_time() - c0
     rss = peak_rss_bytes()
     out = {"code": "project", "size": size, "backend": getattr(prob.backend, "name", backend),
+           "cg_last": getattr(sol.newton.last_factor, "iterations", None),
            "cells": prob.mesh.n_cells, "unknowns": prob.dofs, "setup_s": t_setup,
            "solve_s": t_solve, "solve_cpu_s": c_solve, "newton": sol.newton.iterations,
            "psi_Wb": sol.flux_linkage_Wb("winding"),

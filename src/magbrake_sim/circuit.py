@@ -22,7 +22,7 @@ import numba
 import numpy as np
 
 from . import _numba_cache  # noqa: F401  (numba's cache directory, before any kernel)
-from .config import RigConfig
+from .config import PadParameters, RigConfig
 from .errors import ConfigError
 from .tables import read_csv_table, search_right
 
@@ -175,8 +175,9 @@ class CircuitParameters:
 class SupplyCircuit:
     """The electrical sub-model: branch currents and winding temperatures."""
 
-    def __init__(self, cfg: RigConfig) -> None:
-        pads = cfg.pad_parameters()
+    def __init__(self, cfg: RigConfig, pads: list[PadParameters] | None = None) -> None:
+        """``pads``: cfg.pad_parameters() when the caller has them already."""
+        pads = cfg.pad_parameters() if pads is None else pads
         n = len(pads)
         c = cfg.circuit
         self.pads = n

@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import kernels
-from .config import RigConfig
+from .config import PadParameters, RigConfig
 from .em.base import MagneticState
 
 __all__ = ["PadMechanics", "MechanicalState", "Kinematics", "rotation_matrices"]
@@ -63,8 +63,9 @@ class MechanicalState:
 class PadMechanics:
     """Rigid-body dynamics of n pads with penalty contact on the rail head (y = 0)."""
 
-    def __init__(self, cfg: RigConfig) -> None:
-        pads = cfg.pad_parameters()
+    def __init__(self, cfg: RigConfig, pads: list[PadParameters] | None = None) -> None:
+        """``pads``: cfg.pad_parameters() when the caller has them already."""
+        pads = cfg.pad_parameters() if pads is None else pads
         self.pads = len(pads)
         self.mass = np.array([p.mass_kg for p in pads])
         self.inertia = np.array([p.inertia_kg_m2 for p in pads])

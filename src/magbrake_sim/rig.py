@@ -13,7 +13,6 @@ Two ways to advance the coupled system share every sub-model:
 from __future__ import annotations
 
 import copy
-import json
 import os
 from dataclasses import dataclass, field
 
@@ -44,9 +43,10 @@ _EM_DATA_FILES = {"literature": (), "lumped": (), "table": ("table.file",),
 
 
 def _em_model(cfg: RigConfig) -> tuple[ElectromagneticModel, dict]:
-    """create_model(cfg's model, cfg), copying an identical earlier build (same model and
-    pad sections, same data files by modification time) for the models of _EM_DATA_FILES;
-    with the values derived from that build (see _EM_CACHE)."""
+    """create_model(cfg's model, cfg), from an identical earlier build (same model and pad
+    sections, same data files by modification time) for the models of _EM_DATA_FILES: that
+    build itself for a stateless model, else a copy; with the values derived from that build
+    (see _EM_CACHE)."""
     name = cfg.electromagnetic.model
     if name not in _EM_DATA_FILES:
         return create_model(name, cfg), {}
@@ -58,20 +58,18 @@ def _em_model(cfg: RigConfig) -> tuple[ElectromagneticModel, dict]:
             stamps.append((str(path), os.stat(path).st_mtime_ns))
         except OSError:
             return create_model(name, cfg), {}  # let the model report the missing file
-    key: tuple[object, ...]
-    if name == "flux_map":
-        from .fem.io import pad_from_config
-        key = (name, cfg.pads.count, json.dumps(pad_from_config(cfg).to_dict(), sort_keys=True))
-    else:
-        key = (name, cfg.electromagnetic.model_dump_json(), cfg.pads.model_dump_json(),
-               str(cfg.base_dir()), tuple(stamps))
+    # The sections a model is built from (a flux map's pad geometry comes from the pads and
+    # electromagnetic sections too), where relative data paths resolve, the data files' times.
+    key = (name, cfg.electromagnetic.model_dump_json(), cfg.pads.model_dump_json(),
+           str(cfg.base_dir()), tuple(stamps))
     entry = _EM_CACHE.get(key)
     if entry is None:
         entry = (create_model(name, cfg), {})
         if len(_EM_CACHE) >= _EM_CACHE_SIZE:
             _EM_CACHE.pop(next(iter(_EM_CACHE)))
         _EM_CACHE[key] = entry
-    return copy.deepcopy(entry[0]), entry[1]
+    model = entry[0]
+    return (model if model.stateless else copy.deepcopy(model)), entry[1]
 
 
 def supply_power_and_loss_W(circuit: SupplyCircuit, set_voltage_V: float,
@@ -128,13 +126,14 @@ class Rig:
     def __init__(self, cfg: RigConfig, em: ElectromagneticModel | None = None) -> None:
         self.cfg = cfg
         self.pads = cfg.pads.count
-        self.circuit = SupplyCircuit(cfg)  # first, so that its errors are reported first
+        pad_parameters = cfg.pad_parameters()
+        self.circuit = SupplyCircuit(cfg, pad_parameters)  # first: its errors are reported first
         # _em_derived: values computed from the EM model's construction alone, shared by the
         # rigs that copy the same build (see compiled_em); empty for a model given explicitly
         self.em, self._em_derived = (em, {}) if em is not None else _em_model(cfg)
         self._em_built = self.em
-        self.mechanics = PadMechanics(cfg)
-        self.pad1_parameters = cfg.pad_parameters()[0]
+        self.mechanics = PadMechanics(cfg, pad_parameters)
+        self.pad1_parameters = pad_parameters[0]
         self.sequence = TestSequence(cfg, self.pads)
         n, m = self.pads, self.circuit.branches
         # State vector layout for the stiff integrator.

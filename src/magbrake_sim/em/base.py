@@ -57,6 +57,9 @@ class ElectromagneticModel(ABC):
     name: ClassVar[str] = "base"
     #: False for a model whose force is not the derivative of its co-energy (literature Eq 19).
     energy_consistent: ClassVar[bool] = True
+    #: True when evaluate() changes nothing in the model (no warm start, no statistics), so
+    #: that the rigs of one configuration may share one built instance instead of copies.
+    stateless: ClassVar[bool] = False
 
     def __init__(self, pads: int) -> None:
         self.pads = int(pads)

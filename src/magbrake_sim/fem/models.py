@@ -81,6 +81,7 @@ def _same_dofs(a: MagnetostaticProblem, b: MagnetostaticProblem) -> bool:
 class FluxMapModel(ElectromagneticModel):
     name = "flux_map"
     energy_consistent = True
+    stateless = True  # read-only tables and splines
 
     def __init__(self, pads: int, pad: PadGeometry | None = None,
                  grid: TableGrid = DEFAULT_GRID, fmap: FluxForceMap | None = None,

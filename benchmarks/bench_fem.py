@@ -580,8 +580,10 @@ def section_ngsolve_hex(python: str, runs: list[tuple[str, str, str]]) -> None:
                 os.remove(npz)
             ref = rows[0] if rows else {}
             for r in rows:
-                its = r.get("cg_its") or ([r["cg_last"]] if r.get("cg_last") else [])
-                cg = f"{min(its)}-{max(its)}" if its else "–"
+                last = r.get("cg_last")  # the project's: per CG solve of its last Newton step
+                its = r.get("cg_its") or (list(np.atleast_1d(last)) if last else [])
+                cg = "–" if not its else str(its[0]) if min(its) == max(its) else \
+                    f"{min(its)}-{max(its)}"
                 mst = f"{r['mst_N']:.4f}" if "mst_N" in r else "–"
                 d = [f"{(r[k] - ref[k]) / abs(ref[k]):+.1e}" for k in ("psi_Wb", "volume_N")]
                 print(f"| {size} | {r['code']} | {r.get('backend', r.get('solver'))} | "

@@ -11,8 +11,9 @@ its pad weights as the ramp of the weighted-volume force: the same discrete prob
 F_y must agree with the project's to the Newton tolerance (and the B-H sampling). Newton on
 the energy with a backtracking line search to the project's tolerance (residual over the
 source's norm); the kernel regularised by ``HEX_REGULARISATION`` ν0 ∫ A · A; each step by
-sparse Cholesky (``direct``) or CG with NGSolve's H(curl) AMG to relative residual
-``CG_RTOL`` (``cg``). Prints one JSON line.
+sparse Cholesky (``direct``) or CG with an auxiliary-space preconditioner
+(:class:`_AuxiliarySpace`, built here: NGSolve's own ``hcurlamg`` crashes on this hexahedral
+mesh) to relative residual ``CG_RTOL`` (``cg``). Prints one JSON line.
 
 Tetrahedra (the other form):
 

@@ -416,3 +416,29 @@ def test_step_from_idle_publishes_tick_zero_runs_the_ticks_and_pauses(graph, pro
     probe.spin_until(lambda: ctl.status.state == ctl.ClockStatus.STATE_PAUSED and
                      ctl.status.tick == 7, 30.0, "paused at tick 7")
     graph.stop(proc)
+
+
+_FAULT_AFTER_START = """
+import rclpy
+from magbrake_sim.nodes.realtime_rig import STATE_FAULT, RealtimeRigNode
+rclpy.init(args=["--ros-args", "-p", "model:=lumped", "-p", "autostart:=false"])
+node = RealtimeRigNode()
+node.trigger_configure()
+node.trigger_activate()
+assert node.start()
+node.fault("a test fault")
+print("in fault:", node.run_state == STATE_FAULT, "armed:", node.armed)
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+def test_a_fault_after_the_start_is_logged_and_leaves_the_node_alive(graph):
+    """The run state's log lines (info, then error for a fault) come from one method: the
+    fault must be logged and the supply de-energised, not end in a ValueError of rclpy's
+    logger (it refuses a second severity from one call site)."""
+    proc = graph.start("fault_after_start", "-c", _FAULT_AFTER_START)
+    graph.wait(proc, 120.0)
+    log = graph.log(proc)
+    assert "fault: a test fault" in log and "Traceback" not in log, log
+    assert "in fault: True armed: False" in log, log

@@ -662,8 +662,11 @@ class RealtimeRigNode(RunControl, LifecycleNode):
             self.run_state = state
             ended = state in (ClockStatus.STATE_FINISHED, STATE_FAULT)
             self._ended_wall = time.monotonic() if ended else None
-        log = self.get_logger()
-        (log.error if state == STATE_FAULT else log.info)(message)
+        # Two call sites: rclpy refuses a second severity from one (ValueError).
+        if state == STATE_FAULT:
+            self.get_logger().error(message)
+        else:
+            self.get_logger().info(message)
         self.publish_status()
         self._wake.set()
 

@@ -270,7 +270,11 @@ class SupplyCircuitNode(LifecycleParticipant):
         self.disarmed_because = why
         text = (f"{why}: supply de-energised, at {self.safe[0]:g} V" if was_armed else
                 f"{why}: supply stays de-energised, at {self.safe[0]:g} V")
-        (self.get_logger().error if error else self.get_logger().info)(text)
+        # Two call sites: rclpy refuses a second severity from one (ValueError).
+        if error:
+            self.get_logger().error(text)
+        else:
+            self.get_logger().info(text)
         self.diagnostics.publish()
 
     def on_configure(self, state: State) -> TransitionCallbackReturn:

@@ -82,6 +82,7 @@ class RecorderNode(Participant):
         self.energy = np.zeros(3)
         self.magnetic_energy_start_J: float | None = None
         self._previous: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._early_commands: list[tuple[str, Any]] = []
         self.acknowledges = False  # passive: the clock never waits for the recorder
         deep = profile(CIRCUIT_STATE.qos._replace(depth=int(PASSIVE_QUEUE_S * 1000)))
         self.add_input("circuit", CircuitState, CIRCUIT_STATE, deep)
@@ -120,14 +121,29 @@ class RecorderNode(Participant):
         if self.dt_ns:
             self.opened_tick = max(self.opened_tick, tick)
         super().on_input(key, msg)
+        self._file_early_commands()
+
+    def _on_tick(self, msg: Any) -> None:
+        super()._on_tick(msg)
+        self._file_early_commands()
+
+    def _file_early_commands(self) -> None:
+        """Commands that came before the tick length was known, filed by their stamps."""
+        if self.dt_ns and self._early_commands:
+            early, self._early_commands = self._early_commands, []
+            for key, msg in early:
+                self._command(key, msg)
 
     def missing(self, final_tick: int) -> int:
         """Ticks up to ``final_tick`` not recorded yet (0: complete)."""
         return max(final_tick - self.last_tick, 0)
 
     def _command(self, key: str, msg: Any) -> None:
+        if not self.dt_ns:  # before the first Tick (delivery order between topics is free)
+            self._early_commands.append((key, msg))
+            return
         stamp = time_ns_of(msg.header.stamp)
-        if self.dt_ns and stamp % self.dt_ns == 0:
+        if stamp % self.dt_ns == 0:
             self.keep(key, stamp // self.dt_ns, msg)
             self.try_advance()
 

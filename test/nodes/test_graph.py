@@ -389,3 +389,27 @@ def test_lockstep_runs_on_after_the_sequence_when_stop_when_finished_is_off(grap
     summary = _summary(tmp_path / "on")
     assert summary["detachments"], "the sequence did not run"
     assert summary["clock"]["ticks"] == round(duration_s / TICK_S) + 1
+
+
+_EARLY_COMMANDS = """
+import rclpy
+from magbrake_msgs.msg import ActuatorCommand, SupplyCommand, Tick
+from magbrake_sim.config import load_config
+from magbrake_sim.nodes.recorder import RecorderNode
+rclpy.init()
+node = RecorderNode(load_config(), commands_from_sequence=True, method="fixed")
+node._command("supply", SupplyCommand(supply_voltage_v=24.0))  # stamp 0: tick 0
+node._command("actuator", ActuatorCommand())
+node._on_tick(Tick(tick=0, dt_s=0.001))
+print("filed:", node.has("supply", 0), node.has("actuator", 0))
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+def test_the_recorder_files_commands_that_came_before_the_first_tick(graph):
+    """Delivery order between topics is free: a tick-0 command before the first Tick must be
+    kept for tick 0 (dropped, the recorder would wait at tick -1 for good)."""
+    proc = graph.start("early_commands", "-c", _EARLY_COMMANDS)
+    graph.wait(proc, 120.0)
+    assert "filed: True True" in graph.log(proc), graph.log(proc)

@@ -305,22 +305,30 @@ def peak_rss_bytes() -> int:
     return -1
 
 
+def timed_scaling_solve(size: str, backend: str, gap_m: float, current_A: float
+                        ) -> tuple[Any, Any, dict]:
+    """The default pad at ``size`` built and solved from zero in this process: the problem,
+    the solution and their figures (set-up and solve wall time, solve CPU time, mesh sizes)."""
+    p = scaling_pad(size)
+    t0 = time.perf_counter()
+    prob = MagnetostaticProblem(pad_geometry(p, gap_m), p.mesh_controls(), backend=backend)
+    t_setup = time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), time.process_time()
+    sol = prob.solve({"winding": current_A})
+    t_solve, c_solve = time.perf_counter() - t0, time.process_time() - c0
+    return prob, sol, {"size": size, "backend": getattr(prob.backend, "name", prob.backend),
+                       "cg_last": getattr(sol.newton.last_factor, "iterations", None),
+                       "cells": prob.mesh.n_cells, "unknowns": prob.dofs, "setup_s": t_setup,
+                       "solve_s": t_solve, "solve_cpu_s": c_solve,
+                       "newton": sol.newton.iterations}
+
+
 def one_scaling_solve(size: str, backend: str) -> dict:
     """One nonlinear solve from zero (10 A, 1 mm) in this process: its figures and peak RSS."""
     from magbrake_sim.fem.mesh import estimate_memory_bytes
-    p = scaling_pad(size)
-    t0 = time.perf_counter()
-    prob = MagnetostaticProblem(pad_geometry(p, GAP_M), p.mesh_controls(), backend=backend)
-    t_setup = time.perf_counter() - t0
-    t0, c0 = time.perf_counter(), time.process_time()
-    sol = prob.solve({"winding": CURRENT_A})
-    t_solve, c_solve = time.perf_counter() - t0, time.process_time() - c0
+    prob, sol, figures = timed_scaling_solve(size, backend, GAP_M, CURRENT_A)
     f = maxwell_force(sol, "pad").force_N[1]
-    its = getattr(sol.newton.last_factor, "iterations", None)
-    return {"size": size, "backend": getattr(prob.backend, "name", prob.backend),
-            "cells": prob.mesh.n_cells, "unknowns": prob.dofs, "setup_s": t_setup,
-            "solve_s": t_solve, "solve_cpu_s": c_solve, "newton": sol.newton.iterations,
-            "cg_last": its, "force_N": float(f), "psi_Wb": sol.flux_linkage_Wb("winding"),
+    return {**figures, "force_N": float(f), "psi_Wb": sol.flux_linkage_Wb("winding"),
             "peak_rss_B": peak_rss_bytes(),
             "estimate_B": estimate_memory_bytes(prob.mesh.n_cells, prob.backend),
             "load": os.getloadavg()[0]}

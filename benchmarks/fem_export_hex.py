@@ -22,13 +22,11 @@ from __future__ import annotations
 
 import json
 import os
-import time
 from typing import Any
 
 import numpy as np
 
 from magbrake_sim.errors import ModelError
-from magbrake_sim.fem import MagnetostaticProblem, pad_geometry
 from magbrake_sim.fem.mesh import HexMesh
 from magbrake_sim.fem.post import maxwell_force, volume_force
 from magbrake_sim.fem.problem import Solution
@@ -109,20 +107,11 @@ def project_hex_solve(size: str, backend: str, gap_m: float, current_A: float,
                       path: str | None) -> dict:
     """One nonlinear solve of the default pad at ``size`` (section 9's sizes) in this process:
     its figures and peak RSS (before anything else), then the mesh exported to ``path``."""
-    from bench_fem import peak_rss_bytes, scaling_pad
+    from bench_fem import peak_rss_bytes, timed_scaling_solve
 
-    p = scaling_pad(size)
-    t0 = time.perf_counter()
-    prob = MagnetostaticProblem(pad_geometry(p, gap_m), p.mesh_controls(), backend=backend)
-    t_setup = time.perf_counter() - t0
-    t0, c0 = time.perf_counter(), time.process_time()
-    sol = prob.solve({"winding": current_A})
-    t_solve, c_solve = time.perf_counter() - t0, time.process_time() - c0
+    prob, sol, figures = timed_scaling_solve(size, backend, gap_m, current_A)
     rss = peak_rss_bytes()
-    out = {"code": "project", "size": size, "backend": getattr(prob.backend, "name", backend),
-           "cg_last": getattr(sol.newton.last_factor, "iterations", None),
-           "cells": prob.mesh.n_cells, "unknowns": prob.dofs, "setup_s": t_setup,
-           "solve_s": t_solve, "solve_cpu_s": c_solve, "newton": sol.newton.iterations,
+    out = {"code": "project", **figures,
            "psi_Wb": sol.flux_linkage_Wb("winding"),
            "mst_N": float(maxwell_force(sol, "pad").force_N[1]),
            "volume_N": float(volume_force(sol, "pad").force_N[1]),

@@ -33,6 +33,7 @@ from typing import Any, Callable
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy._rclpy_pybind11 import RCLError  # type: ignore[import-not-found]  # (compiled, no stubs)
 from rclpy.clock import Clock
 from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -280,6 +281,7 @@ class RealtimeRigNode(RunControl, LifecycleNode):
         # 10 µs bins up to 0.1 s (beyond: the last bin, and the maximum): small enough that
         # reading its percentiles fits in a tick's slack.
         self.round_trip = LatencyHistogram(1e-5, 10_000)
+        self.publish_failures = 0  # publications the middleware refused (logged, counted)
         self._published_wall = np.full(PUBLISHED_RING, np.nan)
         self._previous_supply_A = float(self.rig.circuit.supply_current(
             self.state.branch_current_A))
@@ -544,6 +546,11 @@ class RealtimeRigNode(RunControl, LifecycleNode):
             if self._inline:
                 self._take_commands()
             self._advance(tick)
+        except RCLError as exc:  # the middleware refused a publication: the tick is computed
+            self.publish_failures += 1
+            self.get_logger().error(f"tick {tick}: a publication failed ({exc}); "
+                                    f"{self.publish_failures} so far",
+                                    throttle_duration_sec=ERROR_LOG_THROTTLE_S)
         except Exception as exc:  # a model failure: fault, never a silent dead loop
             self.fault(f"tick {tick} failed: {type(exc).__name__}: {exc}")
             return 0.0
@@ -753,6 +760,7 @@ class RealtimeRigNode(RunControl, LifecycleNode):
                   "dt_s": f"{self.p['dt_s']:g}", "rate_factor": f"{self.p['rate_factor']:g}",
                   "achieved_rate_factor": f"{rate:.4f}",
                   "overruns": str(self.schedule.overruns),
+                  "publish_failures": str(self.publish_failures),
                   "recent_overruns": str(window.overruns), "recent_ticks": str(window.ticks),
                   "reanchors": str(self.schedule.reanchors),
                   "latency_p50_ms": f"{1e3 * p50:.3f}", "latency_p99_ms": f"{1e3 * p99:.3f}",

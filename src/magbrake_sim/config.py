@@ -75,7 +75,10 @@ OptionalPositive = Optional[Positive]
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True)
+    # Frozen: a configuration is a value (with_changes makes a new one), so the pads' parameters
+    # and the sub-models built from it may share its parts.
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True,
+                              frozen=True)
 
 
 class ThermalParameters(Strict):
@@ -376,18 +379,20 @@ class RigConfig(Strict):
     source: Optional[str] = Field(default=None, exclude=True)
 
     def base_dir(self) -> Path:
-        return Path(self.source).resolve().parent if self.source else _config_dir()
+        return Path(self.source).parent if self.source else _config_dir()
 
     def data_path(self, value: str) -> Path:
         return resolve_data_path(value, self.base_dir())
 
     def pad_parameters(self) -> list[PadParameters]:
         """The n pads' parameters: defaults with each override applied."""
-        base = self.pads.defaults.model_dump()
-        # Validated once: pads without an override get (shallow) copies of the same values,
-        # which keeps building a rig of many pads cheap.
-        default = PadParameters.model_validate(base)
-        pads = [default.model_copy() for _ in range(self.pads.count)]
+        # Pads without an override share the (frozen) defaults, which keeps building a rig of
+        # many pads cheap.
+        default = self.pads.defaults
+        pads = [default] * self.pads.count
+        if not self.pads.overrides:
+            return pads
+        base = default.model_dump()
         merged: dict[int, dict] = {}
         for override in self.pads.overrides:
             values = override.model_dump(exclude={"pad"})
@@ -494,7 +499,10 @@ def config_from_dict(data: dict[str, Any], source: str | Path | None = None) -> 
         raise ConfigError(f"{where}: expected a mapping at the top level, found "
                           f"{type(data).__name__}")
     try:
-        cfg = RigConfig.model_validate({**data, "source": str(source) if source else None})
+        # The source as an absolute path: data paths resolve against its folder, whatever the
+        # working directory is later.
+        cfg = RigConfig.model_validate({**data, "source": str(Path(source).resolve())
+                                        if source else None})
         # Overrides are validated against the pad schema with the pad's own key path.
         for n, override in enumerate(cfg.pads.overrides):
             if override.pad > cfg.pads.count:

@@ -13,10 +13,12 @@ import numpy as np
 import pytest
 
 from magbrake_sim import Rig, compiled, load_config, simulate
-from magbrake_sim.compiled.layout import model_tuple, workspace
+from magbrake_sim.compiled.groups import PadGroups
+from magbrake_sim.compiled.layout import PER_PAD_FIELDS, Model, model_tuple, workspace
 from magbrake_sim.compiled.rhs import rhs
 from magbrake_sim.errors import ModelError, SolverError
 from magbrake_sim.sequence import MODE_FORCE, MODE_FREE, MODE_SERVO
+from magbrake_sim.simulate import absolute_tolerances
 
 DURATION_S = 0.45
 STEADY_REL = 2e-5  # measured <= 7e-6
@@ -278,6 +280,35 @@ def test_pad_groups_follow_the_overrides():
     assert not np.allclose(ts["pad3_current_A"], ts["pad1_current_A"], rtol=1e-3)
     for k in (2, 4, 5):
         np.testing.assert_array_equal(ts[f"pad{k}_current_A"], ts["pad1_current_A"])
+
+
+@pytest.mark.parametrize("field", PER_PAD_FIELDS + ("last_contact",))
+def test_pad_groups_split_on_every_per_pad_field(field):
+    """Three equal pads are one group; a pad differing in any one per-pad field of the model
+    (or in its last contact time) is a group of its own, and the groups' model takes the
+    representatives' rows with their multiplicities."""
+    rig = Rig(_case("magnetic_circuit", 3))
+    model = model_tuple(rig, rig.compiled_em())
+    y = rig.pack(rig.initial_state())[:rig.ode_size]
+    atol = absolute_tolerances(rig)
+    last_contact = np.full(3, np.nan)  # NaN (never) equal to NaN
+    assert PadGroups(model, y, atol, 1e-5, last_contact).count == 1
+    if field == "last_contact":
+        last_contact = np.array([np.nan, 0.25, np.nan])
+    else:
+        values = getattr(model, field).copy()
+        rows = values.reshape(3, -1)
+        rows[1, -1] = (not rows[1, -1]) if values.dtype == np.bool_ else rows[1, -1] + 1.0
+        model = model._replace(**{field: values})
+    groups = PadGroups(model, y, atol, 1e-5, last_contact)
+    assert groups.count == 2 and list(groups.group_of) == [0, 1, 0]
+    reduced = Model(*groups.model(model))
+    np.testing.assert_array_equal(reduced.multiplicity, [2.0, 1.0])
+    for name in PER_PAD_FIELDS:
+        np.testing.assert_array_equal(getattr(reduced, name), getattr(model, name)[[0, 1]])
+        assert getattr(reduced, name).dtype == getattr(model, name).dtype
+    for name in set(Model._fields) - set(PER_PAD_FIELDS) - {"multiplicity"}:
+        np.testing.assert_array_equal(getattr(reduced, name), getattr(model, name))
 
 
 def test_pads_in_different_states_are_not_grouped():

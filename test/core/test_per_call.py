@@ -7,6 +7,7 @@ import os
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from magbrake_sim import Rig, compiled, load_config
 from magbrake_sim.circuit import (
@@ -40,8 +41,10 @@ def test_rigs_copy_built_em_models_only_while_the_configuration_is_unchanged(tmp
     np.testing.assert_array_equal(a.em.core_bh.nodes_h, b.em.core_bh.nodes_h)
     a.em.evaluate(np.full(3, 4.0), np.zeros((3, 6)))
     assert np.all(b.em._guess == 0.0)  # b's warm start untouched by a's evaluation
-    cfg.electromagnetic.magnetic_circuit.residual_gap_m *= 2.0  # changed in place: rebuilt
-    c = Rig(cfg)
+    with pytest.raises(ValidationError, match="frozen"):  # a configuration is a value
+        cfg.electromagnetic.magnetic_circuit.residual_gap_m *= 2.0
+    gap = cfg.electromagnetic.magnetic_circuit.residual_gap_m
+    c = Rig(cfg.with_changes(**{"electromagnetic.magnetic_circuit.residual_gap_m": 2.0 * gap}))
     np.testing.assert_array_equal(c.em.params["residual_gap"], 2.0 * a.em.params["residual_gap"])
     # A data file edited between two rigs: rebuilt (by its modification time).
     table = tmp_path / "bh.csv"

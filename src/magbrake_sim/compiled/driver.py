@@ -8,7 +8,7 @@ from ..em.analytic import LumpedModel, TableModel
 from ..em.magnetic_circuit import MagneticCircuitModel
 from ..errors import ModelError, SolverError
 from ..sequence import MODE_FORCE, Observation
-from .groups import PadGroups, static_group_keys
+from .groups import PadGroups
 from .layout import (
     EVENT,
     PAD_COLUMNS,
@@ -113,7 +113,6 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
     model = model_tuple(rig, rig.compiled_em())
     atol = absolute_tolerances(rig)
     grouping = sim.group_identical_pads and rig.pads > 1
-    static_keys = static_group_keys(model) if grouping else None
     full = rig.pack(state)
     y = np.ascontiguousarray(full[:rig.ode_size])
     energy = full[rig.ode_size:].copy()
@@ -156,7 +155,7 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
             t_bound = t_end
         model = model._replace(sequence=seq.actuator_columns())
         watch, threshold, contact_ref = _watch(seq, t, obs.in_contact)
-        groups = PadGroups(model, y, atol, sim.rtol, last_contact, grouping, static_keys)
+        groups = PadGroups(model, y, atol, sim.rtol, last_contact, grouping)
         group_counts.append(groups.count)
         y_segment = groups.reduce_state(y)
         last_segment = groups.reduce_pads(last_contact)
@@ -166,7 +165,7 @@ def run_compiled(rig, state, t_end, voltage, external, recorder, tracker, stop_w
         stats[:] = 0
         try:
             status, t, h, recorder.next_t = segment(
-                t, y_segment, t_bound, h, energy, packed(groups.model(model)),
+                t, y_segment, t_bound, h, energy, groups.model(model),
                 groups.reduce_state(atol), sim.rtol, max_step, watch,
                 groups.reduce_pads(threshold), groups.reduce_pads(contact_ref), last_segment,
                 recorder.next_t, recorder.interval_s, rows, thermal, peaks, stats, EXACT_ROWS)

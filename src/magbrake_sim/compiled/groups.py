@@ -1,41 +1,47 @@
 """Identical pads integrated once (PadGroups)."""
 from __future__ import annotations
 
-from typing import Any
-
 import numba
 import numpy as np
 
 from .. import _numba_cache  # noqa: F401  (numba's cache directory, before any kernel)
-from .layout import (
-    NL,
-    PAD_COLUMNS,
-    PER_PAD_FIELDS,
-    ROW_PADS,
-    STATIC_PER_PAD_FIELDS,
-    Model,
-    index_map,
-)
+from .layout import NL, PAD_COLUMNS, ROW_PADS, Model, index_map, packed, unpacked
 
-__all__ = ["GROUP_TOLERANCE", "PadGroups", "static_group_keys"]
+__all__ = ["GROUP_TOLERANCE", "PadGroups"]
 
 GROUP_TOLERANCE = 1e-6  # pads' states closer than this × the error scale are one group
 
 
-def static_group_keys(model: Model) -> np.ndarray:
-    """The per-pad fields of the model that do not change during a run, one row per pad: the
-    fixed part of PadGroups' keys."""
-    n = model.mass.shape[0]
-    return np.column_stack([np.reshape(getattr(model, f), (n, -1)).astype(float)
-                            for f in STATIC_PER_PAD_FIELDS])
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _rows_equal(a, k, r):
+    """a[k] == a[r] everywhere, NaN equal to NaN (a: a C-contiguous per-pad array)."""
+    rows = a.reshape((a.shape[0], -1))
+    for c in range(rows.shape[1]):
+        x, y = rows[k, c], rows[r, c]
+        if x != y and not (x != x and y != y):
+            return False
+    return True
 
 
-@numba.njit(cache=True, error_model="numpy", _nrt=False)
-def group_pads(keys, local, scale, tolerance, group_of, representatives):
-    """Pads k and r share a group when keys[k] == keys[r] (NaN equal to NaN) and
-    |local[k] - local[r]| <= tolerance × min(scale[k], scale[r]) everywhere; the first pad of a
-    group represents it. Returns the number of groups (see PadGroups)."""
-    n = keys.shape[0]
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _same_parameters(model, last_contact, k, r):
+    """Pads k and r have equal per-pad fields of the model (every field of
+    layout.PER_PAD_FIELDS) and equal last contact times."""
+    return (_rows_equal(model.em_params, k, r) and _rows_equal(model.com_offset, k, r)
+            and _rows_equal(model.contact_points, k, r) and _rows_equal(model.mass, k, r)
+            and _rows_equal(model.generalized_mass, k, r) and _rows_equal(model.circuit, k, r)
+            and _rows_equal(model.sequence, k, r) and _rows_equal(model.thermal, k, r)
+            and _rows_equal(last_contact, k, r))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def group_pads(packed_model, last_contact, local, scale, tolerance, group_of, representatives):
+    """Pads k and r share a group when their per-pad fields of the model and their last
+    contact times are equal (NaN equal to NaN) and |local[k] - local[r]| <= tolerance ×
+    min(scale[k], scale[r]) everywhere; the first pad of a group represents it. Returns the
+    number of groups (see PadGroups)."""
+    model = unpacked(packed_model)
+    n = local.shape[0]
     count = 0
     for k in range(n):
         group_of[k] = -1
@@ -48,21 +54,33 @@ def group_pads(keys, local, scale, tolerance, group_of, representatives):
             if group_of[r] >= 0:
                 continue
             same = True
-            for c in range(keys.shape[1]):
-                a, b = keys[k, c], keys[r, c]
-                if a != b and not (a != a and b != b):
+            for c in range(local.shape[1]):
+                bound = tolerance * min(scale[k, c], scale[r, c])
+                if not abs(local[k, c] - local[r, c]) <= bound:
                     same = False
                     break
-            if same:
-                for c in range(local.shape[1]):
-                    bound = tolerance * min(scale[k, c], scale[r, c])
-                    if not abs(local[k, c] - local[r, c]) <= bound:
-                        same = False
-                        break
-            if same:
+            if same and _same_parameters(model, last_contact, k, r):
                 group_of[r] = count
         count += 1
     return count
+
+
+@numba.njit(cache=True, error_model="numpy")
+def representatives_model(packed_model, representatives, group_of):
+    """The model of the groups' representatives (the rows ``representatives`` of every
+    per-pad field), with their multiplicities counted from ``group_of``, as a packed tuple."""
+    m = unpacked(packed_model)
+    multiplicity = np.zeros(representatives.shape[0])
+    for k in range(group_of.shape[0]):
+        multiplicity[group_of[k]] += 1.0
+    reps = representatives
+    return (m.em_code, m.em_params[reps], m.em_tables, m.com_offset[reps],
+            m.contact_points[reps], m.mass[reps], m.gravity, m.generalized_mass[reps],
+            m.circuit[reps], m.sequence[reps], m.friction_speed, m.friction_coefficient,
+            m.profile_t, m.profile_v, m.thermal[reps], multiplicity, m.common_resistance_ohm,
+            m.current_limit_A, m.contact_stiffness_N_per_m, m.contact_damping_N_s_per_m,
+            m.servo_bandwidth_rad_s, m.lift_stiffness_N_per_m, m.lift_damping_N_s_per_m,
+            m.profile_kind)
 
 
 class PadGroups:
@@ -80,8 +98,7 @@ class PadGroups:
     columns)."""
 
     def __init__(self, model: Model, y: np.ndarray, atol: np.ndarray, rtol: float,
-                 last_contact: np.ndarray, enabled: bool = True,
-                 static_keys: np.ndarray | None = None) -> None:
+                 last_contact: np.ndarray, enabled: bool = True) -> None:
         n = model.mass.shape[0]
         if not enabled or n == 1:
             self.pads, self.count, self.active = n, n, False
@@ -89,14 +106,10 @@ class PadGroups:
         index = index_map(n)
         local = y[index]  # (n, NL)
         scale = atol[index] + rtol * np.abs(local)
-        if static_keys is None:
-            static_keys = static_group_keys(model)
-        keys = np.column_stack((static_keys, model.sequence, last_contact))
         group_of = np.empty(n, np.int64)
         representatives = np.empty(n, np.int64)
-        count = group_pads(np.ascontiguousarray(keys), np.ascontiguousarray(local),
-                           np.ascontiguousarray(scale), GROUP_TOLERANCE, group_of,
-                           representatives)
+        count = group_pads(packed(model), np.ascontiguousarray(last_contact, float), local,
+                           scale, GROUP_TOLERANCE, group_of, representatives)
         self.pads = n
         self.group_of = group_of
         self.representatives = representatives[:count]
@@ -105,15 +118,12 @@ class PadGroups:
         self._index = index
         self._reduced_index = index_map(self.count)
 
-    def model(self, model: Model) -> Model:
-        """The model of the groups' representatives, with their multiplicities."""
+    def model(self, model: Model) -> tuple:
+        """The model of the groups' representatives, with their multiplicities, packed
+        (layout.packed)."""
         if not self.active:
-            return model
-        reps = self.representatives
-        changes: dict[str, Any] = {f: np.ascontiguousarray(getattr(model, f)[reps])
-                                   for f in PER_PAD_FIELDS}
-        return model._replace(multiplicity=np.bincount(self.group_of, minlength=self.count)
-                              .astype(float), **changes)
+            return packed(model)
+        return representatives_model(packed(model), self.representatives, self.group_of)
 
     def reduce_state(self, y: np.ndarray) -> np.ndarray:
         if not self.active:

@@ -124,10 +124,9 @@ def unpacked(model):
     return Model(*model)
 
 
-# Per-pad fields, and those that do not change during a run (all but the sequence's).
+# Per-pad fields (groups.group_pads compares them, groups.representatives_model selects them).
 PER_PAD_FIELDS = ("em_params", "com_offset", "contact_points", "mass", "generalized_mass",
                   "circuit", "sequence", "thermal")
-STATIC_PER_PAD_FIELDS = tuple(f for f in PER_PAD_FIELDS if f != "sequence")
 
 
 def model_tuple(rig, em: tuple[int, np.ndarray, np.ndarray]) -> Model:

@@ -12,7 +12,6 @@ Two ways to advance the coupled system share every sub-model:
 """
 from __future__ import annotations
 
-import copy
 import os
 from dataclasses import dataclass, field
 
@@ -29,11 +28,12 @@ __all__ = ["Rig", "RigState"]
 # Built EM models by what they are built from, for the models whose construction costs
 # milliseconds (B-H and L(y) tables, PCHIP slopes) to tens of milliseconds (flux_map: reading
 # its map and fitting the co-energy spline), comparable to a short run: a rig built again from
-# the same configuration copies the earlier build (benchmarks/results_core.md measures it).
-# Each rig gets its own copy: warm starts and buffers are run state. Beside each model, what
-# is computed from its construction alone for the rigs that copy it (``Rig.compiled_em``: the
-# compiled integrator's packing of the model, costly for a flux map). A flux map is keyed by
-# the pad it is computed for (geometry, materials, mesh controls: what names its map file).
+# the same configuration reuses the earlier build (benchmarks/results_core.md measures it):
+# the build itself for a stateless model, else its ``copy_for_run`` (warm starts and buffers
+# are run state). Beside each model, what is computed from its construction alone for the
+# rigs that reuse it (``Rig.compiled_em``: the compiled integrator's packing of the model,
+# costly for a flux map). A flux map is keyed by the pad it is computed for (geometry,
+# materials, mesh controls: what names its map file).
 _EM_CACHE: dict[tuple, tuple[ElectromagneticModel, dict]] = {}
 _EM_CACHE_SIZE = 16
 _EM_DATA_FILES = {"literature": (), "lumped": (), "table": ("table.file",),
@@ -44,9 +44,8 @@ _EM_DATA_FILES = {"literature": (), "lumped": (), "table": ("table.file",),
 
 def _em_model(cfg: RigConfig) -> tuple[ElectromagneticModel, dict]:
     """create_model(cfg's model, cfg), from an identical earlier build (same model and pad
-    sections, same data files by modification time) for the models of _EM_DATA_FILES: that
-    build itself for a stateless model, else a copy; with the values derived from that build
-    (see _EM_CACHE)."""
+    sections, same data files by modification time) for the models of _EM_DATA_FILES (its
+    copy_for_run), with the values derived from that build (see _EM_CACHE)."""
     name = cfg.electromagnetic.model
     if name not in _EM_DATA_FILES:
         return create_model(name, cfg), {}
@@ -68,8 +67,7 @@ def _em_model(cfg: RigConfig) -> tuple[ElectromagneticModel, dict]:
         if len(_EM_CACHE) >= _EM_CACHE_SIZE:
             _EM_CACHE.pop(next(iter(_EM_CACHE)))
         _EM_CACHE[key] = entry
-    model = entry[0]
-    return (model if model.stateless else copy.deepcopy(model)), entry[1]
+    return entry[0].copy_for_run(), entry[1]
 
 
 def supply_power_and_loss_W(circuit: SupplyCircuit, set_voltage_V: float,
@@ -129,7 +127,7 @@ class Rig:
         pad_parameters = cfg.pad_parameters()
         self.circuit = SupplyCircuit(cfg, pad_parameters)  # first: its errors are reported first
         # _em_derived: values computed from the EM model's construction alone, shared by the
-        # rigs that copy the same build (see compiled_em); empty for a model given explicitly
+        # rigs that reuse the same build (see compiled_em); empty for a model given explicitly
         self.em, self._em_derived = (em, {}) if em is not None else _em_model(cfg)
         self._em_built = self.em
         self.mechanics = PadMechanics(cfg, pad_parameters)
@@ -322,7 +320,7 @@ class Rig:
 
     def compiled_em(self) -> tuple[int, np.ndarray, np.ndarray]:
         """:func:`magbrake_sim.compiled.compiled_em` of the EM model, computed once for the
-        rigs that copy the same build (while ``em`` is that copy; the kernels only read it)."""
+        rigs that reuse the same build (while ``em`` is the one built; the kernels only read it)."""
         from .compiled import compiled_em
         if self.em is not self._em_built:
             return compiled_em(self.em)

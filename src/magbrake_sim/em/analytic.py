@@ -147,6 +147,7 @@ def table_packed(current, pose, params, tables, guess, out):
 class InductanceModel(ElectromagneticModel):
     """Shared evaluation of every L(y) model; subclasses supply ``inductance(gap)``."""
 
+    stateless = True  # evaluate keeps nothing but packed(), a function of the parameters
     _packed: tuple[np.ndarray, np.ndarray] | None = None  # packed(), once evaluated through it
 
     def inductance(self, gap_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

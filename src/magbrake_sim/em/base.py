@@ -10,6 +10,7 @@ top surface: (x, y, z) [m] and small rotation angles (α about x, β about y, γ
 """
 from __future__ import annotations
 
+import copy
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -63,6 +64,11 @@ class ElectromagneticModel(ABC):
 
     def __init__(self, pads: int) -> None:
         self.pads = int(pads)
+
+    def copy_for_run(self) -> "ElectromagneticModel":
+        """The model for another rig: itself when stateless, else a copy that shares nothing
+        a run changes (here: a deep copy)."""
+        return self if self.stateless else copy.deepcopy(self)
 
     @abstractmethod
     def evaluate(self, current_A: np.ndarray, pose: np.ndarray) -> MagneticState:

@@ -21,6 +21,7 @@ implicit differentiation of the MMF balance. Compiled with numba, vectorised ove
 """
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import numba
@@ -256,6 +257,13 @@ class MagneticCircuitModel(ElectromagneticModel):
         self._out = np.zeros((pads, OUT_COLUMNS))
         self._guess = np.zeros((pads, GUESS_COLUMNS))  # the last call's: Newton's warm start
         self._packed: tuple[np.ndarray, np.ndarray] | None = None
+
+    def copy_for_run(self) -> "MagneticCircuitModel":
+        """A copy with its own warm start and output buffer (the run state); the parameters and
+        B-H curves, fixed once built, are shared."""
+        run = copy.copy(self)
+        run._out, run._guess = self._out.copy(), self._guess.copy()
+        return run
 
     def evaluate(self, current_A, pose) -> MagneticState:
         i, x = self._as_inputs(current_A, pose, self.pads)

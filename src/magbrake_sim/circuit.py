@@ -183,22 +183,23 @@ class SupplyCircuit:
         self.pads = n
         self.topology = c.topology
         self.profile = SupplyProfile.from_config(cfg)
+        # One array of the per-pad values (a row each): one conversion instead of one per value.
+        values = np.array([
+            (p.resistance_ohm, p.thermal.resistance_temperature_coefficient_per_K,
+             p.thermal.heat_capacity_J_per_K, p.thermal.thermal_resistance_K_per_W,
+             p.thermal.ambient_temperature_C, p.thermal.initial_temperature_C) for p in pads])
+        resistance, alpha, heat_capacity, thermal_resistance, ambient, initial = values.T.copy()
         self.params = CircuitParameters(
             topology=c.topology,
-            resistance_20C_ohm=np.array([p.resistance_ohm for p in pads]),
+            resistance_20C_ohm=resistance,
             common_resistance_ohm=c.supply_resistance_ohm + c.ammeter_resistance_ohm,
             supply_resistance_ohm=c.supply_resistance_ohm,
             ammeter_resistance_ohm=c.ammeter_resistance_ohm,
             mutual_inductance_H=c.mutual_inductance_H,
             current_limit_A=c.current_limit_A,
             thermal_enabled=np.array([p.thermal.enabled for p in pads]),
-            alpha_per_K=np.array([p.thermal.resistance_temperature_coefficient_per_K
-                                  for p in pads]),
-            heat_capacity_J_per_K=np.array([p.thermal.heat_capacity_J_per_K for p in pads]),
-            thermal_resistance_K_per_W=np.array([p.thermal.thermal_resistance_K_per_W
-                                                 for p in pads]),
-            ambient_C=np.array([p.thermal.ambient_temperature_C for p in pads]),
-            initial_C=np.array([p.thermal.initial_temperature_C for p in pads]),
+            alpha_per_K=alpha, heat_capacity_J_per_K=heat_capacity,
+            thermal_resistance_K_per_W=thermal_resistance, ambient_C=ambient, initial_C=initial,
         )
         if c.topology == "parallel":
             self.branch_matrix = np.eye(n)  # B
@@ -212,7 +213,7 @@ class SupplyCircuit:
             k = np.arange(n - 1)
             mutual[k, k + 1] = mutual[k + 1, k] = c.mutual_inductance_H
         self.mutual_matrix = mutual
-        self._diagonal = c.topology == "parallel" and not np.any(mutual)
+        self._diagonal = c.topology == "parallel" and not (c.mutual_inductance_H and n > 1)
         self._single = np.ones(n)  # parallel_rates' multiplicity: every pad counted once
         self._check_mutual(cfg)
 

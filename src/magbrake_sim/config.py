@@ -12,6 +12,7 @@ is accepted for it with a DeprecatedKeyWarning).
 from __future__ import annotations
 
 import difflib
+import functools
 import warnings
 from itertools import pairwise
 from pathlib import Path
@@ -382,7 +383,7 @@ class RigConfig(Strict):
         return Path(self.source).parent if self.source else _config_dir()
 
     def data_path(self, value: str) -> Path:
-        return resolve_data_path(value, self.base_dir())
+        return _data_path(value, self.source)
 
     def pad_parameters(self) -> list[PadParameters]:
         """The n pads' parameters: defaults with each override applied."""
@@ -411,6 +412,12 @@ class RigConfig(Strict):
                 node = node[key]
             node[keys[-1]] = value
         return config_from_dict(data, source=self.source)
+
+
+@functools.lru_cache(maxsize=256)
+def _data_path(value: str, source: str | None) -> Path:
+    """RigConfig.data_path: a function of the value and the (absolute) source alone."""
+    return resolve_data_path(value, Path(source).parent if source else _config_dir())
 
 
 def _deep_merge(base: dict, update: dict) -> dict:

@@ -58,9 +58,10 @@ def _em_model(cfg: RigConfig) -> tuple[ElectromagneticModel, dict]:
         except OSError:
             return create_model(name, cfg), {}  # let the model report the missing file
     # The sections a model is built from (a flux map's pad geometry comes from the pads and
-    # electromagnetic sections too), where relative data paths resolve, the data files' times.
+    # electromagnetic sections too), the file relative data paths resolve against, the data
+    # files' times.
     key = (name, cfg.electromagnetic.model_dump_json(), cfg.pads.model_dump_json(),
-           str(cfg.base_dir()), tuple(stamps))
+           cfg.source, tuple(stamps))
     entry = _EM_CACHE.get(key)
     if entry is None:
         entry = (create_model(name, cfg), {})

@@ -155,6 +155,15 @@ def _read_voltage_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return table["t_s"], table["voltage_V"]
 
 
+# Rows of SupplyCircuit.pad_table: each pad's winding resistance at 20 °C [Ω], its temperature
+# coefficient [1/K], whether it heats (1.0/0.0), heat capacity [J/K], thermal resistance to
+# ambient [K/W], ambient and initial temperatures [°C]. The compiled integrator's Model.circuit
+# is the first PAD_CIRCUIT rows, transposed.
+(PAD_R20, PAD_ALPHA, PAD_THERMAL, PAD_HEAT_CAPACITY, PAD_THERMAL_RESISTANCE, PAD_AMBIENT,
+ PAD_INITIAL) = range(7)
+PAD_CIRCUIT = 6
+
+
 @dataclass
 class CircuitParameters:
     topology: str
@@ -183,23 +192,25 @@ class SupplyCircuit:
         self.pads = n
         self.topology = c.topology
         self.profile = SupplyProfile.from_config(cfg)
-        # One array of the per-pad values (a row each): one conversion instead of one per value.
-        values = np.array([
+        # The per-pad values, one conversion for all (rows: PAD_*).
+        self.pad_table = np.array([
             (p.resistance_ohm, p.thermal.resistance_temperature_coefficient_per_K,
-             p.thermal.heat_capacity_J_per_K, p.thermal.thermal_resistance_K_per_W,
-             p.thermal.ambient_temperature_C, p.thermal.initial_temperature_C) for p in pads])
-        resistance, alpha, heat_capacity, thermal_resistance, ambient, initial = values.T.copy()
+             float(p.thermal.enabled), p.thermal.heat_capacity_J_per_K,
+             p.thermal.thermal_resistance_K_per_W, p.thermal.ambient_temperature_C,
+             p.thermal.initial_temperature_C) for p in pads]).T.copy()
+        table = self.pad_table
         self.params = CircuitParameters(
             topology=c.topology,
-            resistance_20C_ohm=resistance,
+            resistance_20C_ohm=table[PAD_R20],
             common_resistance_ohm=c.supply_resistance_ohm + c.ammeter_resistance_ohm,
             supply_resistance_ohm=c.supply_resistance_ohm,
             ammeter_resistance_ohm=c.ammeter_resistance_ohm,
             mutual_inductance_H=c.mutual_inductance_H,
             current_limit_A=c.current_limit_A,
-            thermal_enabled=np.array([p.thermal.enabled for p in pads]),
-            alpha_per_K=alpha, heat_capacity_J_per_K=heat_capacity,
-            thermal_resistance_K_per_W=thermal_resistance, ambient_C=ambient, initial_C=initial,
+            thermal_enabled=table[PAD_THERMAL] != 0.0,
+            alpha_per_K=table[PAD_ALPHA], heat_capacity_J_per_K=table[PAD_HEAT_CAPACITY],
+            thermal_resistance_K_per_W=table[PAD_THERMAL_RESISTANCE],
+            ambient_C=table[PAD_AMBIENT], initial_C=table[PAD_INITIAL],
         )
         if c.topology == "parallel":
             self.branch_matrix = np.eye(n)  # B

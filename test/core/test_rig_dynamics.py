@@ -120,10 +120,8 @@ def test_contact_points_restore_a_tilted_pad(default_cfg):
 
 
 # (step [s], peak-current tolerance) per model. The magnetic circuit's error is not monotone
-# below 1e-4 s (below); measured with the one-evaluation scheme and the maps of 2026-12-13:
-# flux_map peak -0.56 % at 1e-4 s, +0.14 % at 5e-5 s, +0.13 % at 2.5e-5 s, its broad peak
-# lagging by 6.0-6.5 steps (first order: 0.65 ms at 1e-4 s, 0.076 ms at 1.25e-5 s);
-# magnetic_circuit -0.39 % / -0.32 % / +0.03 %, lag below one step. Last: the bound on the
+# below 1e-4 s (below); the flux map's broad peak lags the reference by several steps (the
+# scheme is first order), the magnetic circuit's by less than one. Last: the bound on the
 # peak's time shift as (steps, seconds), the larger applies.
 FIXED_STEP_CASES = {"magnetic_circuit": (((1e-4, 0.005), (2.5e-5, 0.0025)), (3, 0.0)),
                     "flux_map": (((1e-4, 0.015), (2.5e-5, 0.0075)), (10, 0.0))}

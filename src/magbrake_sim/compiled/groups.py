@@ -35,13 +35,15 @@ def _same_parameters(model, last_contact, k, r):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def group_pads(packed_model, last_contact, local, scale, tolerance, group_of, representatives):
+def group_pads(packed_model, last_contact, y, atol, rtol, index, tolerance, group_of,
+               representatives):
     """Pads k and r share a group when their per-pad fields of the model and their last
-    contact times are equal (NaN equal to NaN) and |local[k] - local[r]| <= tolerance ×
-    min(scale[k], scale[r]) everywhere; the first pad of a group represents it. Returns the
-    number of groups (see PadGroups)."""
+    contact times are equal (NaN equal to NaN) and their local states (y at ``index``, the
+    layout's index_map) differ by at most tolerance × the smaller of their error scales
+    (atol + rtol |y|) everywhere; the first pad of a group represents it. Returns the number
+    of groups (see PadGroups)."""
     model = unpacked(packed_model)
-    n = local.shape[0]
+    n = index.shape[0]
     count = 0
     for k in range(n):
         group_of[k] = -1
@@ -54,9 +56,11 @@ def group_pads(packed_model, last_contact, local, scale, tolerance, group_of, re
             if group_of[r] >= 0:
                 continue
             same = True
-            for c in range(local.shape[1]):
-                bound = tolerance * min(scale[k, c], scale[r, c])
-                if not abs(local[k, c] - local[r, c]) <= bound:
+            for c in range(index.shape[1]):
+                a, b = y[index[k, c]], y[index[r, c]]
+                scale_a = atol[index[k, c]] + rtol * abs(a)
+                scale_b = atol[index[r, c]] + rtol * abs(b)
+                if not abs(a - b) <= tolerance * min(scale_a, scale_b):
                     same = False
                     break
             if same and _same_parameters(model, last_contact, k, r):
@@ -104,12 +108,10 @@ class PadGroups:
             self.pads, self.count, self.active = n, n, False
             return
         index = index_map(n)
-        local = y[index]  # (n, NL)
-        scale = atol[index] + rtol * np.abs(local)
         group_of = np.empty(n, np.int64)
         representatives = np.empty(n, np.int64)
-        count = group_pads(packed(model), np.ascontiguousarray(last_contact, float), local,
-                           scale, GROUP_TOLERANCE, group_of, representatives)
+        count = group_pads(packed(model), np.ascontiguousarray(last_contact, float), y, atol,
+                           float(rtol), index, GROUP_TOLERANCE, group_of, representatives)
         self.pads = n
         self.group_of = group_of
         self.representatives = representatives[:count]

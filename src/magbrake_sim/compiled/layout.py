@@ -18,6 +18,15 @@ import numba
 import numpy as np
 
 from .. import _numba_cache  # noqa: F401  (numba's cache directory, before any kernel)
+from ..circuit import (
+    PAD_ALPHA,
+    PAD_AMBIENT,
+    PAD_CIRCUIT,
+    PAD_HEAT_CAPACITY,
+    PAD_R20,
+    PAD_THERMAL,
+    PAD_THERMAL_RESISTANCE,
+)
 from ..em.magnetic_circuit import GUESS_COLUMNS, OUT_COLUMNS
 
 # -- the state vector ------------------------------------------------------------------------
@@ -52,9 +61,10 @@ EM_FORCE = 8  # 6 columns: the generalised force (3 forces [N], then 3 moments [
 EM_FORCE_Y = EM_FORCE + 1  # the force along y (the pull on the pad)
 EM_MOMENT = EM_FORCE + 3
 
-# -- the circuit's per-pad columns (Model.circuit) -------------------------------------------
-(CIRCUIT_R20, CIRCUIT_ALPHA, CIRCUIT_THERMAL, CIRCUIT_HEAT_CAPACITY, CIRCUIT_THERMAL_RESISTANCE,
- CIRCUIT_AMBIENT) = range(6)
+# -- the circuit's per-pad columns (Model.circuit: circuit.SupplyCircuit.pad_table's rows) ---
+CIRCUIT_R20, CIRCUIT_ALPHA, CIRCUIT_THERMAL = PAD_R20, PAD_ALPHA, PAD_THERMAL
+CIRCUIT_HEAT_CAPACITY, CIRCUIT_THERMAL_RESISTANCE = PAD_HEAT_CAPACITY, PAD_THERMAL_RESISTANCE
+CIRCUIT_AMBIENT = PAD_AMBIENT
 
 # -- small arrays --------------------------------------------------------------------------
 POWER_SUPPLY, POWER_LOSS, POWER_FIELD = range(3)  # power [W] and the energies' integrals [J]
@@ -133,9 +143,7 @@ def model_tuple(rig, em: tuple[int, np.ndarray, np.ndarray]) -> Model:
     """The rig packed for the kernels; the sequence's columns are refreshed per segment."""
     mech, circuit, seq = rig.mechanics, rig.circuit, rig.sequence
     p = circuit.params
-    circ = np.ascontiguousarray(np.column_stack([
-        p.resistance_20C_ohm, p.alpha_per_K, p.thermal_enabled.astype(float),
-        p.heat_capacity_J_per_K, p.thermal_resistance_K_per_W, p.ambient_C]))
+    circ = np.ascontiguousarray(circuit.pad_table[:PAD_CIRCUIT].T)
     kind, times, values = circuit.profile.table
     s = seq.s
     code, params, tables = em

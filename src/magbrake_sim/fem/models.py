@@ -66,7 +66,7 @@ __all__ = ["FluxMapModel", "FemModel", "flux_map_from_config", "fem_from_config"
 
 _LOG_SHIFT_M = 2e-4  # y_s in s = log(y + y_s): resolves the sub-millimetre range
 # FemModel: a chord solve taking more steps than this factorises the tangent at its solution
-CHORD_REFRESH_STEPS = 8  # measured on the real window: 3-10 within noise, never: slower
+CHORD_REFRESH_STEPS = 8  # chosen on the in-loop window (benchmarks/results_fem.md)
 PREDICTOR_MAX = 2.0  # secant extrapolation of Newton's start: at most this many last steps
 IDENTICAL_POSE_ATOL = 1e-12  # [m, rad] pads whose poses differ by less are solved once
 SYMMETRY_SNAP = 1e-12  # [m, rad] pose components below this are zero (keeps the symmetry)

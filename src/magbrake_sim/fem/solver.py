@@ -45,9 +45,8 @@ _State = TypeVar("_State")  # what the residual returns besides R and Π, for th
 ENERGY_ROUND_OFF = 1e-12
 # K_t solves (∂A/∂i for the inductance and reciprocity) by conjugate gradients preconditioned
 # with a nearby tangent's factor: relative residual reached, else factorise
-# (1e-6: L_inc = fᵀx and ∂(F, M)/∂i err by ~rtol² in the energy norm; measured within 2e-9
-# of the factorised tangent, and 2e-7 on the real window against 1e-8 with stale
-# preconditioners, test/fem/test_reuse.py)
+# (1e-6: L_inc = fᵀx and ∂(F, M)/∂i err by ~rtol² in the energy norm; test/fem/test_reuse.py
+# bounds them against the factorised tangent)
 TANGENT_CG_RTOL = 1e-6
 TANGENT_CG_MAX_ITERATIONS = 25
 

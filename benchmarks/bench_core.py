@@ -3,13 +3,14 @@ window around a detachment, per EM model and integrator, and its growth with pad
 
     .venv/bin/python benchmarks/bench_core.py [--pads 1,10,100] [--repeat 3] [--markdown FILE]
         [--methods stiff,compiled,fixed] [--models lumped,table,magnetic_circuit]
-        [--baseline-src DIR]
+        [--baseline-src DIR] [--rounds N]
 
 ``--baseline-src DIR`` (DIR/src/magbrake_sim and DIR/config, e.g. from ``git archive REV
 src/magbrake_sim config | tar -x -C DIR``) also runs every case on that older source tree,
 imported as the package ``magbrake_baseline``, alternating with the current one in this
 process (method names get a ``@baseline`` suffix): speed-ups are measured side by side, not
-across runs.
+across runs. ``--rounds N`` times the whole table N times in the same process and summarises
+each case's wall time over its baseline's per round (min / median / max).
 
 Each case: the rig is first settled in contact at steady current (not timed), then the timed
 run starts a force ramp that detaches every pad about 0.1 s into the 0.35 s window (ramp from
@@ -116,6 +117,10 @@ def main() -> None:
     parser.add_argument("--models", default=",".join(MODELS))
     parser.add_argument("--methods", default="stiff,compiled,fixed")
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--rounds", type=int, default=1,
+                        help="time the whole table this many times (after one warm-up); with "
+                             "--baseline-src, each case's wall time over the baseline's, per "
+                             "round, is summarised at the end")
     parser.add_argument("--markdown", type=Path, default=None, help="append a results table")
     parser.add_argument("--baseline-src", default=None,
                         help="also run every case on this older source tree (see above)")
@@ -124,12 +129,9 @@ def main() -> None:
     if args.baseline_src:
         packages["@baseline"] = load_baseline(args.baseline_src)
     pads_list = [int(p) for p in args.pads.split(",")]
-    rows = []
-    print(f"{'model':18s} {'method':18s} {'pads':>5s} {'wall_s':>9s} {'ratio':>9s} "
-          f"{'cpu_ratio':>9s} {'steps':>7s} {'rhs':>7s} {'detached':>9s}")
+    groups = []  # (model, pads, {method: timed run}), warmed up
     for model in args.models.split(","):
         for pads in pads_list:
-            # The methods' repeats alternate (fairer on a shared machine than one after another).
             cases = {}
             for method in args.methods.split(","):
                 for suffix, pkg in packages.items():
@@ -143,6 +145,16 @@ def main() -> None:
                         continue  # the fixed-step scheme is the nodes' tick, not a batch tool
                     cases[method + suffix] = window_case(model, pads, method, pkg)
                     cases[method + suffix]()  # warm-up (compilation, caches)
+            groups.append((model, pads, cases))
+    rounds = []  # per round: (model, method, pads, best, ratio, steps, detached, cpu, rhs)
+    for number in range(args.rounds):
+        print(("" if number == 0 else "\n") + (f"round {number + 1} of {args.rounds}, "
+              if args.rounds > 1 else "") + time.strftime("%H:%M:%S UTC", time.gmtime()))
+        print(f"{'model':18s} {'method':18s} {'pads':>5s} {'wall_s':>9s} {'ratio':>9s} "
+              f"{'cpu_ratio':>9s} {'steps':>7s} {'rhs':>7s} {'detached':>9s}")
+        rows = []
+        for model, pads, cases in groups:
+            # The methods' repeats alternate (fairer on a shared machine than one after another).
             timed: dict[str, list[Any]] = {method: [] for method in cases}
             for _ in range(args.repeat):
                 for method, run in cases.items():
@@ -157,24 +169,53 @@ def main() -> None:
                 rows.append((model, method, pads, best, ratio, steps, detached, cpu, rhs))
                 print(f"{model:18s} {method:18s} {pads:5d} {best:9.4f} {ratio:9.4f} "
                       f"{cpu / WINDOW_S:9.4f} {steps:7d} {rhs:7d} {detached:9d}", flush=True)
-    exponents = _scaling(rows)
+        rounds.append(rows)
+    # Over several rounds, each case's best round.
+    best_rows = [min(case, key=lambda row: row[3]) for case in zip(*rounds, strict=True)]
+    exponents = _scaling(best_rows)
     for (model, method), slopes in exponents.items():
         print(f"scaling {model} {method}: " + ", ".join(
             f"{a}->{b} pads: {e:.2f}" for a, b, e in slopes))
+    paired = _paired_ratios(rounds) if args.baseline_src else {}
+    for (model, method, pads), ratios in paired.items():
+        print(f"{model} {method} {pads} pads: wall / baseline " + _spread(ratios))
     if args.markdown:
         with args.markdown.open("a") as f:
             f.write(f"\n### {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-                    f"{platform.processor() or platform.machine()}, numpy {np.__version__}\n\n")
+                    f"{platform.processor() or platform.machine()}, numpy {np.__version__}"
+                    + (f", best of {args.rounds} rounds" if args.rounds > 1 else "") + "\n\n")
             f.write("| model | integrator | pads | wall [s] | time ratio | CPU-time ratio | steps "
                     "| RHS evaluations | pads detached |\n")
             f.write("|---|---|---:|---:|---:|---:|---:|---:|---:|\n")
-            for model, method, pads, best, ratio, steps, detached, cpu, rhs in rows:
+            for model, method, pads, best, ratio, steps, detached, cpu, rhs in best_rows:
                 f.write(f"| {model} | {method} | {pads} | {best:.4f} | {ratio:.4f} | "
                         f"{cpu / WINDOW_S:.4f} | {steps} | {rhs} | {detached} |\n")
             f.write("\nScaling exponent (d log wall / d log pads):\n\n")
             for (model, method), slopes in exponents.items():
                 f.write(f"- {model}, {method}: " + ", ".join(
                     f"{a}→{b} pads {e:.2f}" for a, b, e in slopes) + "\n")
+            if paired:
+                f.write(f"\nWall time over the baseline's, per round ({args.rounds} rounds, "
+                        "min / median / max):\n\n")
+                for (model, method, pads), ratios in paired.items():
+                    f.write(f"- {model}, {method}, {pads} pads: {_spread(ratios)}\n")
+
+
+def _paired_ratios(rounds) -> dict[tuple[str, str, int], list[float]]:
+    """Each case's wall time over its baseline's (method@baseline) in the same round."""
+    out: dict[tuple[str, str, int], list[float]] = {}
+    for rows in rounds:
+        walls = {(model, method, pads): best for model, method, pads, best, *_ in rows}
+        for (model, method, pads), best in walls.items():
+            base = walls.get((model, method + "@baseline", pads))
+            if base:
+                out.setdefault((model, method, pads), []).append(best / base)
+    return out
+
+
+def _spread(values: list[float]) -> str:
+    return (f"{min(values):.3f} / {float(np.median(values)):.3f} / {max(values):.3f}"
+            if len(values) > 1 else f"{values[0]:.3f}")
 
 
 def _scaling(rows) -> dict[tuple[str, str], list[tuple[int, int, float]]]:

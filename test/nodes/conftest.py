@@ -11,6 +11,7 @@ from typing import Any, Callable, Iterator
 
 import pytest
 import yaml
+
 from rosproc import (
     REMOVED_ROS_VARIABLES,
     DomainIds,

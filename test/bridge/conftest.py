@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from rosproc import Processes, new_domain_id, ros_env
 
 from rig_bridge.typestore import magbrake_typestore
-from rosproc import Processes, new_domain_id, ros_env
 
 
 @pytest.fixture(autouse=True)

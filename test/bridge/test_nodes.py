@@ -6,13 +6,13 @@ import signal
 import time
 
 import pytest
+from rosproc import MATCH_TIMEOUT_S, in_process_node, spin_until
 
 from bridge_helpers import READINGS, readings
 from rig_bridge.reader import open_bag
 from rig_bridge.recover import recover
 from rig_bridge.topics import INSTRUMENTS, SUPPLY_COMMAND
 from rig_bridge.writer import BagWriter
-from rosproc import MATCH_TIMEOUT_S, in_process_node, spin_until
 
 pytestmark = pytest.mark.ros
 HERE = __import__("pathlib").Path(__file__).parent

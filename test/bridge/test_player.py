@@ -9,11 +9,11 @@ import time
 from pathlib import Path
 
 import pytest
+from rosproc import MATCH_TIMEOUT_S, Processes, in_process_node, spin_until
 
 from bridge_helpers import READINGS
 from rig_bridge.topics import bag_qos
 from rig_bridge.writer import BagWriter
-from rosproc import MATCH_TIMEOUT_S, Processes, in_process_node, spin_until
 from test_foreign_bags import (
     EVENT,
     QOS_V4,

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rosproc import in_process_node, spin_until
 
 from rig_bridge.reader import open_bag
 from rig_bridge.validation import validate
-from rosproc import in_process_node, spin_until
 
 pytestmark = pytest.mark.ros
 RECORDER_DRAIN_S = 2.0  # [s] for the recorders' queues after the graph exits

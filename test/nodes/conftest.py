@@ -11,7 +11,6 @@ from typing import Any, Callable, Iterator
 
 import pytest
 import yaml
-
 from rosproc import (
     REMOVED_ROS_VARIABLES,
     DomainIds,

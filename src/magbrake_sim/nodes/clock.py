@@ -152,6 +152,7 @@ class ClockNode(RunControl, Node):
         self.end_tick = None if self.end_ns is None else -(-self.end_ns // self.dt_ns)
         self.participants = list(self.p["participants"])
         self.state = ClockStatus.STATE_IDLE
+        self._start_pending = False  # start requested before every participant subscribed
         self.tick = -1  # newest open tick
         self.acked_tick = {name: -1 for name in self.participants}  # newest acknowledged
         self.finish_tick: int | None = None  # a participant reported finished at this tick
@@ -387,7 +388,7 @@ class ClockNode(RunControl, Node):
         gap = min(now - self._last_housekeeping, OBSERVED_GAP_S)
         self._last_housekeeping = now
         self._sync_pace_timer()  # the mode parameter may have changed
-        if self.state == ClockStatus.STATE_IDLE and self.p["autostart"]:
+        if self.state == ClockStatus.STATE_IDLE and (self.p["autostart"] or self._start_pending):
             if self._participants_subscribed():
                 self._start()
         elif self.state in (ClockStatus.STATE_RUNNING, ClockStatus.STATE_PAUSED) and \
@@ -557,11 +558,21 @@ class ClockNode(RunControl, Node):
         self.state = value
 
     def _start_run(self) -> bool:
+        if self.state != ClockStatus.STATE_IDLE:
+            return False
+        if not self._participants_subscribed():
+            # A participant subscribes to the ticks once it is ready (after its warm-up): tick 0
+            # opened before would count it as not answering. The start waits for it, as
+            # autostart does (housekeeping starts the run).
+            self._start_pending = True
+            self.get_logger().info("start requested: waiting for every participant to subscribe")
+            return True
         return self._start()
 
     def _start(self) -> bool:
         if self.state != ClockStatus.STATE_IDLE:
             return False
+        self._start_pending = False
         self._anchor(0)
         now = time.monotonic()
         self._progress_wall, self._stalled_s = now, 0.0

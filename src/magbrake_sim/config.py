@@ -379,9 +379,6 @@ class RigConfig(Strict):
     # Where the file lives (paths resolve against it); not a YAML key.
     source: Optional[str] = Field(default=None, exclude=True)
 
-    def base_dir(self) -> Path:
-        return Path(self.source).parent if self.source else _config_dir()
-
     def data_path(self, value: str) -> Path:
         return _data_path(value, self.source)
 
